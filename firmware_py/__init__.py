@@ -1,1 +1,31 @@
+"""ddtrack firmware: what would run on the MCU, and nothing else.
 
+No plant, no CAN, no plotting, no design tooling is imported here. Every
+controller is created once from frozen parameters and offers `reset()` and
+`step(measurement, reference) -> Voltages`.
+"""
+from __future__ import annotations
+
+from .flc import FlcController
+from .lqr import LqrController
+from .params import FirmwareParams
+from .pid import PidController
+from .refgen import RefGen
+from .signals import Measurement, Pose, Voltages, WheelRef
+
+CONTROLLER_KINDS = ("lqr", "pid", "flc")
+
+
+def make_controller(kind: str, params: FirmwareParams):
+    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc')."""
+    if kind == "lqr":
+        return LqrController(params.lqr)
+    if kind == "pid":
+        return PidController(params.pid)
+    if kind == "flc":
+        return FlcController(params.flc)
+    raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
+
+
+__all__ = ["CONTROLLER_KINDS", "FirmwareParams", "Measurement", "Pose", "RefGen", "Voltages", "WheelRef",
+           "make_controller"]

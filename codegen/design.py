@@ -1,0 +1,160 @@
+"""Offline design: the frozen `FirmwareParams` from a validated `Config`.
+
+Discrete model by exact ZOH (`control.c2d`), a controllability check, the LQR
+gain from `control.dlqr` cross-checked against `scipy.linalg.solve_discrete_are`,
+and the PID / FLC parameters. Nothing here runs on the MCU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+import scipy.linalg
+
+from firmware_py.params import FirmwareParams, FlcParams, LqrParams, PidParams, RefGenParams
+
+from .config import Config, RobotConfig
+from .errors import DesignError
+
+# Table I as printed: rows E, columns dE, both in the order PB PM PS Z NS NM NB.
+TABLE_I_PRINTED = (
+    ("PB", "PB", "PM", "PM", "PS", "PS", "Z"),
+    ("PB", "PM", "PM", "PS", "PS", "Z", "Z"),
+    ("PM", "PS", "PS", "Z", "Z", "NS", "NS"),
+    ("PS", "PS", "PS", "Z", "NS", "NS", "NM"),
+    ("PS", "Z", "Z", "Z", "NS", "NM", "NM"),
+    ("PS", "Z", "Z", "NS", "NM", "NB", "NB"),
+    ("Z", "Z", "NS", "NS", "NM", "NB", "NB"),
+)
+_TERMS = ("NB", "NM", "NS", "Z", "PS", "PM", "PB")
+
+
+def table_i_rules() -> tuple[tuple[int, ...], ...]:
+    """Table I re-indexed to rules[iE][idE] with both axes in NB..PB order."""
+    printed = [[_TERMS.index(t) for t in row] for row in TABLE_I_PRINTED]
+    # Printed order PB..NB is NB..PB reversed, on both axes.
+    return tuple(tuple(printed[6 - ie][6 - ide] for ide in range(7)) for ie in range(7))
+
+
+def motor_matrices(robot: RobotConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous A (4x4), B (4x2) of eq. 12-13, X = [w_r, w_l, I_r, I_l]."""
+    J, Bf, Ra, La, km, kb = robot.J, robot.B, robot.Ra, robot.La, robot.km, robot.kb
+    a = np.array([
+        [-Bf / J, 0.0, km / J, 0.0],
+        [0.0, -Bf / J, 0.0, km / J],
+        [-kb / La, 0.0, -Ra / La, 0.0],
+        [0.0, -kb / La, 0.0, -Ra / La],
+    ])
+    b = np.array([[0.0, 0.0], [0.0, 0.0], [1.0 / La, 0.0], [0.0, 1.0 / La]])
+    return a, b
+
+
+def discretize(robot: RobotConfig, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    a, b = motor_matrices(robot)
+    sysd = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), ts, "zoh")
+    return np.asarray(sysd.A), np.asarray(sysd.B)
+
+
+def check_controllable(ad: np.ndarray, bd: np.ndarray) -> None:
+    n = ad.shape[0]
+    ctrb = control.ctrb(ad, bd)
+    rank = np.linalg.matrix_rank(ctrb)
+    if rank < n:
+        raise DesignError(f"discrete model is not controllable: rank [Bd, Ad Bd, ...] = {rank} < {n}; "
+                          "no LQR gain exists for it")
+
+
+def _check_weight(name: str, m: np.ndarray, strict: bool) -> None:
+    if not np.all(np.isfinite(m)):
+        raise DesignError(f"lqr.{name} has non-finite entries")
+    if not np.allclose(m, m.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(m).max())):
+        raise DesignError(f"lqr.{name} = {m.tolist()} is not symmetric")
+    eig = np.linalg.eigvalsh(m)
+    lo = eig.min()
+    if strict and not lo > 0.0:
+        raise DesignError(f"lqr.{name} is not positive definite (smallest eigenvalue {lo:.6g})")
+    if not strict and lo < -1e-12 * max(1.0, np.abs(eig).max()):
+        raise DesignError(f"lqr.{name} is not positive semidefinite (smallest eigenvalue {lo:.6g})")
+
+
+def design_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """K of U = -K X minimising sum X'QX + U'RU; cross-checked against scipy's DARE."""
+    _check_weight("Q", q, strict=False)
+    _check_weight("R", r, strict=True)
+    check_controllable(ad, bd)
+    try:
+        k, p, _ = control.dlqr(ad, bd, q, r)
+    except Exception as exc:  # python-control raises several types for a bad problem
+        raise DesignError(f"discrete Riccati equation has no stabilising solution ({exc})") from None
+    k = np.asarray(k)
+    p_ref = scipy.linalg.solve_discrete_are(ad, bd, q, r)
+    resid = ad.T @ p @ ad - p + q - ad.T @ p @ bd @ np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
+    scale = max(1.0, np.abs(p).max())
+    if np.abs(resid).max() > 1e-8 * scale or not np.allclose(p, p_ref, rtol=1e-8, atol=1e-10 * scale):
+        raise DesignError("Riccati solution failed its residual check against scipy")
+    rho = max(abs(np.linalg.eigvals(ad - bd @ k)))
+    if not rho < 1.0:
+        raise DesignError(f"LQR closed loop is not stable (spectral radius {rho:.6f})")
+    return k
+
+
+def pid_transfer(pid: PidParams) -> control.TransferFunction:
+    """Discrete PID of eq. 20 as python-control sees it (the test oracle uses this too)."""
+    z = control.tf([1, 0], [1], pid.ts)
+    return pid.kp + pid.ki * pid.ts / (z - 1) + pid.kd * pid.n / (1 + pid.n * pid.ts / (z - 1))
+
+
+def wheel_plant_tf(robot: RobotConfig, ts: float) -> control.TransferFunction:
+    """One wheel, V -> w, exact ZOH."""
+    J, Bf, Ra, La, km, kb = robot.J, robot.B, robot.Ra, robot.La, robot.km, robot.kb
+    a = np.array([[-Bf / J, km / J], [-kb / La, -Ra / La]])
+    b = np.array([[0.0], [1.0 / La]])
+    sysd = control.c2d(control.ss(a, b, [[1.0, 0.0]], [[0.0]]), ts, "zoh")
+    return control.ss2tf(sysd)
+
+
+def pid_closed_loop_poles(robot: RobotConfig, pid: PidParams) -> np.ndarray:
+    loop = control.feedback(pid_transfer(pid) * wheel_plant_tf(robot, pid.ts), 1)
+    return np.asarray(control.poles(loop))
+
+
+@dataclass(frozen=True)
+class Design:
+    """The frozen firmware parameters plus the design facts the report shows."""
+
+    config: Config
+    firmware: FirmwareParams
+    ad: np.ndarray
+    bd: np.ndarray
+    k: np.ndarray
+    lqr_poles: np.ndarray
+    pid_poles: np.ndarray
+
+    @property
+    def pid_stable(self) -> bool:
+        return bool(np.max(np.abs(self.pid_poles)) < 1.0)
+
+
+def design(cfg: Config) -> Design:
+    robot, ts = cfg.robot, cfg.control.Ts
+    ad, bd = discretize(robot, ts)
+    q = np.array(cfg.lqr.Q, dtype=float)
+    r = np.array(cfg.lqr.R, dtype=float)
+    k = design_lqr(ad, bd, q, r)
+    u_max = cfg.control.u_max
+    lqr = LqrParams(
+        k=tuple(float(x) for x in k.reshape(-1)),
+        i_per_w=robot.B / robot.km,
+        u_per_w=robot.kb + robot.Ra * robot.B / robot.km,
+        u_max=u_max,
+    )
+    pid = PidParams(kp=cfg.pid.kp, ki=cfg.pid.ki, kd=cfg.pid.kd, n=cfg.pid.N, ts=ts,
+                    u_min=-u_max, u_max=u_max)
+    flc = FlcParams(e_max=cfg.flc.e_max, de_max=cfg.flc.de_max, out_max=cfg.flc.out_max,
+                    rules=table_i_rules(), resolution=cfg.flc.resolution,
+                    incremental=cfg.flc.mode == "incremental", u_max=u_max)
+    fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc)
+    return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
+                  lqr_poles=np.linalg.eigvals(ad - bd @ k),
+                  pid_poles=pid_closed_loop_poles(robot, pid))

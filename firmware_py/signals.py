@@ -1,0 +1,59 @@
+"""Preallocated signal records passed to and returned by `step()`.
+
+One instance of each is created with the controller; `step()` only assigns
+fields, mirroring the caller-owned structs of the C firmware.
+"""
+from __future__ import annotations
+
+STATUS_OK = 0
+STATUS_SATURATED = 1  # at least one output was clamped this step
+STATUS_FAULT = 2  # safe state: outputs forced to zero
+
+
+class Measurement:
+    """Measured wheel speeds [rad/s] and motor currents [A]."""
+
+    __slots__ = ("w_r", "w_l", "i_r", "i_l")
+
+    def __init__(self) -> None:
+        self.w_r = 0.0
+        self.w_l = 0.0
+        self.i_r = 0.0
+        self.i_l = 0.0
+
+
+class WheelRef:
+    """Desired wheel speeds [rad/s]."""
+
+    __slots__ = ("w_r", "w_l")
+
+    def __init__(self) -> None:
+        self.w_r = 0.0
+        self.w_l = 0.0
+
+
+class Pose:
+    """Planar pose [m, m, rad]."""
+
+    __slots__ = ("x", "y", "theta")
+
+    def __init__(self, x: float = 0.0, y: float = 0.0, theta: float = 0.0) -> None:
+        self.x = x
+        self.y = y
+        self.theta = theta
+
+    def set(self, x: float, y: float, theta: float) -> None:
+        self.x = x
+        self.y = y
+        self.theta = theta
+
+
+class Voltages:
+    """Motor voltage command [V] and the step's status."""
+
+    __slots__ = ("v_r", "v_l", "status")
+
+    def __init__(self) -> None:
+        self.v_r = 0.0
+        self.v_l = 0.0
+        self.status = STATUS_OK
