@@ -19,6 +19,7 @@ CONTROLLERS = ("lqr", "pid", "flc")
 TRAJECTORIES = ("circle", "s", "eight")
 TESTS = (1, 2)
 FLC_MODES = ("incremental", "absolute")
+NOISE_CONVENTIONS = ("simulink", "variance")
 
 
 @dataclass(frozen=True)
@@ -70,6 +71,7 @@ class ScenarioConfig:
     s_duration: float
     figure8_period: float
     noise_power: float
+    noise_convention: str
     noise_seed: int
     start: str | tuple[float, float, float]
     substeps: int
@@ -78,7 +80,7 @@ class ScenarioConfig:
 @dataclass(frozen=True)
 class Config:
     robot: RobotConfig
-    calibrated: dict[str, float]  # robot field -> value for the calibrated set
+    calibrated: tuple[tuple[str, float], ...]  # (robot field, value) for the calibrated set
     control: ControlConfig
     lqr: LqrConfig
     pid: PidConfig
@@ -90,7 +92,7 @@ class Config:
         if name == "printed":
             return self
         if name == "calibrated":
-            return replace(self, robot=replace(self.robot, **self.calibrated))
+            return replace(self, robot=replace(self.robot, **dict(self.calibrated)))
         raise ParamError("parameter set", name, "must be 'printed' or 'calibrated'")
 
 
@@ -208,17 +210,21 @@ def parse(data: dict) -> Config:
                     resolution=_integer("flc", "resolution", t["resolution"], 2), mode=mode)
 
     t = _take("scenario", _table(data, "scenario"), ScenarioConfig)
+    if t["noise_convention"] not in NOISE_CONVENTIONS:
+        raise ParamError("scenario.noise_convention", t["noise_convention"],
+                         f"must be one of {', '.join(NOISE_CONVENTIONS)}")
     scenario = ScenarioConfig(
         circle_diameter=_number("scenario", "circle_diameter", t["circle_diameter"], _POS),
         circle_period=_number("scenario", "circle_period", t["circle_period"], _POS),
         s_duration=_number("scenario", "s_duration", t["s_duration"], _POS),
         figure8_period=_number("scenario", "figure8_period", t["figure8_period"], _POS),
         noise_power=_number("scenario", "noise_power", t["noise_power"], _NONNEG),
+        noise_convention=t["noise_convention"],
         noise_seed=_integer("scenario", "noise_seed", t["noise_seed"], 0),
         start=_start(t["start"]),
         substeps=_integer("scenario", "substeps", t["substeps"], 1),
     )
-    return Config(robot=robot, calibrated=calibrated, control=control, lqr=lqr, pid=pid, flc=flc,
+    return Config(robot=robot, calibrated=tuple(calibrated.items()), control=control, lqr=lqr, pid=pid, flc=flc,
                   scenario=scenario)
 
 

@@ -14,10 +14,15 @@ from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 CONTROLLER_KINDS = ("lqr", "pid", "flc")
+ARITHMETICS = ("float", "fixed")
 
 
-def make_controller(kind: str, params: FirmwareParams):
-    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc')."""
+def make_controller(kind: str, params: FirmwareParams, arith: str = "float"):
+    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc') in `arith` ('float' or 'fixed')."""
+    if arith not in ARITHMETICS:
+        raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
+    if arith == "fixed":
+        raise NotImplementedError("fixed-point firmware is not built yet")
     if kind == "lqr":
         return LqrController(params.lqr)
     if kind == "pid":
@@ -27,5 +32,5 @@ def make_controller(kind: str, params: FirmwareParams):
     raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
 
 
-__all__ = ["CONTROLLER_KINDS", "FirmwareParams", "Measurement", "Pose", "RefGen", "Voltages", "WheelRef",
+__all__ = ["ARITHMETICS", "CONTROLLER_KINDS", "FirmwareParams", "Measurement", "Pose", "RefGen", "Voltages", "WheelRef",
            "make_controller"]

@@ -13,7 +13,8 @@ from typing import Callable
 import numpy as np
 
 from codegen.design import Design
-from firmware_py import Measurement, Pose, RefGen, Voltages, make_controller
+from firmware_py import Measurement, Pose, Voltages
+from firmware_py.tracker import Tracker
 
 from . import metrics
 from .plant import Plant
@@ -26,25 +27,22 @@ VoltLink = Callable[[Voltages], None]
 
 
 class ControllerSide:
-    """Firmware for one run: desired poses in, voltages out."""
+    """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
-    def __init__(self, design: Design, scenario: Scenario, controller: str) -> None:
+    def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float") -> None:
         self.scenario = scenario
-        self.refgen = RefGen(design.firmware.refgen)
-        self.ctl = make_controller(controller, design.firmware)
+        self.tracker = Tracker(design.firmware, controller, arith)
         self._zd_now = Pose()
         self._zd_next = Pose()
 
     def reset(self) -> None:
-        self.refgen.reset()
-        self.ctl.reset()
+        self.tracker.reset()
 
     def step(self, k: int, meas: Measurement) -> Voltages:
         zd = self.scenario.zd
-        self._zd_now.set(zd[k, 0], zd[k, 1], zd[k, 2])
-        self._zd_next.set(zd[k + 1, 0], zd[k + 1, 1], zd[k + 1, 2])
-        ref = self.refgen.step(self._zd_now, self._zd_next)
-        return self.ctl.step(meas, ref)
+        self._zd_now.set(float(zd[k, 0]), float(zd[k, 1]), float(zd[k, 2]))
+        self._zd_next.set(float(zd[k + 1, 0]), float(zd[k + 1, 1]), float(zd[k + 1, 2]))
+        return self.tracker.step(meas, self._zd_now, self._zd_next)
 
 
 @dataclass
@@ -105,18 +103,19 @@ class PlantSide:
 @dataclass
 class CaseResult:
     controller: str
+    arith: str
     scenario: Scenario
     record: Record
     metrics: metrics.Metrics
 
 
-def run_case(design: Design, scenario: Scenario, controller: str, *, meas_link: MeasLink | None = None,
-             volt_link: VoltLink | None = None) -> CaseResult:
+def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
+             meas_link: MeasLink | None = None, volt_link: VoltLink | None = None) -> CaseResult:
     """One closed-loop run in this process."""
-    ctl = ControllerSide(design, scenario, controller)
+    ctl = ControllerSide(design, scenario, controller, arith)
     sim = PlantSide(design, scenario)
     wheel_ref = sim.record.wheel_ref
-    ref = ctl.refgen.out
+    ref = ctl.tracker.ref
     for k in range(scenario.n_steps):
         meas = sim.measure()
         if meas_link is not None:
@@ -126,4 +125,4 @@ def run_case(design: Design, scenario: Scenario, controller: str, *, meas_link: 
         if volt_link is not None:
             volt_link(out)
         sim.apply(out.v_r, out.v_l)
-    return CaseResult(controller=controller, scenario=scenario, record=sim.record, metrics=sim.metrics())
+    return CaseResult(controller=controller, arith=arith, scenario=scenario, record=sim.record, metrics=sim.metrics())

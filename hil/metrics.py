@@ -39,3 +39,10 @@ def compute(pose: np.ndarray, zd: np.ndarray, torque: np.ndarray, ts: float) -> 
     """Metrics over samples k = 0..N-1: pose (N,3), zd (N,3), torque (N,2) [N m]."""
     return Metrics(em=error_measure(pose, zd, ts), rem=effort_measure(torque[:, 0], ts),
                    lem=effort_measure(torque[:, 1], ts))
+
+
+def chatter(torque: np.ndarray, ts: float) -> float:
+    """Torque chattering: mean |tau(k+1) - tau(k)| per second, summed over both wheels [N m/s]."""
+    if len(torque) < 2:
+        return 0.0
+    return float(np.abs(np.diff(torque, axis=0)).sum(axis=1).mean() / ts)

@@ -70,6 +70,14 @@ class Scenario:
         return np.arange(self.n_steps) * self.ts
 
 
+def noise_sigma(cfg: Config) -> float:
+    """Measurement noise standard deviation from the paper's "noise power"."""
+    sc = cfg.scenario
+    # Simulink's band-limited white noise block: variance = power / sample time.
+    var = sc.noise_power / cfg.control.Ts if sc.noise_convention == "simulink" else sc.noise_power
+    return float(np.sqrt(var))
+
+
 def start_pose(spec: str | tuple[float, float, float], zd0: np.ndarray) -> tuple[float, float, float]:
     if spec == "path":
         return float(zd0[0]), float(zd0[1]), float(zd0[2])
@@ -88,8 +96,7 @@ def build(cfg: Config, trajectory: str, test: int, *, start: str | tuple[float, 
     n = int(round(duration(cfg, trajectory) / ts))
     zd = desired_poses(cfg, trajectory, np.arange(n + 1) * ts)
     sc = cfg.scenario
-    # Simulink band-limited white noise: variance = power / sample time.
-    sigma = np.sqrt(sc.noise_power / ts)
+    sigma = noise_sigma(cfg)
     base = sc.noise_seed if seed is None else seed
     # One noise stream per (trajectory, test): every controller sees the same noise.
     rng = np.random.default_rng(np.random.SeedSequence([base, TRAJECTORIES.index(trajectory), test]))
