@@ -67,33 +67,58 @@ class Plant:
             return 0.0
         return lim if v > lim else (-lim if v < -lim else v)
 
-    def deriv(self, t: float, s: tuple[float, ...], v_r: float, v_l: float) -> tuple[float, ...]:
-        b_j, km_j, inv_j, kb_l, ra_l, inv_l, r2, rd = self._c
-        _, _, th, wr, wl, ir, il = s
-        tl_r, tl_l = self.load(t)
-        v = r2 * (wr + wl)
-        return (v * cos(th), v * sin(th), rd * (wr - wl),
-                km_j * ir - b_j * wr - inv_j * tl_r,
-                km_j * il - b_j * wl - inv_j * tl_l,
-                inv_l * v_r - kb_l * wr - ra_l * ir,
-                inv_l * v_l - kb_l * wl - ra_l * il)
-
     def step(self, v_r: float, v_l: float) -> None:
-        """Advance one control period with (saturated) voltages held."""
+        """Advance one control period with (saturated) voltages held.
+
+        RK4 written out on scalars (twice as fast as a loop over tuples); the
+        tests check it against solve_ivp on the model written independently.
+        """
         v_r = self.saturate(v_r)
         v_l = self.saturate(v_l)
         self.v_r, self.v_l = v_r, v_l
+        b_j, km_j, inv_j, kb_l, ra_l, inv_l, r2, rd = self._c
         h = self._h
-        s = self.state()
-        t = self.t
-        f = self.deriv
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        load = self.load
+        ur = inv_l * v_r
+        ul = inv_l * v_l
+        x, y, th, wr, wl, ir, il = self.x, self.y, self.theta, self.w_r, self.w_l, self.i_r, self.i_l
+        t0 = self.t
         for n in range(self.substeps):
-            tn = t + n * h
-            k1 = f(tn, s, v_r, v_l)
-            k2 = f(tn + 0.5 * h, tuple(a + 0.5 * h * b for a, b in zip(s, k1)), v_r, v_l)
-            k3 = f(tn + 0.5 * h, tuple(a + 0.5 * h * b for a, b in zip(s, k2)), v_r, v_l)
-            k4 = f(tn + h, tuple(a + h * b for a, b in zip(s, k3)), v_r, v_l)
-            s = tuple(a + (h / 6.0) * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                      for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
-        self.x, self.y, self.theta, self.w_r, self.w_l, self.i_r, self.i_l = s
-        self.t = t + self.ts
+            t = t0 + n * h
+            lr0, ll0 = load(t)
+            lr1, ll1 = load(t + h2)
+            lr2, ll2 = load(t + h)
+            # k1
+            v1 = r2 * (wr + wl)
+            a1 = v1 * cos(th); b1 = v1 * sin(th); c1 = rd * (wr - wl)
+            d1 = km_j * ir - b_j * wr - inv_j * lr0; e1 = km_j * il - b_j * wl - inv_j * ll0
+            f1 = ur - kb_l * wr - ra_l * ir; g1 = ul - kb_l * wl - ra_l * il
+            # k2
+            th2 = th + h2 * c1; wr2 = wr + h2 * d1; wl2 = wl + h2 * e1; ir2 = ir + h2 * f1; il2 = il + h2 * g1
+            v2 = r2 * (wr2 + wl2)
+            a2 = v2 * cos(th2); b2 = v2 * sin(th2); c2 = rd * (wr2 - wl2)
+            d2 = km_j * ir2 - b_j * wr2 - inv_j * lr1; e2 = km_j * il2 - b_j * wl2 - inv_j * ll1
+            f2 = ur - kb_l * wr2 - ra_l * ir2; g2 = ul - kb_l * wl2 - ra_l * il2
+            # k3
+            th3 = th + h2 * c2; wr3 = wr + h2 * d2; wl3 = wl + h2 * e2; ir3 = ir + h2 * f2; il3 = il + h2 * g2
+            v3 = r2 * (wr3 + wl3)
+            a3 = v3 * cos(th3); b3 = v3 * sin(th3); c3 = rd * (wr3 - wl3)
+            d3 = km_j * ir3 - b_j * wr3 - inv_j * lr1; e3 = km_j * il3 - b_j * wl3 - inv_j * ll1
+            f3 = ur - kb_l * wr3 - ra_l * ir3; g3 = ul - kb_l * wl3 - ra_l * il3
+            # k4
+            th4 = th + h * c3; wr4 = wr + h * d3; wl4 = wl + h * e3; ir4 = ir + h * f3; il4 = il + h * g3
+            v4 = r2 * (wr4 + wl4)
+            a4 = v4 * cos(th4); b4 = v4 * sin(th4); c4 = rd * (wr4 - wl4)
+            d4 = km_j * ir4 - b_j * wr4 - inv_j * lr2; e4 = km_j * il4 - b_j * wl4 - inv_j * ll2
+            f4 = ur - kb_l * wr4 - ra_l * ir4; g4 = ul - kb_l * wl4 - ra_l * il4
+            x += h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            y += h6 * (b1 + 2.0 * (b2 + b3) + b4)
+            th += h6 * (c1 + 2.0 * (c2 + c3) + c4)
+            wr += h6 * (d1 + 2.0 * (d2 + d3) + d4)
+            wl += h6 * (e1 + 2.0 * (e2 + e3) + e4)
+            ir += h6 * (f1 + 2.0 * (f2 + f3) + f4)
+            il += h6 * (g1 + 2.0 * (g2 + g3) + g4)
+        self.x, self.y, self.theta, self.w_r, self.w_l, self.i_r, self.i_l = x, y, th, wr, wl, ir, il
+        self.t = t0 + self.ts

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -98,56 +100,59 @@ def _heading_arrows(ax, pose: np.ndarray, color: str, n: int = 12) -> None:
               angles="xy", scale_units="xy", scale=4.0, width=0.004)
 
 
-def figures(rows: list[Row], out_dir: Path, param_set: str = "calibrated", suffix: str = "") -> list[Path]:
+def figures(rows: list[Row], out_dir: Path, param_set: str = "calibrated", jobs: int | None = None) -> list[Path]:
     """Per (controller, trajectory): path / wheel speeds / torques, Test 1 beside Test 2."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    recs = {(r.task.test, r.task.trajectory, r.task.controller): r for r in rows
+            if r.task.param_set == param_set and r.record is not None and not r.task.study}
+    ctls = sorted({k[2] for k in recs}, key=lambda c: (c not in CONTROLLERS, c))
+    work = [(c, tr, param_set, [recs.get((te, tr, c)) for te in TESTS], out_dir / f"{c}_{tr}.png")
+            for c in ctls for tr in TRAJECTORIES if (1, tr, c) in recs]
+    jobs = jobs or min(len(work), os.cpu_count() or 1)
+    if jobs <= 1:
+        return list(map(_figure, work))
+    with ProcessPoolExecutor(max_workers=jobs) as pool:
+        return list(pool.map(_figure, work))
+
+
+def _figure(job) -> Path:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    out_dir.mkdir(parents=True, exist_ok=True)
-    recs = {(r.task.test, r.task.trajectory, r.task.controller): r for r in rows
-            if r.task.param_set == param_set and r.record is not None and not r.task.study}
-    paths = []
-    ctls = sorted({k[2] for k in recs}, key=lambda c: (c not in CONTROLLERS, c))
-    for c in ctls:
-        for tr in TRAJECTORIES:
-            if (1, tr, c) not in recs:
-                continue
-            fig, axes = plt.subplots(3, 2, figsize=(11, 12), constrained_layout=True)
-            for col, te in enumerate(TESTS):
-                r = recs.get((te, tr, c))
-                if r is None:
-                    continue
-                rec = r.record
-                ax = axes[0, col]
-                ax.plot(rec["zd"][:, 0], rec["zd"][:, 1], "b--", label="desired")
-                ax.plot(rec["pose"][:, 0], rec["pose"][:, 1], "k-", label="actual")
-                _heading_arrows(ax, rec["pose"], "r")
-                ax.set_aspect("equal", adjustable="datalim")
-                ax.set_xlabel("x [m]")
-                ax.set_ylabel("y [m]")
-                ax.set_title(f"Test {te}: EM {r.em:.4g}")
-                ax.legend(loc="best", fontsize=8)
-                ax = axes[1, col]
-                ax.plot(rec["t"], rec["wheel"][:, 0], label="w_r")
-                ax.plot(rec["t"], rec["wheel"][:, 1], label="w_l")
-                ax.plot(rec["t"], rec["wheel_ref"][:, 0], "k:", lw=1, label="w_rd")
-                ax.plot(rec["t"], rec["wheel_ref"][:, 1], "k--", lw=1, label="w_ld")
-                ax.set_xlabel("t [s]")
-                ax.set_ylabel("wheel speed [rad/s]")
-                ax.legend(loc="best", fontsize=8)
-                ax = axes[2, col]
-                ax.plot(rec["t"], rec["torque"][:, 0], label="tau_r")
-                ax.plot(rec["t"], rec["torque"][:, 1], label="tau_l")
-                ax.set_xlabel("t [s]")
-                ax.set_ylabel("motor torque [N m]")
-                ax.set_title(f"REM {r.rem:.3g}  LEM {r.lem:.3g}")
-                ax.legend(loc="best", fontsize=8)
-            name = CONTROLLER_NAMES.get(c, c.upper())
-            fig.suptitle(f"{name}, {TRAJECTORY_NAMES[tr]} ({param_set} parameters)")
-            p = out_dir / f"{c}_{tr}{suffix}.png"
-            fig.savefig(p, dpi=80)
-            plt.close(fig)
-            paths.append(p)
-    return paths
+    c, tr, param_set, by_test, path = job
+    fig, axes = plt.subplots(3, 2, figsize=(11, 12), constrained_layout=True)
+    for col, (te, r) in enumerate(zip(TESTS, by_test)):
+        if r is None:
+            continue
+        rec = r.record
+        ax = axes[0, col]
+        ax.plot(rec["zd"][:, 0], rec["zd"][:, 1], "b--", label="desired")
+        ax.plot(rec["pose"][:, 0], rec["pose"][:, 1], "k-", label="actual")
+        _heading_arrows(ax, rec["pose"], "r")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_title(f"Test {te}: EM {r.em:.4g}")
+        ax.legend(loc="best", fontsize=8)
+        ax = axes[1, col]
+        ax.plot(rec["t"], rec["wheel"][:, 0], label="w_r")
+        ax.plot(rec["t"], rec["wheel"][:, 1], label="w_l")
+        ax.plot(rec["t"], rec["wheel_ref"][:, 0], "k:", lw=1, label="w_rd")
+        ax.plot(rec["t"], rec["wheel_ref"][:, 1], "k--", lw=1, label="w_ld")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("wheel speed [rad/s]")
+        ax.legend(loc="best", fontsize=8)
+        ax = axes[2, col]
+        ax.plot(rec["t"], rec["torque"][:, 0], label="tau_r")
+        ax.plot(rec["t"], rec["torque"][:, 1], label="tau_l")
+        ax.set_xlabel("t [s]")
+        ax.set_ylabel("motor torque [N m]")
+        ax.set_title(f"REM {r.rem:.3g}  LEM {r.lem:.3g}")
+        ax.legend(loc="best", fontsize=8)
+    name = CONTROLLER_NAMES.get(c, c.upper())
+    fig.suptitle(f"{name}, {TRAJECTORY_NAMES[tr]} ({param_set} parameters)")
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path

@@ -470,17 +470,64 @@ def _relay(src, dst) -> None:
         src.close()
 
 
-def _kill_group(proc: subprocess.Popen) -> None:
-    for sig, wait in ((signal.SIGTERM, 5), (signal.SIGKILL, 5)):
-        try:
-            os.killpg(proc.pid, sig)
-        except ProcessLookupError:
-            return
-        try:
-            proc.wait(timeout=wait)
-            return
-        except subprocess.TimeoutExpired:
+def _descendants(pid: int) -> tuple[list[int], set[int]]:
+    """(all descendants of pid, those of them that have children)."""
+    kids: dict[int, list[int]] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
             continue
+        try:
+            with open(f"/proc/{d}/stat", encoding="ascii", errors="replace") as fh:
+                ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+        except (OSError, ValueError, IndexError):
+            continue
+        kids.setdefault(ppid, []).append(int(d))
+    out, todo = [], [pid]
+    while todo:
+        for k in kids.get(todo.pop(), []):
+            out.append(k)
+            todo.append(k)
+    return out, {p for p in out if kids.get(p)}
+
+
+def _exited_unreaped(pid: int, timeout: float) -> bool:
+    """Wait until pid has exited, leaving it a zombie (its pid, and so its
+    process group id, stays reserved)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            if os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT):
+                return True
+        except ChildProcessError:
+            return True
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.1)
+
+
+def _kill_vm(proc: subprocess.Popen) -> None:
+    """Stop the VM we started (vng -> sh -> virtme-run -> qemu, all in the
+    process group of vng, which we made a session leader): SIGTERM QEMU
+    first so vng winds down and cleans up, then kill whatever is left of
+    that process group."""
+    desc, parents = _descendants(proc.pid)
+    leaves = [p for p in desc if p not in parents] or [proc.pid]
+    for p in leaves:
+        try:
+            os.kill(p, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    if not _exited_unreaped(proc.pid, 10):
+        try:
+            os.killpg(proc.pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+        _exited_unreaped(proc.pid, 5)
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)   # stragglers of our own group
+    except (ProcessLookupError, PermissionError):
+        pass
+    proc.wait()
 
 
 def run_detailed(cmd: Sequence[str] | str, *, cwd: str | None = None, timeout: float = 900,
@@ -530,10 +577,10 @@ def run_detailed(cmd: Sequence[str] | str, *, cwd: str | None = None, timeout: f
                     _log(f"vcan0 up after {ready_s:.1f} s", quiet)
                 if now >= deadline:
                     timed_out = True
-                    _kill_group(proc)
+                    _kill_vm(proc)
                     break
         except KeyboardInterrupt:
-            _kill_group(proc)
+            _kill_vm(proc)
             raise
         for t in relays:
             t.join(timeout=5)
