@@ -20,13 +20,13 @@ def no_torque(t: float) -> tuple[float, float]:
     return 0.0, 0.0
 
 
-def test2_torque(t: float) -> tuple[float, float]:
+def torque_test2(t: float) -> tuple[float, float]:
     """Paper Test 2: tauL_r = 0.04 sin(2 pi t), tauL_l = 0.2 sin(pi t) [N m]."""
     return 0.04 * sin(2.0 * pi * t), 0.2 * sin(pi * t)
 
 
 def torque_for_test(test: int) -> TorqueFn:
-    return test2_torque if test == 2 else no_torque
+    return torque_test2 if test == 2 else no_torque
 
 
 class Plant:

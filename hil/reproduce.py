@@ -84,17 +84,19 @@ def _design(c: Config) -> Design:
     return _DESIGNS[c]
 
 
-def row_from_result(task: Task, res: CaseResult, v_sat: float) -> Row:
+def row_from_result(task: Task, res: CaseResult) -> Row:
     rec = res.record
     m = res.metrics
     ts = res.scenario.ts
     err = rec.pose[-1, :2] - res.scenario.zd[rec.pose.shape[0] - 1, :2]
     finite = bool(np.all(np.isfinite(rec.pose)))
-    # Diverged: the drive spends most of the run at its voltage limit.
-    saturated = float(np.mean(np.abs(rec.volt) >= v_sat * (1 - 1e-9)))
+    # Diverged: over the last quarter the wheel-speed error is as large as the reference itself.
+    q = rec.wheel.shape[0] * 3 // 4
+    err_rms = float(np.sqrt(np.mean((rec.wheel[q:] - rec.wheel_ref[q:]) ** 2)))
+    ref_rms = float(np.sqrt(np.mean(rec.wheel_ref[q:] ** 2)))
     row = Row(task=task, em=m.em, rem=m.rem, lem=m.lem, chatter=metrics.chatter(rec.torque, ts),
               final_error=float(np.hypot(*err)), duration=res.scenario.n_steps * ts,
-              diverged=(not finite) or saturated > 0.5)
+              diverged=(not finite) or err_rms > ref_rms)
     if task.keep_record:
         row.record = {"t": res.scenario.t, "pose": rec.pose, "zd": res.scenario.zd[: rec.pose.shape[0]],
                       "wheel": rec.wheel, "wheel_ref": rec.wheel_ref, "torque": rec.torque, "volt": rec.volt}
@@ -108,7 +110,7 @@ def run_task(args: tuple[Config, Task]) -> Row:
     sc = scenarios.build(d.config, task.trajectory, task.test, start=task.start)
     with np.errstate(all="ignore"):
         res = run_case(d, sc, task.controller, task.arith)
-    return row_from_result(task, res, c.robot.v_sat)
+    return row_from_result(task, res)
 
 
 def main_tasks(arith: str = "float", param_sets: Iterable[str] = PARAM_SETS, keep_record: bool = True) -> list[Task]:

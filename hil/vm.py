@@ -327,6 +327,13 @@ def guest_env(env: Mapping[str, str | None] | None = None,
         if k in PASS_ENV or k.startswith(PASS_ENV_PREFIXES):
             out[k] = v
     out[IN_VM_ENV] = "1"
+    path = out.get("PATH", "")
+    if "/.pyenv/shims" in path:
+        # pyenv's bash shims cost ~13 s per call under TCG: put this
+        # interpreter's own bin dir (what the shim would pick) first.
+        bindir = os.path.dirname(sys.executable)
+        if bindir and path.split(os.pathsep)[0] != bindir:
+            out["PATH"] = bindir + os.pathsep + path
     for k, v in (env or {}).items():
         if v is None:
             out.pop(k, None)
@@ -370,7 +377,7 @@ def build_guest_script(cmd: Sequence[str] | str, *, cwd: str, ctl: str,
         "ret_port=",
         "if [ ! -e /dev/virtio-ports/virtme.stdout ]; then",
         "  o=$(vport virtme.stdout) && e=$(vport virtme.stderr) "
-        '&& exec <\/dev/null >"$o" 2>"$e"',
+        '&& exec </dev/null >"$o" 2>"$e"',
         "  ret_port=$(vport virtme.ret)",
         "fi",
         "if ! { modprobe vcan && { ip link show dev vcan0 >/dev/null 2>&1 "
@@ -611,9 +618,8 @@ def run(cmd: Sequence[str] | str, *, cwd: str | None = None, timeout: float = 90
                        quiet=quiet)
     if res.message:
         print(f"{PROG}: error: {res.message}", file=sys.stderr, flush=True)
-    elif not quiet:
-        ready = f"vcan0 up after {res.ready_s:.1f} s, " if res.ready_s is not None else ""
-        _log(f"{ready}total {res.total_s:.1f} s, exit status {res.status}")
+    else:
+        _log(f"VM done after {res.total_s:.1f} s, exit status {res.status}", quiet)
     return res.status
 
 

@@ -1,0 +1,70 @@
+"""End to end: the closed loop, the 18-case reproduction and its files, the conclusion checks."""
+import json
+
+import numpy as np
+import pytest
+
+from hil import loop, reproduce, scenarios
+from hil.cli import main
+
+
+def test_closed_loop_without_noise_tracks_closely(cal_design):
+    from dataclasses import replace
+    sc = scenarios.build(cal_design.config, "circle", 1)
+    sc = replace(sc, noise=np.zeros_like(sc.noise))
+    for ctl in ("lqr", "pid"):
+        res = loop.run_case(cal_design, sc, ctl)
+        # No noise, no load: only the start-up transient is left (robot starts at rest).
+        assert res.metrics.em < 1.0, (ctl, res.metrics)
+        assert np.all(np.abs(res.record.wheel[-100:] - res.record.wheel_ref[-100:]) < 0.05)
+
+
+def test_run_is_deterministic(cal_design):
+    sc = scenarios.build(cal_design.config, "s", 2)
+    a = loop.run_case(cal_design, sc, "flc").metrics
+    b = loop.run_case(cal_design, sc, "flc").metrics
+    assert a == b
+
+
+def test_simulate_command(capsys, tmp_path):
+    assert main(["simulate", "--controller", "pid", "--trajectory", "s", "--test", "2", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "EM" in out and "paper: EM 13.93" in out
+    csv = np.loadtxt(tmp_path / "pid_s_test2_calibrated.csv", delimiter=",", skiprows=1)
+    assert csv.shape == (1000, 15)
+
+
+def test_reproduce_writes_table_checks_and_files(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--no-studies", "--jobs", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "UNSTABLE" in out and "STABLE" in out
+    doc = json.loads((tmp_path / "results.json").read_text())
+    rows = doc["results"]
+    assert len(rows) == 36
+    assert {(r["param_set"], r["trajectory"], r["test"], r["controller"]) for r in rows} == {
+        (ps, tr, te, c) for ps in ("printed", "calibrated") for tr in ("circle", "s", "eight") for te in (1, 2)
+        for c in ("lqr", "pid", "flc")}
+    assert all(np.isfinite(r["EM"]) for r in rows)
+    assert len(doc["checks"]) == 6
+    assert doc["design"]["printed"]["pid_stable"] is False and doc["design"]["calibrated"]["pid_stable"] is True
+    # The unstable printed PID is flagged, not hidden.
+    assert all(r["diverged"] for r in rows if r["param_set"] == "printed" and r["controller"] == "pid")
+    pngs = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
+    assert len(pngs) == 9 and "lqr_circle.png" in pngs
+    assert (tmp_path / "results.csv").read_text().count("\n") == 37
+
+
+def test_checks_detect_a_violated_claim(cfg):
+    """The conclusion checks can fail: feed rows where the PID is best on S."""
+    rows = []
+    for tr in ("circle", "s", "eight"):
+        for te in (1, 2):
+            for c in ("lqr", "pid", "flc"):
+                em = {"lqr": 1.0, "pid": 0.5, "flc": 2.0}[c]
+                rows.append(reproduce.Row(reproduce.Task("calibrated", tr, te, c), em=em, rem=1, lem=1 + te,
+                                          chatter={"flc": 3.0}.get(c, 1.0), final_error=0, duration=10,
+                                          diverged=False))
+    checks = {c.claim: c for c in reproduce.check_conclusions(rows)}
+    assert not checks["On S and 8 the LQR has the lowest EM"].holds
+    assert checks["The FLC chatters most"].holds
+    assert checks["Test 2 raises the left wheel's effort"].holds
