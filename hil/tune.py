@@ -16,13 +16,15 @@ from .reproduce import Task, progress_printer, run_tasks
 GRID = {
     "e_max": (0.25, 0.5, 1.0, 2.0),
     "de_max": (0.25, 0.5, 1.0, 2.0),
-    "out_max": (0.02, 0.05, 0.1),
 }
+# The output universe is V per step (incremental) or V (absolute).
+OUT_GRID = {"incremental": (0.02, 0.05, 0.1), "absolute": (0.5, 1.0, 2.0, 4.0)}
 
 
 def tune(cfg, mode: str = "incremental", jobs: int | None = None, progress=None) -> list[tuple[float, dict]]:
     """Score = sum over the six rows of EM (calibrated set): lower is better."""
-    points = [dict(zip(GRID, vals)) for vals in itertools.product(*GRID.values())]
+    grid = {**GRID, "out_max": OUT_GRID[mode]}
+    points = [dict(zip(grid, vals)) for vals in itertools.product(*grid.values())]
     tasks = []
     for pt in points:
         ov = (("flc", "mode", mode),) + tuple(("flc", k, v) for k, v in pt.items())

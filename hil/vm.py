@@ -375,7 +375,7 @@ def build_guest_script(cmd: Sequence[str] | str, *, cwd: str, ctl: str,
         '[ "$(cat "$f" 2>/dev/null)" = "$1" ] && { d=${f%/name}; echo "/dev/${d##*/}"; return 0; }; '
         "done; return 1; }",
         "ret_port=",
-        "if [ ! -e /dev/virtio-ports/virtme.stdout ]; then",
+        "if [ ! -e /dev/virtio-ports/virtme.stdout ] && [ -t 1 ]; then",
         "  o=$(vport virtme.stdout) && e=$(vport virtme.stderr) "
         '&& exec </dev/null >"$o" 2>"$e"',
         "  ret_port=$(vport virtme.ret)",
