@@ -58,7 +58,8 @@ def study_table(rows: list[Row]) -> str:
             p = PAPER[(r.task.test, r.task.trajectory)][r.task.controller]
             bem = fmt(b.em) if b else "       -"
             out.append(f"    {TRAJECTORY_NAMES[r.task.trajectory]:8s} T{r.task.test} {r.task.controller.upper():4s}"
-                       f"  EM {fmt(r.em)} (default {bem}, paper {fmt(p[0])})  REM {fmt(r.rem)}  LEM {fmt(r.lem)}")
+                       f"  EM {fmt(r.em)} (default {bem}, paper {fmt(p[0])})  REM {fmt(r.rem)}  LEM {fmt(r.lem)}"
+                       f"  chatter {fmt(r.chatter)}")
         out.append("")
     return "\n".join(out)
 
