@@ -15,6 +15,7 @@ from codegen.errors import DdtrackError
 COMMAND_MODULES = (
     "hil.cmd_core",
     "hil.tune",
+    "codegen.cmd_codegen",
 )
 
 
