@@ -85,9 +85,10 @@ class Plant:
         ul = inv_l * v_l
         x, y, th, wr, wl, ir, il = self.x, self.y, self.theta, self.w_r, self.w_l, self.i_r, self.i_l
         t0 = self.t
+        lr2, ll2 = load(t0)
         for n in range(self.substeps):
             t = t0 + n * h
-            lr0, ll0 = load(t)
+            lr0, ll0 = lr2, ll2  # the previous sub-step's end
             lr1, ll1 = load(t + h2)
             lr2, ll2 = load(t + h)
             # k1
