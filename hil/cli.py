@@ -16,6 +16,7 @@ COMMAND_MODULES = (
     "hil.cmd_core",
     "hil.tune",
     "codegen.cmd_codegen",
+    "hil.bench",
 )
 
 

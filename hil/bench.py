@@ -1,0 +1,157 @@
+"""`ddtrack bench`: speed, cost and footprint, measured in one run, written to docs/benchmarks.md.
+
+Timings are the best of `--repeat` runs (the least disturbed by other load on a shared
+machine); ratios are taken between numbers of the same run.
+"""
+from __future__ import annotations
+
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+import tracemalloc
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from codegen import config as config_mod
+from codegen.design import design
+from firmware_py import ARITHMETICS, Measurement, Pose, Voltages, make_controller
+from firmware_py.tracker import Tracker
+
+from . import loop, peer, scenarios
+
+CONTROLLERS = ("lqr", "pid", "flc")
+
+
+@dataclass
+class Section:
+    title: str
+    lines: list[str] = field(default_factory=list)
+
+    def add(self, line: str) -> None:
+        print(line, flush=True)
+        self.lines.append(line)
+
+
+def _best(fn, repeat: int) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _available_ariths() -> list[str]:
+    out = []
+    d = design(config_mod.load().robot_set("calibrated"))
+    for a in ARITHMETICS:
+        try:
+            make_controller("lqr", d.firmware, a)
+            out.append(a)
+        except NotImplementedError:
+            pass
+    return out
+
+
+def sim_speed(repeat: int) -> Section:
+    sec = Section("Simulation speed (closed loop, calibrated set, circle / Test 2, 3000 steps)")
+    cfg = config_mod.load().robot_set("calibrated")
+    d = design(cfg)
+    sc = scenarios.build(cfg, "circle", 2)
+    n = sc.n_steps
+    sec.add("| controller | arithmetic | ddtrack steps/s | python-control steps/s | ratio |")
+    sec.add("|---|---|---|---|---|")
+    for kind in CONTROLLERS:
+        ref = loop.run_case(d, sc, kind).record.wheel_ref
+        t_peer = _best(lambda: peer.closed_loop(d, sc, kind, ref), repeat) if kind != "flc" else None
+        for arith in _available_ariths():
+            t_ours = _best(lambda: loop.run_case(d, sc, kind, arith), repeat)
+            peer_txt = f"{n / t_peer:,.0f}" if t_peer else "- (no fuzzy block)"
+            ratio = f"{t_peer / t_ours:.1f}" if t_peer else "-"
+            sec.add(f"| {kind} | {arith} | {n / t_ours:,.0f} | {peer_txt} | {ratio} |")
+    return sec
+
+
+def alloc_per_step(steps: int = 10_000) -> Section:
+    sec = Section(f"Memory: net bytes allocated by {steps:,} `step()` calls after warm-up (tracemalloc)")
+    d = design(config_mod.load().robot_set("calibrated"))
+    sec.add("| controller | arithmetic | net bytes | bytes/step |")
+    sec.add("|---|---|---|---|")
+    for kind in CONTROLLERS:
+        for arith in _available_ariths():
+            tr = Tracker(d.firmware, kind, arith)
+            m, z0, z1 = Measurement(), Pose(0.0, 0.0, 0.1), Pose(0.004, 0.0005, 0.102)
+            m.w_r, m.w_l, m.i_r, m.i_l = 4.0, 3.5, 0.5, 0.4
+            # Warm up under tracing, so the state's own floats are traced objects on both sides.
+            tracemalloc.start()
+            for _ in range(100):
+                tr.step(m, z0, z1)
+            before = tracemalloc.take_snapshot()
+            for _ in range(steps):
+                tr.step(m, z0, z1)
+            after = tracemalloc.take_snapshot()
+            tracemalloc.stop()
+            # Count what the firmware's own lines hold on to (the snapshots and this loop are not it).
+            net = sum(s.size_diff for s in after.compare_to(before, "filename")
+                      if f"{os.sep}firmware_py{os.sep}" in s.traceback[0].filename)
+            sec.add(f"| {kind} | {arith} | {net} | {net / steps:.4f} |")
+    return sec
+
+
+def peak_rss_reproduce() -> Section:
+    sec = Section("Memory: peak RSS of `ddtrack reproduce --no-figures --jobs 1`")
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "hil.cli", "reproduce", "--no-figures", "--jobs", "1", "--out", tmp],
+                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+    kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
+    sec.add(f"peak RSS {kib / 1024:.1f} MiB, wall {wall:.1f} s (one process, all runs including studies)")
+    return sec
+
+
+def machine() -> str:
+    cpu = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return (f"{platform.system()} {platform.release()}, {os.cpu_count()} cores ({cpu}), "
+            f"Python {platform.python_version()}")
+
+
+# Later sections (C step cost, HIL) register here: name -> function(args) -> Section.
+EXTRA_SECTIONS: dict[str, object] = {}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure speed, cost and footprint; write docs/benchmarks.md")
+    p.add_argument("--repeat", type=int, default=3, help="timing repeats, best kept (default 3)")
+    p.add_argument("--out", default="docs/benchmarks.md", help="markdown report (default docs/benchmarks.md)")
+    p.add_argument("--quick", action="store_true", help="fewer repeats and shorter HIL runs")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args) -> int:
+    repeat = 1 if args.quick else args.repeat
+    t0 = time.perf_counter()
+    sections = [sim_speed(repeat), alloc_per_step(), peak_rss_reproduce()]
+    for fn in EXTRA_SECTIONS.values():
+        sections.append(fn(args))  # type: ignore[operator]
+    cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}")
+    body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); machine: {machine()}.",
+            "Timings are the best of the repeats; every ratio is between numbers of this one run.", ""]
+    for s in sections:
+        body += [f"## {s.title}", ""] + s.lines + [""]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text("\n".join(body), encoding="utf-8")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
