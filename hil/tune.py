@@ -30,10 +30,11 @@ def tune(cfg, mode: str = "incremental", jobs: int | None = None, progress=None)
         ov = (("flc", "mode", mode),) + tuple(("flc", k, v) for k, v in pt.items())
         tasks += [Task("calibrated", tr, te, "flc", study=repr(pt), overrides=ov) for tr in TRAJECTORIES for te in TESTS]
     rows = run_tasks(cfg, tasks, jobs, progress)
+    by_label = {repr(pt): pt for pt in points}
     scores: dict[str, float] = {}
     for r in rows:
         scores[r.task.study] = scores.get(r.task.study, 0.0) + r.em
-    return sorted(((s, eval(k)) for k, s in scores.items()), key=lambda x: x[0])  # noqa: S307 (own repr)
+    return sorted(((s, by_label[k]) for k, s in scores.items()), key=lambda x: x[0])
 
 
 def register(sub) -> None:
