@@ -10,8 +10,10 @@ bring ``vcan0`` up and run the command there.  The host's Python, its
 site-packages and the work tree are therefore the same inside the VM.
 
 Timing: KVM is unusable here (nested virtualisation hangs), so QEMU runs in
-TCG (pure emulation).  Booting to a ready ``vcan0`` takes about 16 s; code in
-the guest runs several times slower than on the host.
+TCG (pure emulation).  Booting to a ready ``vcan0`` takes about 16 s (10-25 s
+depending on host load); code in the guest runs much slower than on the host
+(the root fs is 9p without caching): ``python -c pass`` ~4 s, ``import can``
+~10 s, so run only the tests that need vcan0 in here.
 
     python -m hil.vm --setup-only          # install qemu, vng, kernel (idempotent)
     python -m hil.vm -- python3 -m pytest -q -m vcan
@@ -546,6 +548,10 @@ def run_detailed(cmd: Sequence[str] | str, *, cwd: str | None = None, timeout: f
     cwd = os.path.abspath(cwd or os.getcwd())
     if not os.path.isdir(cwd):
         raise VmError(f"working directory {cwd} does not exist")
+    rwdirs = [os.path.abspath(d) for d in rwdirs]
+    for d in rwdirs:
+        if not os.path.isdir(d):
+            raise VmError(f"--rwdir {d}: not a directory")
     runs = os.path.join(assets.cache_dir, "runs")
     os.makedirs(runs, exist_ok=True)
     ctl = tempfile.mkdtemp(prefix="run-", dir=runs)
@@ -555,7 +561,7 @@ def run_detailed(cmd: Sequence[str] | str, *, cwd: str | None = None, timeout: f
             fh.write(build_guest_script(cmd, cwd=cwd, ctl=ctl, env=guest_env(env)))
         argv = build_vng_argv(assets, script=script, rwdirs=[ctl, cwd, *rwdirs],
                               memory=memory, cpus=cpus, verbose=verbose)
-        _log(f"booting {assets.kernel_version} (TCG, ~16 s) to run: {cmdline}", quiet)
+        _log(f"booting {assets.kernel_version} (TCG, ~16 s to vcan0) to run: {cmdline}", quiet)
         t0 = time.monotonic()
         try:
             proc = subprocess.Popen(argv, cwd=cwd, stdin=subprocess.DEVNULL,
