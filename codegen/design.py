@@ -6,7 +6,7 @@ and the PID / FLC parameters. Nothing here runs on the MCU.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import control
 import numpy as np
@@ -16,6 +16,7 @@ from firmware_py.params import FirmwareParams, FlcParams, LqrParams, PidParams, 
 
 from .config import Config, RobotConfig
 from .errors import DesignError
+from .scaling import ScalingReport, scale
 
 # Table I as printed: rows E, columns dE, both in the order PB PM PS Z NS NM NB.
 TABLE_I_PRINTED = (
@@ -130,6 +131,7 @@ class Design:
     k: np.ndarray
     lqr_poles: np.ndarray
     pid_poles: np.ndarray
+    scaling: ScalingReport | None = None  # fixed-point design facts (codegen.scaling)
 
     @property
     def pid_stable(self) -> bool:
@@ -155,6 +157,8 @@ def design(cfg: Config) -> Design:
                     rules=table_i_rules(), resolution=cfg.flc.resolution,
                     incremental=cfg.flc.mode == "incremental", u_max=u_max)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc)
+    fixed, scaling = scale(cfg, fw, ad, bd)
+    fw = replace(fw, fixed=fixed)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
                   lqr_poles=np.linalg.eigvals(ad - bd @ k),
-                  pid_poles=pid_closed_loop_poles(robot, pid))
+                  pid_poles=pid_closed_loop_poles(robot, pid), scaling=scaling)

@@ -7,6 +7,10 @@ controller is created once from frozen parameters and offers `reset()` and
 from __future__ import annotations
 
 from .flc import FlcController
+from .flc_fixed import FLC_PATHS, FlcControllerQ
+from .lqr_fixed import LqrControllerQ
+from .pid_fixed import PidControllerQ
+from .refgen_fixed import RefGenQ
 from .lqr import LqrController
 from .params import FirmwareParams
 from .pid import PidController
@@ -17,12 +21,36 @@ CONTROLLER_KINDS = ("lqr", "pid", "flc")
 ARITHMETICS = ("float", "fixed")
 
 
-def make_controller(kind: str, params: FirmwareParams, arith: str = "float"):
-    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc') in `arith` ('float' or 'fixed')."""
+def _fixed(params: FirmwareParams):
+    if params.fixed is None:
+        raise ValueError("arith = 'fixed': these parameters carry no fixed-point scaling "
+                         "(build them with codegen.design.design)")
+    return params.fixed
+
+
+def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc_path: str = "exact"):
+    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc') in `arith` ('float' or 'fixed').
+
+    `flc_path` picks the fixed FLC's evaluation: 'exact' (Mamdani inference and
+    centroid) or 'lut' (the control-surface table, bilinear); the float FLC is
+    always exact. Every controller has `reset()` and `step(meas, ref) -> Voltages`;
+    the fixed ones also `step_q(MeasurementQ, WheelRefQ) -> VoltagesQ`.
+    """
     if arith not in ARITHMETICS:
         raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
+    if flc_path not in FLC_PATHS:
+        raise ValueError(f"flc_path = {flc_path!r}: must be one of {', '.join(FLC_PATHS)}")
     if arith == "fixed":
-        raise NotImplementedError("fixed-point firmware is not built yet")
+        if kind not in CONTROLLER_KINDS:
+            raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
+        fx = _fixed(params)
+        if kind == "lqr":
+            return LqrControllerQ(fx.lqr)
+        if kind == "pid":
+            return PidControllerQ(fx.pid)
+        return FlcControllerQ(fx.flc, flc_path)
+    if flc_path != "exact":
+        raise ValueError(f"flc_path = {flc_path!r}: the LUT is the fixed-point fast path (arith='fixed')")
     if kind == "lqr":
         return LqrController(params.lqr)
     if kind == "pid":
@@ -32,5 +60,14 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float"):
     raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
 
 
-__all__ = ["ARITHMETICS", "CONTROLLER_KINDS", "FirmwareParams", "Measurement", "Pose", "RefGen", "Voltages", "WheelRef",
-           "make_controller"]
+def make_refgen(params: FirmwareParams, arith: str = "float"):
+    """The wheel-speed reference generator in `arith`: `step(zd_now, zd_next) -> WheelRef`."""
+    if arith not in ARITHMETICS:
+        raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
+    if arith == "fixed":
+        return RefGenQ(_fixed(params).refgen)
+    return RefGen(params.refgen)
+
+
+__all__ = ["ARITHMETICS", "CONTROLLER_KINDS", "FLC_PATHS", "FirmwareParams", "Measurement", "Pose", "RefGen", "Voltages", "WheelRef",
+           "make_controller", "make_refgen"]

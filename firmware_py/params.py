@@ -64,3 +64,146 @@ class FirmwareParams:
     lqr: LqrParams
     pid: PidParams
     flc: FlcParams
+    fixed: "FixedParams | None" = None  # from codegen.scaling; None: float firmware only
+
+
+# ---- fixed point -------------------------------------------------------------------------------
+# Produced by `codegen.scaling` from signal ranges; the integers below are exactly what the C
+# header carries. Every shift is a rounding right shift ('Nearest') unless named `lshift`.
+
+ROUNDING = "Nearest"  # MATLAB fi RoundingMethod: to nearest, ties toward +inf
+OVERFLOW = "Saturate"  # MATLAB fi OverflowAction
+
+
+@dataclass(frozen=True, slots=True)
+class QFormat:
+    """Signed fixed point: the integer q stands for q * 2**-frac, stored in `word` bits."""
+
+    name: str
+    frac: int
+    word: int = 32
+    rounding: str = ROUNDING
+    overflow: str = OVERFLOW
+
+    @property
+    def lsb(self) -> float:
+        return 2.0 ** -self.frac
+
+    @property
+    def max_int(self) -> int:
+        return (1 << (self.word - 1)) - 1
+
+    @property
+    def max_real(self) -> float:
+        return self.max_int * self.lsb
+
+    @property
+    def q(self) -> str:
+        """Q notation Qm.n, m integer bits excluding the sign (negative m: value < 2**m)."""
+        return f"Q{self.word - 1 - self.frac}.{self.frac}"
+
+    @property
+    def numerictype(self) -> str:
+        return f"numerictype(1, {self.word}, {self.frac})"
+
+
+@dataclass(frozen=True, slots=True)
+class RefGenQParams:
+    """Fixed reference generator: positions, binary angles, a quarter-wave sine table."""
+
+    pos_frac: int  # x, y
+    speed_frac: int  # output wheel speeds
+    trig_frac: int  # sine table values (Q1.30)
+    trig_bits: int  # the table has 2**trig_bits intervals over [0, pi/2]
+    sin_table: tuple[int, ...]  # 2**trig_bits + 1 entries
+    s_frac: int  # displacement along the heading
+    s_shift: int  # cos*dx + sin*dy (frac trig_frac + pos_frac) -> s
+    a_lin: int  # 1/(r Ts)
+    a_lin_shift: int  # s * a_lin -> speed
+    a_rot: int  # d/(2 r Ts) per binary-angle unit
+    a_rot_shift: int  # dtheta (BAM) * a_rot -> speed
+
+
+@dataclass(frozen=True, slots=True)
+class LqrQParams:
+    """u_r = c_ff w_rd + K0 e_w,r + K1 e_w,l + K2 e_i,r + K3 e_i,l in one int64 accumulator."""
+
+    speed_frac: int
+    current_frac: int
+    volt_frac: int
+    i_per_w: int
+    i_per_w_shift: int  # w (speed) * i_per_w -> current
+    c_ff: int  # u_per_w, frac acc_frac - speed_frac
+    k: tuple[int, ...]  # 2x4 row-major; columns 0,1 frac acc_frac - speed_frac, 2,3 acc_frac - current_frac
+    acc_frac: int
+    acc_shift: int  # accumulator -> volt
+    u_max: int  # volt
+
+
+@dataclass(frozen=True, slots=True)
+class PidQParams:
+    """PID with explicit integrator (integ format) and derivative-filter state (filt format)."""
+
+    speed_frac: int
+    volt_frac: int
+    filt_frac: int  # kd e and the filter state F
+    integ_frac: int  # integrator I [V]
+    kd: int
+    kd_shift: int  # e * kd -> filt
+    n_ts: int  # N Ts
+    n_ts_shift: int  # (kd e - F) * N Ts -> filt
+    ki_ts: int  # ki Ts
+    ki_ts_shift: int  # e * ki Ts -> integ
+    kp: int  # frac acc_frac - speed_frac
+    n: int  # frac acc_frac - filt_frac
+    integ_lshift: int  # integ << integ_lshift has frac acc_frac
+    acc_frac: int
+    acc_shift: int  # accumulator -> volt
+    u_min: int
+    u_max: int
+    integ_max: int  # design bound on |I| (documentation; the state saturates at int32)
+
+
+@dataclass(frozen=True, slots=True)
+class FlcQParams:
+    """Fixed FLC: exact Mamdani evaluation and the control-surface LUT fast path."""
+
+    speed_frac: int
+    volt_frac: int
+    mu_frac: int  # memberships and rule strengths, 1.0 = 1 << mu_frac
+    e_off: int  # e_max (speed)
+    e_scale: int  # 3 / e_max
+    e_shift: int  # (e + e_max) * e_scale -> position on the term axis (mu_frac)
+    de_off: int
+    de_scale: int
+    de_shift: int
+    rules: tuple[tuple[int, ...], ...]
+    grid_j: tuple[int, ...]  # per centroid sample: lower output term
+    grid_lo: tuple[int, ...]  # its membership (mu_frac); the upper term's is 1 - lo
+    out_scale: int  # out_max / resolution, frac volt_frac + out_scale_frac
+    out_scale_frac: int
+    incremental: bool
+    u_max: int  # volt
+    # LUT: the control surface on a (E, dE) grid through every MF peak, sub cells per MF interval.
+    lut_n_e: int
+    lut_n_de: int
+    lut_e_scale: int  # 3 sub / e_max
+    lut_e_shift: int
+    lut_de_scale: int
+    lut_de_shift: int
+    lut: tuple[int, ...]  # row-major [iE][idE], volt
+
+
+@dataclass(frozen=True, slots=True)
+class FixedParams:
+    formats: tuple[QFormat, ...]  # every stored quantity, for the docs and the C header
+    refgen: RefGenQParams
+    lqr: LqrQParams
+    pid: PidQParams
+    flc: FlcQParams
+
+    def format(self, name: str) -> QFormat:
+        for f in self.formats:
+            if f.name == name:
+                return f
+        raise KeyError(name)

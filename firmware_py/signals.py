@@ -57,3 +57,43 @@ class Voltages:
         self.v_r = 0.0
         self.v_l = 0.0
         self.status = STATUS_OK
+
+
+# Integer records of the fixed-point firmware (the C structs of the fixed build). Units are the
+# Q formats of `params.FixedParams`: speeds in speed_frac, currents in current_frac, volts in
+# volt_frac, positions in pos_frac, angles as 32-bit binary angles (2**32 = 2 pi).
+
+class MeasurementQ:
+    __slots__ = ("w_r", "w_l", "i_r", "i_l")
+
+    def __init__(self) -> None:
+        self.w_r = 0
+        self.w_l = 0
+        self.i_r = 0
+        self.i_l = 0
+
+
+class WheelRefQ:
+    __slots__ = ("w_r", "w_l")
+
+    def __init__(self) -> None:
+        self.w_r = 0
+        self.w_l = 0
+
+
+class PoseQ:
+    __slots__ = ("x", "y", "theta")
+
+    def __init__(self) -> None:
+        self.x = 0
+        self.y = 0
+        self.theta = 0  # binary angle, 0 .. 2**32 - 1
+
+
+class VoltagesQ:
+    __slots__ = ("v_r", "v_l", "status")
+
+    def __init__(self) -> None:
+        self.v_r = 0
+        self.v_l = 0
+        self.status = STATUS_OK

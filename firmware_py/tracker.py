@@ -6,20 +6,19 @@ voltages. The HIL controller process and the in-process loop both run this.
 """
 from __future__ import annotations
 
-from . import make_controller
+from . import make_controller, make_refgen
 from .params import FirmwareParams
-from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 
 class Tracker:
     __slots__ = ("refgen", "ctl", "kind", "arith")
 
-    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float") -> None:
+    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float", flc_path: str = "exact") -> None:
         self.kind = kind
         self.arith = arith
-        self.refgen = RefGen(params.refgen)
-        self.ctl = make_controller(kind, params, arith)
+        self.refgen = make_refgen(params, arith)
+        self.ctl = make_controller(kind, params, arith, flc_path)
 
     @property
     def ref(self) -> WheelRef:

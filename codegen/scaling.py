@@ -1,0 +1,523 @@
+"""Fixed-point design step: Q formats, quantized parameters, headroom proofs, error bounds.
+
+From the signal ranges (derived from the robot: the no-load speed and the stall
+current at the driver's saturation voltage, times a margin) this module picks a
+Q format for every stored quantity, quantizes every coefficient into the
+largest fraction that fits int32, lowers accumulator fractions until int64
+headroom is proved for *any* int32 inputs, checks that the quantized LQR loop is
+still stable, and states a worst-case output error bound of each fixed
+controller against its float twin for admissible inputs (every admissible input
+lies inside its format, so no admissible signal ever saturates a format).
+
+All formats: signed, 32-bit storage (64-bit accumulators), rounding 'Nearest'
+(ties toward +inf), overflow 'Saturate' (MATLAB fi terms). Nothing here runs on
+the MCU; `firmware_py.params.FixedParams` is what it produces for the firmware.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, quantize
+from firmware_py.flc import FlcWheel, output_grid
+from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqrQParams, PidQParams, QFormat,
+                                RefGenQParams)
+
+from .errors import DesignError
+
+RANGE_MARGIN = 2.0  # admissible speed / current = margin x (no-load speed, stall current) at v_sat
+POSITION_RANGE = 128.0  # admissible |x|, |y| of desired poses [m]
+ANGLE_RANGE = 2.0 ** 20  # admissible |theta| of (unwrapped) desired headings [rad]
+TRIG_ERROR = 2.0 ** -20  # target for the sine table's interpolation error
+TRIG_FRAC = 30  # sine table values, Q1.30
+MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
+OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
+LUT_SUB = 8  # LUT cells per membership-function interval, both axes
+LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
+FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
+MAX_SHIFT = 62
+
+
+@dataclass(frozen=True)
+class SignalRanges:
+    """Admissible magnitudes of the firmware's inputs and outputs."""
+
+    speed: float  # |w| measured or desired [rad/s]
+    current: float  # |I| measured [A]
+    volt: float  # |u| output [V]
+    position: float  # |x|, |y| of desired poses [m]
+
+    @staticmethod
+    def from_robot(cfg) -> "SignalRanges":
+        rb = cfg.robot
+        back_emf = rb.kb + rb.Ra * rb.B / rb.km  # V per rad/s at steady state
+        if not back_emf > 0.0:
+            raise DesignError("robot.kb and robot.B are both 0: the wheel speed has no finite no-load value, "
+                              "so there is no admissible speed range for the fixed-point scaling")
+        v = max(rb.v_sat, cfg.control.u_max)
+        volt = max(cfg.control.u_max, cfg.flc.out_max)
+        return SignalRanges(speed=RANGE_MARGIN * v / back_emf, current=RANGE_MARGIN * v / rb.Ra, volt=volt,
+                            position=POSITION_RANGE)
+
+
+@dataclass(frozen=True)
+class Bound:
+    """|fixed - float| <= const + per_step * n after n steps (n >= 1), for admissible inputs."""
+
+    const: float
+    per_step: float
+    unit: str
+    note: str = ""
+
+    def at(self, n: int) -> float:
+        return self.const + self.per_step * n
+
+
+@dataclass(frozen=True)
+class Headroom:
+    """An int64 accumulator: worst |value| over all int32 inputs, and its limit."""
+
+    name: str
+    worst: int
+    limit: int = INT64_MAX
+
+    @property
+    def bits(self) -> float:
+        return math.log2(self.worst) if self.worst > 0 else 0.0
+
+    @property
+    def holds(self) -> bool:
+        return self.worst <= self.limit
+
+
+@dataclass(frozen=True)
+class ScalingReport:
+    ranges: SignalRanges
+    formats: tuple[QFormat, ...]
+    headroom: tuple[Headroom, ...]
+    k: np.ndarray  # float LQR gain
+    k_q: np.ndarray  # the gain the fixed LQR applies (dequantized)
+    rho: float  # spectral radius of Ad - Bd K
+    rho_q: float  # ... of Ad - Bd K_q
+    pid_gains_q: dict[str, float]
+    bounds: dict[str, Bound]  # refgen, lqr, pid, flc (exact path)
+    trig_error: float
+    flc_d_min: float
+    notes: tuple[str, ...] = field(default=())
+
+
+# ---- formats and coefficients -----------------------------------------------------------------
+
+def frac_for(range_: float) -> int:
+    """The largest fraction of an int32 format that holds +-range_."""
+    r = range_ if range_ > 0.0 else 1.0
+    f = 31 - math.ceil(math.log2(r))
+    while r > INT32_MAX * 2.0 ** -f:
+        f -= 1
+    while r <= INT32_MAX * 2.0 ** -(f + 1) and f < 60:
+        f += 1
+    return f
+
+
+def coef_frac(*values: float, cap: int = MAX_SHIFT) -> int:
+    """The largest fraction (<= cap) at which every value rounds into int32."""
+    m = max((abs(v) for v in values), default=0.0)
+    f = cap if m == 0.0 else min(cap, 30 - math.floor(math.log2(m)))
+    while any(abs(math.floor(v * 2.0 ** f + 0.5)) > INT32_MAX for v in values):
+        f -= 1
+    return f
+
+
+def q(v: float, frac: int) -> int:
+    """v on the grid 2**-frac ('Nearest'); refuses to saturate."""
+    n = math.floor(v * 2.0 ** frac + 0.5) if math.isfinite(v) else None
+    if n is None or abs(n) > INT32_MAX:
+        raise DesignError(f"value {v!r} does not fit int32 at frac {frac}")
+    return n
+
+
+def product(name: str, v: float, f_in: int, f_out: int) -> tuple[int, int, int]:
+    """Coefficient v for out = rnd(v_q * x >> shift): (v_q, shift, frac of v_q)."""
+    f_c = coef_frac(v, cap=MAX_SHIFT - f_in + f_out)
+    shift = f_c + f_in - f_out
+    if shift < 0:
+        raise DesignError(f"fixed-point scaling: {name} = {v:.6g} is too large for its formats "
+                          f"(it would need a left shift of {-shift})")
+    return q(v, f_c), shift, f_c
+
+
+def _err(v: float, vq: int, frac: int) -> float:
+    return abs(v - vq * 2.0 ** -frac)
+
+
+def _half(frac: int) -> float:
+    return 2.0 ** -(frac + 1)
+
+
+# ---- reference generator -------------------------------------------------------------------------
+
+def sine_table(bits: int) -> tuple[int, ...]:
+    n = 1 << bits
+    return tuple(q(math.sin(0.5 * math.pi * i / n), TRIG_FRAC) for i in range(n + 1))
+
+
+def trig_bits_for(target: float) -> int:
+    for b in range(4, 17):
+        if (0.5 * math.pi / (1 << b)) ** 2 / 8.0 <= target:
+            return b
+    return 16
+
+
+def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
+    p = fw.refgen
+    f_pos = frac_for(rg.position)
+    step = rg.speed * p.r * p.ts  # longest admissible pose step: a wheel at full admissible speed
+    f_s = frac_for(step)
+    s_shift = TRIG_FRAC + f_pos - f_s
+    if not 0 <= s_shift <= MAX_SHIFT:
+        raise DesignError(f"fixed-point scaling: displacement shift {s_shift} out of range")
+    bits = trig_bits_for(TRIG_ERROR)
+    a_lin = 1.0 / (p.r * p.ts)
+    a_rot = p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD
+    a_lin_q, a_lin_shift, f_alin = product("1/(r Ts)", a_lin, f_s, f_speed)
+    a_rot_q, a_rot_shift, f_arot = product("d/(2 r Ts)", a_rot, 0, f_speed)
+    params = RefGenQParams(pos_frac=f_pos, speed_frac=f_speed, trig_frac=TRIG_FRAC, trig_bits=bits,
+                           sin_table=sine_table(bits), s_frac=f_s, s_shift=s_shift, a_lin=a_lin_q,
+                           a_lin_shift=a_lin_shift, a_rot=a_rot_q, a_rot_shift=a_rot_shift)
+    # Error bound, admissible poses: |x|,|y| <= position, step length <= `step`, |theta| <= ANGLE_RANGE.
+    bam_err = 0.5 + ANGLE_RANGE * BAM_PER_RAD * 2.0 ** -52  # per angle conversion [BAM units]
+    trig_err = (0.5 * math.pi / (1 << bits)) ** 2 / 8.0 + 2.0 ** -31 + 2.0 ** -31 + bam_err / BAM_PER_RAD
+    d_pos = 2.0 * _half(f_pos)  # dx from two quantized positions
+    d_s = math.sqrt(2.0) * (1.0 + trig_err) * d_pos + trig_err * math.sqrt(2.0) * step + _half(f_s)
+    d_lin = abs(a_lin_q) * 2.0 ** -f_alin * d_s + _err(a_lin, a_lin_q, f_alin) * step + _half(f_speed)
+    dth_max = rg.speed * 2.0 * p.r * p.ts / p.d * BAM_PER_RAD  # [BAM]
+    d_rot = abs(a_rot_q) * 2.0 ** -f_arot * 2.0 * bam_err + _err(a_rot, a_rot_q, f_arot) * dth_max + _half(f_speed)
+    bound = Bound(d_lin + d_rot + FLOAT_SLACK, 0.0, "rad/s",
+                  "per output; poses within +-position, steps no longer than a wheel at full admissible speed")
+    headroom = [Headroom("refgen cos dx + sin dy", 2 * (1 << TRIG_FRAC) * (1 << 31) + (1 << (s_shift - 1)))]
+    formats = [QFormat("position", f_pos), QFormat("displacement", f_s), QFormat("sine", TRIG_FRAC)]
+    return params, bound, headroom, formats, trig_err
+
+
+# ---- LQR ---------------------------------------------------------------------------------------
+
+def design_lqr(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: int, ad, bd):
+    p = fw.lqr
+    k = np.array(p.k, dtype=float).reshape(2, 4)
+    ipw_q, ipw_shift, f_ipw = product("B/km", p.i_per_w, f_w, f_i)
+    f_acc = min(coef_frac(p.u_per_w, *k[:, :2].ravel()) + f_w, coef_frac(*k[:, 2:].ravel()) + f_i)
+    while True:
+        f_cw, f_ci = f_acc - f_w, f_acc - f_i
+        c_ff = q(p.u_per_w, f_cw)
+        kq = [q(k[r, c], f_cw if c < 2 else f_ci) for r in range(2) for c in range(4)]
+        shift = f_acc - f_v
+        worst = max((abs(c_ff) + sum(abs(x) for x in kq[4 * r: 4 * r + 4])) * (1 << 31) for r in range(2))
+        worst += (1 << (shift - 1)) if shift > 0 else 0
+        if worst <= INT64_MAX:
+            break
+        f_acc -= 1
+    if shift < 0:
+        raise DesignError("fixed-point scaling: LQR accumulator fraction below the volt format's")
+    k_q = np.array([kq[i] * 2.0 ** -(f_cw if i % 4 < 2 else f_ci) for i in range(8)]).reshape(2, 4)
+    rho = float(max(abs(np.linalg.eigvals(ad - bd @ k))))
+    rho_q = float(max(abs(np.linalg.eigvals(ad - bd @ k_q))))
+    if not rho_q < 1.0:
+        raise DesignError(f"quantized LQR gain gives an unstable loop (spectral radius {rho_q:.6f})")
+    params = LqrQParams(speed_frac=f_w, current_frac=f_i, volt_frac=f_v, i_per_w=ipw_q, i_per_w_shift=ipw_shift,
+                        c_ff=c_ff, k=tuple(kq), acc_frac=f_acc, acc_shift=shift, u_max=q(p.u_max, f_v))
+    # Bound: admissible |w| <= speed, |I| <= current; one step (the law is memoryless).
+    dw, di_, dv = _half(f_w), _half(f_i), _half(f_v)
+    e_w, e_i = 2.0 * rg.speed, p.i_per_w * rg.speed + rg.current
+    d_id = abs(ipw_q) * 2.0 ** -f_ipw * dw + _err(p.i_per_w, ipw_q, f_ipw) * rg.speed + di_
+    d_ei = d_id + di_
+    worst_row = 0.0
+    for r in range(2):
+        d = abs(c_ff) * 2.0 ** -f_cw * dw + _err(p.u_per_w, c_ff, f_cw) * rg.speed + dv
+        for c in range(4):
+            kqr = abs(k_q[r, c])
+            if c < 2:
+                d += kqr * 2.0 * dw + abs(k[r, c] - k_q[r, c]) * e_w
+            else:
+                d += kqr * d_ei + abs(k[r, c] - k_q[r, c]) * e_i
+        worst_row = max(worst_row, d)
+    bound = Bound(worst_row + FLOAT_SLACK, 0.0, "V", "per output and step; memoryless")
+    return params, bound, [Headroom("lqr accumulator", worst)], k, k_q, rho, rho_q
+
+
+# ---- PID ---------------------------------------------------------------------------------------
+
+def design_pid(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_v: int):
+    p = fw.pid
+    nts, kits = p.n * p.ts, p.ki * p.ts
+    if not 0.0 < nts < 2.0:
+        raise DesignError(f"pid.N * control.Ts = {nts:.6g}: the forward-Euler derivative filter is unstable "
+                          "unless 0 < N Ts < 2, and has no fixed-point scaling")
+    e = 2.0 * rg.speed
+    x_max = abs(p.kd) * e
+    g = 1.0 if nts <= 1.0 else nts / (2.0 - nts)  # |F| <= g max|kd e|
+    r_dx = x_max * (1.0 + g)
+    f_f = frac_for(r_dx)
+    u_lim = max(p.u_max, -p.u_min)
+    r_i = (u_lim + abs(p.kp) * e + abs(p.n) * r_dx + abs(kits) * e) * (1.0 + 2.0 ** -10)
+    f_i = frac_for(r_i)
+    kd_q, kd_shift, f_kd = product("kd", p.kd, f_w, f_f)
+    nts_q, nts_shift, f_nts = product("N Ts", nts, f_f, f_f)
+    kits_q, kits_shift, f_kits = product("ki Ts", kits, f_w, f_i)
+    f_acc = min(coef_frac(p.kp) + f_w, coef_frac(p.n) + f_f, f_i + 31)
+    while True:
+        kp_q, n_q = q(p.kp, f_acc - f_w), q(p.n, f_acc - f_f)
+        shift = f_acc - f_v
+        worst = (abs(kp_q) + abs(n_q)) * (1 << 31) + (1 << (31 + f_acc - f_i)) + ((1 << (shift - 1)) if shift > 0 else 0)
+        if worst <= INT64_MAX:
+            break
+        f_acc -= 1
+    if shift < 0:
+        raise DesignError("fixed-point scaling: PID accumulator fraction below the volt format's")
+    params = PidQParams(speed_frac=f_w, volt_frac=f_v, filt_frac=f_f, integ_frac=f_i, kd=kd_q, kd_shift=kd_shift,
+                        n_ts=nts_q, n_ts_shift=nts_shift, ki_ts=kits_q, ki_ts_shift=kits_shift, kp=kp_q, n=n_q,
+                        integ_lshift=f_acc - f_i, acc_frac=f_acc, acc_shift=shift, u_min=q(p.u_min, f_v),
+                        u_max=q(p.u_max, f_v), integ_max=q(r_i, f_i))
+    # Bound, admissible |w| <= speed, step n >= 1 (see docs/fixed_point.md for the derivation).
+    kpq, nq = kp_q * 2.0 ** -(f_acc - f_w), n_q * 2.0 ** -(f_acc - f_f)
+    ntsq = nts_q * 2.0 ** -f_nts
+    d_e = 2.0 * _half(f_w)
+    d_x = abs(kd_q) * 2.0 ** -f_kd * d_e + _err(p.kd, kd_q, f_kd) * e + _half(f_f)
+    rho_f = abs(1.0 - ntsq)
+    if not rho_f < 1.0:
+        raise DesignError(f"quantized N Ts = {ntsq!r} leaves the derivative filter unstable")
+    d_filt = (abs(ntsq) * d_x + _err(nts, nts_q, f_nts) * r_dx + _half(f_f)) / (1.0 - rho_f)
+    d_p = abs(kpq) * d_e + abs(p.kp - kpq) * e
+    d_d = abs(nq) * (d_x + d_filt) + abs(p.n - nq) * r_dx
+    d_di = abs(kits_q) * 2.0 ** -f_kits * d_e + _err(kits, kits_q, f_kits) * e + _half(f_i)
+    const = d_p + d_d + _half(f_v) - d_di
+    bound = Bound(const, d_di + FLOAT_SLACK, "V",
+                  "per output; the integrator's rounding grows linearly. Excludes steps whose float u_raw lies "
+                  "within the bound of a limit: there the anti-windup decision may differ")
+    gains = {"kp": kpq, "ki": kits_q * 2.0 ** -f_kits / p.ts, "kd": kd_q * 2.0 ** -f_kd, "N": nq}
+    formats = [QFormat("pid filter state", f_f), QFormat("pid integrator", f_i)]
+    return params, bound, [Headroom("pid accumulator", worst)], formats, gains
+
+
+# ---- FLC ---------------------------------------------------------------------------------------
+
+def _axis(name: str, half_width: float, cells: int, f_w: int, f_mu: int):
+    """pos = rnd((x + half_width) * cells / half_width) on the mu grid."""
+    scale = cells / half_width
+    sq, shift, f_sc = product(f"{name} scale", scale, f_w, f_mu)
+    return sq, shift, f_sc, scale
+
+
+def _pos_error(half_width: float, d_in: float, off_err: float, sq: int, f_sc: int, scale: float, f_mu: int) -> float:
+    """Error of the position on the term (or LUT) axis, in axis units, where it is not clamped."""
+    reach = 2.0 * half_width * (1.0 + 2.0 ** -20) + d_in + off_err
+    sqr = sq * 2.0 ** -f_sc
+    return abs(sqr) * (d_in + off_err) + abs(scale - sqr) * reach + _half(f_mu)
+
+
+def _output_scale(p: FlcParams, f_v: int):
+    m = p.resolution
+    k_abs = sum(abs(2 * i + 1 - m) for i in range(m))
+    g = p.out_max / m
+    for f_mu in range(MU_FRAC_MAX, 7, -1):
+        one = 1 << f_mu
+        for fg in range(31, -1, -1):
+            gq = math.floor(g * 2.0 ** (f_v + fg) + 0.5)
+            if gq < (1 << OUT_SCALE_MIN_BITS):
+                break
+            num_max = one * k_abs * gq
+            den_max = (one * m) << fg
+            if gq <= INT32_MAX and den_max <= INT64_MAX and num_max + (den_max >> 1) <= INT64_MAX:
+                return f_mu, fg, gq, num_max + (den_max >> 1)
+    raise DesignError(f"fixed-point scaling: flc.resolution = {m} leaves no int64 headroom for the centroid")
+
+
+def flc_surface(p: FlcParams, e: np.ndarray, de: np.ndarray) -> np.ndarray:
+    """The float FLC's crisp output at (E, dE), vectorised (design side; equals FlcWheel.infer)."""
+    def fuzz(x, hw):
+        pos = np.clip((x + hw) * (3.0 / hw), 0.0, 6.0)
+        i = np.minimum(np.floor(pos), 5).astype(int)
+        return i, pos - i
+    xs, js, los = (np.array(a) for a in output_grid(p))
+    rules = np.array(p.rules)
+    ie, fe = fuzz(np.asarray(e, float).ravel(), p.e_max)
+    idd, fd = fuzz(np.asarray(de, float).ravel(), p.de_max)
+    n = ie.size
+    rows = np.arange(n)
+    s = np.zeros((n, 7))
+    for a, mu_a in ((ie, 1.0 - fe), (ie + 1, fe)):
+        for b, mu_b in ((idd, 1.0 - fd), (idd + 1, fd)):
+            t = rules[a, b]
+            s[rows, t] = np.maximum(s[rows, t], np.minimum(mu_a, mu_b))
+    mu = np.maximum(np.minimum(s[:, js], los), np.minimum(s[:, js + 1], 1.0 - los))
+    den = mu.sum(axis=1)
+    out = np.where(den > 0.0, (mu @ xs) / np.where(den > 0.0, den, 1.0), 0.0)
+    return out.reshape(np.shape(e))
+
+
+def _d_min(p: FlcParams) -> float:
+    """Lower bound on the centroid's denominator: some rule always fires with strength >= 1/2."""
+    _, js, los = output_grid(p)
+    best = math.inf
+    for t in range(7):
+        tot = 0.0
+        for j, lo in zip(js, los):
+            mu = lo if j == t else (1.0 - lo if j + 1 == t else 0.0)
+            tot += min(0.5, mu)
+        best = min(best, tot)
+    return best
+
+
+@lru_cache(maxsize=16)
+def _lut_nodes(p: FlcParams, sub: int) -> tuple[float, ...]:
+    wheel = FlcWheel(p)
+    n = 6 * sub + 1
+    es = [-p.e_max + 2.0 * p.e_max * i / (n - 1) for i in range(n)]
+    ds = [-p.de_max + 2.0 * p.de_max * j / (n - 1) for j in range(n)]
+    return tuple(wheel.infer(e, d) for e in es for d in ds)
+
+
+def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
+    p = fw.flc
+    f_mu, fg, gq, worst = _output_scale(p, f_v)
+    one = 1 << f_mu
+    _, js, los = output_grid(p)
+    grid_lo = tuple(min(one, max(0, math.floor(lo * one + 0.5))) for lo in los)
+    e_sq, e_shift, e_fsc, e_scale = _axis("E", p.e_max, 3, f_w, f_mu)
+    d_sq, d_shift, d_fsc, d_scale = _axis("dE", p.de_max, 3, f_w, f_mu)
+    le_sq, le_shift, le_fsc, le_scale = _axis("LUT E", p.e_max, 3 * sub, f_w, f_mu)
+    ld_sq, ld_shift, ld_fsc, ld_scale = _axis("LUT dE", p.de_max, 3 * sub, f_w, f_mu)
+    n_nodes = 6 * sub + 1
+    lut = tuple(q(u, f_v) for u in _lut_nodes(p, sub))
+    e_off, de_off = q(p.e_max, f_w), q(p.de_max, f_w)
+    params = FlcQParams(speed_frac=f_w, volt_frac=f_v, mu_frac=f_mu, e_off=e_off, e_scale=e_sq, e_shift=e_shift,
+                        de_off=de_off, de_scale=d_sq, de_shift=d_shift, rules=p.rules, grid_j=tuple(js),
+                        grid_lo=grid_lo, out_scale=gq, out_scale_frac=fg, incremental=p.incremental,
+                        u_max=q(p.u_max, f_v), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
+                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut)
+    # Exact path bound: membership error eta, then the centroid's sensitivity to it.
+    d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
+    off_e, off_de = _err(p.e_max, e_off, f_w), _err(p.de_max, de_off, f_w)
+    eta_in = max(_pos_error(p.e_max, d_e, off_e, e_sq, e_fsc, e_scale, f_mu),
+                 _pos_error(p.de_max, d_de, off_de, d_sq, d_fsc, d_scale, f_mu))
+    d_lo = max(abs(lo - glo / one) for lo, glo in zip(los, grid_lo))
+    eta = max(eta_in, d_lo)
+    m = p.resolution
+    a = p.out_max
+    d_min = _d_min(p)
+    if not d_min > m * eta:
+        raise DesignError(f"fixed-point scaling: flc.resolution = {m} gives a centroid denominator too small to bound")
+    spread = sum(abs(x) for x in output_grid(p)[0]) + m * a  # >= sum |x_m - c|
+    d_c = eta * spread / (d_min - m * eta)
+    g = a / m
+    d_g = abs(gq * 2.0 ** -(f_v + fg) - g) / g * a
+    per = d_c + d_g + _half(f_v) + FLOAT_SLACK
+    kind = "incremental: V(k) = sat(V(k-1) + out), errors add up" if p.incremental else "absolute: memoryless"
+    bound = Bound(0.0 if p.incremental else per, per if p.incremental else 0.0, "V", kind)
+    pos_err = {"e": _pos_error(p.e_max, d_e, off_e, le_sq, le_fsc, le_scale, f_mu),
+               "de": _pos_error(p.de_max, d_de, off_de, ld_sq, ld_fsc, ld_scale, f_mu)}
+    headroom = [Headroom("flc centroid numerator (+ den/2)", worst),
+                Headroom("flc LUT interpolation", (1 << 32) * one + (one >> 1))]
+    formats = [QFormat("membership", f_mu)]
+    return params, bound, headroom, formats, d_min, pos_err
+
+
+@dataclass(frozen=True)
+class LutBound:
+    """|LUT FLC - float exact FLC| per step, for admissible inputs, and its parts."""
+
+    interp: float  # bilinear interpolation of the exact node values vs the surface (verified + remainder)
+    measured: float  # the largest deviation seen on the verification grid
+    remainder: float  # Lipschitz allowance between verification points
+    arith: float  # node quantization, roundings, position error
+    per_step: float
+    sub: int
+    verify: int
+
+
+@lru_cache(maxsize=16)
+def _lut_interp(p: FlcParams, sub: int, verify: int) -> tuple[float, float, float, float, float]:
+    """Max |bilinear(nodes) - surface| on a grid `verify` times finer than the LUT, plus a remainder.
+
+    The remainder uses the bilinear's exact slope and the surface's slope measured on the
+    verification grid, doubled: a sampled bound, not a proof (docs/fixed_point.md)."""
+    n = 6 * sub + 1
+    nodes = np.array(_lut_nodes(p, sub)).reshape(n, n)
+    nv = (n - 1) * verify + 1
+    te = np.linspace(0.0, n - 1, nv)  # node-index coordinates
+    ev = -p.e_max + te * (2.0 * p.e_max / (n - 1))
+    dv = -p.de_max + te * (2.0 * p.de_max / (n - 1))
+    f = np.empty((nv, nv))
+    for i0 in range(0, nv, 64):
+        ee, dd = np.meshgrid(ev[i0:i0 + 64], dv, indexing="ij")
+        f[i0:i0 + 64] = flc_surface(p, ee, dd)
+    i = np.minimum(np.floor(te).astype(int), n - 2)
+    t = te - i
+    ti, tj = np.meshgrid(t, t, indexing="ij")
+    ii, jj = np.meshgrid(i, i, indexing="ij")
+    bil = ((1 - ti) * (1 - tj) * nodes[ii, jj] + ti * (1 - tj) * nodes[ii + 1, jj]
+           + (1 - ti) * tj * nodes[ii, jj + 1] + ti * tj * nodes[ii + 1, jj + 1])
+    measured = float(np.max(np.abs(bil - f)))
+    # Slopes per verification step along each axis.
+    lf_e = float(np.max(np.abs(np.diff(f, axis=0))))
+    lf_d = float(np.max(np.abs(np.diff(f, axis=1))))
+    lb_e = float(np.max(np.abs(np.diff(nodes, axis=0)))) / verify
+    lb_d = float(np.max(np.abs(np.diff(nodes, axis=1)))) / verify
+    remainder = 0.5 * (2.0 * lf_e + lb_e) + 0.5 * (2.0 * lf_d + lb_d)
+    node_step_e = float(np.max(np.abs(np.diff(nodes, axis=0))))
+    node_step_d = float(np.max(np.abs(np.diff(nodes, axis=1))))
+    return measured, remainder, node_step_e, node_step_d, measured + remainder
+
+
+def lut_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> LutBound:
+    p = fw.flc
+    fq = fx.flc
+    sub = (fq.lut_n_e - 1) // 6
+    measured, remainder, step_e, step_d, interp = _lut_interp(p, sub, verify)
+    f_v, f_w, f_mu = fq.volt_frac, fq.speed_frac, fq.mu_frac
+    d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
+    pe = _pos_error(p.e_max, d_e, _err(p.e_max, fq.e_off, f_w), fq.lut_e_scale,
+                    fq.lut_e_shift + f_mu - f_w, 3.0 * sub / p.e_max, f_mu)
+    pd = _pos_error(p.de_max, d_de, _err(p.de_max, fq.de_off, f_w), fq.lut_de_scale,
+                    fq.lut_de_shift + f_mu - f_w, 3.0 * sub / p.de_max, f_mu)
+    lsb_v = 2.0 ** -f_v
+    # Node quantization (half an LSB) + two rounding steps of the interpolation + position error x slope.
+    arith = _half(f_v) + 2.0 * _half(f_v) + (step_e + lsb_v) * pe + (step_d + lsb_v) * pd
+    per = interp + arith + FLOAT_SLACK
+    return LutBound(interp=interp, measured=measured, remainder=remainder, arith=arith, per_step=per, sub=sub,
+                    verify=verify)
+
+
+def lut_step_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> Bound:
+    lb = lut_bound(fw, fx, verify)
+    if fw.flc.incremental:
+        return Bound(0.0, lb.per_step, "V", "LUT vs float exact FLC; incremental, errors add up")
+    return Bound(lb.per_step, 0.0, "V", "LUT vs float exact FLC; absolute")
+
+
+# ---- the whole design ----------------------------------------------------------------------------
+
+def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: SignalRanges | None = None,
+          lut_sub: int = LUT_SUB) -> tuple[FixedParams, ScalingReport]:
+    """Q formats and integer parameters for `fw` (float parameters from `codegen.design`)."""
+    rg = ranges or SignalRanges.from_robot(cfg)
+    f_w = frac_for(2.0 * rg.speed)  # speeds and speed errors share one format
+    f_i = frac_for(fw.lqr.i_per_w * rg.speed + rg.current)  # currents and current errors
+    f_v = frac_for(rg.volt)
+    rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w)
+    lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
+    pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)
+    flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, lut_sub)
+    formats = (QFormat("speed", f_w), QFormat("current", f_i), QFormat("volt", f_v), *rg_f, *pid_f, *flc_f,
+               QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64))
+    headroom = tuple(rg_h + lqr_h + pid_h + flc_h)
+    bad = [h.name for h in headroom if not h.holds]
+    if bad:
+        raise DesignError(f"fixed-point scaling: no int64 headroom for {', '.join(bad)}")
+    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p)
+    report = ScalingReport(ranges=rg, formats=formats, headroom=headroom, k=k, k_q=k_q, rho=rho, rho_q=rho_q,
+                           pid_gains_q=pid_gains, bounds={"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b},
+                           trig_error=trig_err, flc_d_min=d_min)
+    return fx, report

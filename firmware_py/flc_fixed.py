@@ -1,0 +1,198 @@
+"""Fixed-point FLC: exact Mamdani evaluation, and the control-surface LUT fast path.
+
+Exact path, per wheel, the float algorithm of `flc.py` in integers
+(memberships and strengths in mu format, 1.0 = ONE = 1 << mu_frac):
+
+    pos  = clamp(rnd(sat32(x + x_max) * (3 / x_max)), 0, 6 ONE)   position on the term axis
+    i    = min(pos >> mu_frac, 5); f = pos - (i << mu_frac)       terms i, i+1 with 1 - f, f
+    s[t] = MAX over the (at most four) firing rules of MIN(mu_E, mu_dE)
+    mu_m = MAX(MIN(s[j_m], lo_m), MIN(s[j_m + 1], ONE - lo_m))   at the centroid samples
+    num  = sum mu_m k_m, k_m = 2m + 1 - M (x_m = k_m out_max / M);  den = sum mu_m   (int64, exact)
+    out  = div_nearest(num * out_scale, den << out_scale_frac)    the one division (volt format)
+
+The index extraction `pos >> mu_frac` is the integer part of a non-negative
+number (exact), not a rounding. `den` is 0 only if no sample is covered
+(resolution < 3); then out = 0, as in the float code.
+
+LUT path: the same position arithmetic on the LUT grid (nodes at every MF peak,
+`sub` cells per MF interval), then bilinear interpolation with three Nearest
+rounding shifts:
+
+    a0 = u00 + rnd((u10 - u00) t);  a1 = u01 + rnd((u11 - u01) t);  out = a0 + rnd((a1 - a0) s)
+
+Then V(k) = clamp(V(k-1) + out) (incremental) or clamp(out), both in volt format.
+"""
+from __future__ import annotations
+
+from .fixed import dequantize, div_nearest, quantize, reset_outputs, rshift_round, sat32
+from .params import FlcQParams
+from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
+
+N_TERMS = 7
+FLC_PATHS = ("exact", "lut")
+
+
+def term_pos(x: int, off: int, scale: int, shift: int, top: int) -> int:
+    """clamp(rnd(sat32(x + off) * scale >> shift), 0, top)."""
+    pos = rshift_round(sat32(x + off) * scale, shift)
+    if pos < 0:
+        return 0
+    if pos > top:
+        return top
+    return pos
+
+
+class FlcWheelQ:
+    __slots__ = ("q", "lut", "e_prev", "u_prev", "saturated", "strength", "_one", "_mf", "_k0")
+
+    def __init__(self, q: FlcQParams, lut: bool = False) -> None:
+        self.q = q
+        self.lut = lut
+        self._mf = q.mu_frac
+        self._one = 1 << q.mu_frac
+        self._k0 = 1 - len(q.grid_j)
+        self.strength = [0] * N_TERMS
+        self.e_prev = 0
+        self.u_prev = 0
+        self.saturated = False
+
+    def reset(self) -> None:
+        self.e_prev = 0
+        self.u_prev = 0
+        self.saturated = False
+        for t in range(N_TERMS):
+            self.strength[t] = 0
+
+    def infer_exact(self, e: int, de: int) -> int:
+        q = self.q
+        one = self._one
+        mf = self._mf
+        s = self.strength
+        for t in range(N_TERMS):
+            s[t] = 0
+        pe = term_pos(e, q.e_off, q.e_scale, q.e_shift, 6 * one)
+        ie = pe >> mf
+        if ie > 5:
+            ie = 5
+        fe = pe - (ie << mf)
+        pd = term_pos(de, q.de_off, q.de_scale, q.de_shift, 6 * one)
+        id_ = pd >> mf
+        if id_ > 5:
+            id_ = 5
+        fd = pd - (id_ << mf)
+        rules = q.rules
+        for da in range(2):
+            mu_a = fe if da else one - fe
+            if mu_a <= 0:
+                continue
+            row = rules[ie + da]
+            for db in range(2):
+                mu_b = fd if db else one - fd
+                w = mu_a if mu_a < mu_b else mu_b
+                t = row[id_ + db]
+                if w > s[t]:
+                    s[t] = w
+        num = 0
+        den = 0
+        k = self._k0
+        grid_j = q.grid_j
+        grid_lo = q.grid_lo
+        for m in range(len(grid_j)):
+            j = grid_j[m]
+            lo = grid_lo[m]
+            hi = one - lo
+            s_lo = s[j]
+            s_hi = s[j + 1]
+            m_lo = s_lo if s_lo < lo else lo
+            m_hi = s_hi if s_hi < hi else hi
+            mu = m_lo if m_lo > m_hi else m_hi
+            num += mu * k
+            den += mu
+            k += 2
+        if den <= 0:
+            return 0
+        return div_nearest(num * q.out_scale, den << q.out_scale_frac)
+
+    def infer_lut(self, e: int, de: int) -> int:
+        q = self.q
+        mf = self._mf
+        one = self._one
+        n_e = q.lut_n_e
+        n_de = q.lut_n_de
+        pe = term_pos(e, q.e_off, q.lut_e_scale, q.lut_e_shift, (n_e - 1) * one)
+        i = pe >> mf
+        if i > n_e - 2:
+            i = n_e - 2
+        t = pe - (i << mf)
+        pd = term_pos(de, q.de_off, q.lut_de_scale, q.lut_de_shift, (n_de - 1) * one)
+        j = pd >> mf
+        if j > n_de - 2:
+            j = n_de - 2
+        s = pd - (j << mf)
+        lut = q.lut
+        base = i * n_de + j
+        u00 = lut[base]
+        u01 = lut[base + 1]
+        u10 = lut[base + n_de]
+        u11 = lut[base + n_de + 1]
+        a0 = u00 + rshift_round((u10 - u00) * t, mf)
+        a1 = u01 + rshift_round((u11 - u01) * t, mf)
+        return a0 + rshift_round((a1 - a0) * s, mf)
+
+    def step(self, e: int) -> int:
+        """e: speed error (speed format) -> voltage (volt format)."""
+        q = self.q
+        de = sat32(e - self.e_prev)
+        out = self.infer_lut(e, de) if self.lut else self.infer_exact(e, de)
+        self.e_prev = e
+        u_raw = self.u_prev + out if q.incremental else out
+        u = u_raw
+        if u > q.u_max:
+            u = q.u_max
+        elif u < -q.u_max:
+            u = -q.u_max
+        self.saturated = u != u_raw
+        self.u_prev = u
+        return u
+
+
+class FlcControllerQ:
+    __slots__ = ("q", "path", "out", "out_q", "right", "left", "_m", "_r")
+
+    def __init__(self, q: FlcQParams, path: str = "exact") -> None:
+        if path not in FLC_PATHS:
+            raise ValueError(f"flc_path = {path!r}: must be one of {', '.join(FLC_PATHS)}")
+        self.q = q
+        self.path = path
+        self.out = Voltages()
+        self.out_q = VoltagesQ()
+        self.right = FlcWheelQ(q, path == "lut")
+        self.left = FlcWheelQ(q, path == "lut")
+        self._m = MeasurementQ()
+        self._r = WheelRefQ()
+
+    def reset(self) -> None:
+        self.right.reset()
+        self.left.reset()
+        reset_outputs(self.out, self.out_q)
+
+    def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
+        out = self.out_q
+        out.v_r = self.right.step(sat32(r.w_r - m.w_r))
+        out.v_l = self.left.step(sat32(r.w_l - m.w_l))
+        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
+        return out
+
+    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
+        q = self.q
+        mq, rq = self._m, self._r
+        mq.w_r = quantize(m.w_r, q.speed_frac)
+        mq.w_l = quantize(m.w_l, q.speed_frac)
+        rq.w_r = quantize(ref.w_r, q.speed_frac)
+        rq.w_l = quantize(ref.w_l, q.speed_frac)
+        oq = self.step_q(mq, rq)
+        out = self.out
+        out.v_r = dequantize(oq.v_r, q.volt_frac)
+        out.v_l = dequantize(oq.v_l, q.volt_frac)
+        out.status = oq.status
+        return out
