@@ -35,7 +35,7 @@ TRIG_ERROR = 2.0 ** -20  # target for the sine table's interpolation error
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
-LUT_SUB = 8  # LUT cells per membership-function interval, both axes
+LUT_SUB = 16  # LUT cells per membership-function interval, both axes
 LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
 FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
 MAX_SHIFT = 62
@@ -441,8 +441,9 @@ class LutBound:
 def _lut_interp(p: FlcParams, sub: int, verify: int) -> tuple[float, float, float, float, float]:
     """Max |bilinear(nodes) - surface| on a grid `verify` times finer than the LUT, plus a remainder.
 
-    The remainder uses the bilinear's exact slope and the surface's slope measured on the
-    verification grid, doubled: a sampled bound, not a proof (docs/fixed_point.md)."""
+    The remainder uses, per verification cell, the bilinear's exact slope and the surface's
+    slope measured on the cell's edges, doubled: a sampled bound, not a proof
+    (docs/fixed_point.md)."""
     n = 6 * sub + 1
     nodes = np.array(_lut_nodes(p, sub)).reshape(n, n)
     nv = (n - 1) * verify + 1
@@ -459,16 +460,21 @@ def _lut_interp(p: FlcParams, sub: int, verify: int) -> tuple[float, float, floa
     ii, jj = np.meshgrid(i, i, indexing="ij")
     bil = ((1 - ti) * (1 - tj) * nodes[ii, jj] + ti * (1 - tj) * nodes[ii + 1, jj]
            + (1 - ti) * tj * nodes[ii, jj + 1] + ti * tj * nodes[ii + 1, jj + 1])
-    measured = float(np.max(np.abs(bil - f)))
-    # Slopes per verification step along each axis.
-    lf_e = float(np.max(np.abs(np.diff(f, axis=0))))
-    lf_d = float(np.max(np.abs(np.diff(f, axis=1))))
-    lb_e = float(np.max(np.abs(np.diff(nodes, axis=0)))) / verify
-    lb_d = float(np.max(np.abs(np.diff(nodes, axis=1)))) / verify
-    remainder = 0.5 * (2.0 * lf_e + lb_e) + 0.5 * (2.0 * lf_d + lb_d)
+    err = np.abs(bil - f)
+    measured = float(err.max())
+    # Per verification cell: the largest corner error, plus the slopes along its edges (the
+    # bilinear's exactly, it is linear along each axis inside a LUT cell; the surface's measured,
+    # doubled) times half a verification step on each axis.
+    corner = np.maximum(np.maximum(err[:-1, :-1], err[1:, :-1]), np.maximum(err[:-1, 1:], err[1:, 1:]))
+    df_e, df_d = np.abs(np.diff(f, axis=0)), np.abs(np.diff(f, axis=1))
+    db_e, db_d = np.abs(np.diff(bil, axis=0)), np.abs(np.diff(bil, axis=1))
+    slope_e = 2.0 * np.maximum(df_e[:, :-1], df_e[:, 1:]) + np.maximum(db_e[:, :-1], db_e[:, 1:])
+    slope_d = 2.0 * np.maximum(df_d[:-1, :], df_d[1:, :]) + np.maximum(db_d[:-1, :], db_d[1:, :])
+    total = float(np.max(corner + 0.5 * slope_e + 0.5 * slope_d))
+    remainder = total - measured
     node_step_e = float(np.max(np.abs(np.diff(nodes, axis=0))))
     node_step_d = float(np.max(np.abs(np.diff(nodes, axis=1))))
-    return measured, remainder, node_step_e, node_step_d, measured + remainder
+    return measured, remainder, node_step_e, node_step_d, total
 
 
 def lut_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> LutBound:
