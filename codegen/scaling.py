@@ -21,7 +21,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, quantize
+from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
 from firmware_py.flc import FlcWheel, output_grid
 from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqrQParams, PidQParams, QFormat,
                                 RefGenQParams)
@@ -31,7 +31,7 @@ from .errors import DesignError
 RANGE_MARGIN = 2.0  # admissible speed / current = margin x (no-load speed, stall current) at v_sat
 POSITION_RANGE = 128.0  # admissible |x|, |y| of desired poses [m]
 ANGLE_RANGE = 2.0 ** 20  # admissible |theta| of (unwrapped) desired headings [rad]
-TRIG_ERROR = 2.0 ** -20  # target for the sine table's interpolation error
+TRIG_ERROR = 2.0 ** -24  # target for the sine table's interpolation error (relative error of the reference)
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
@@ -122,6 +122,12 @@ def frac_for(range_: float) -> int:
     return f
 
 
+def frac_for64(range_: float) -> int:
+    """The largest fraction at which +-range_ stays within the int64 position limit 2**61."""
+    r = range_ if range_ > 0.0 else 1.0
+    return 61 - math.ceil(math.log2(r))
+
+
 def coef_frac(*values: float, cap: int = MAX_SHIFT) -> int:
     """The largest fraction (<= cap) at which every value rounds into int32."""
     m = max((abs(v) for v in values), default=0.0)
@@ -173,32 +179,34 @@ def trig_bits_for(target: float) -> int:
 
 def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
     p = fw.refgen
-    f_pos = frac_for(rg.position)
+    f_pos = frac_for64(rg.position)
     step = rg.speed * p.r * p.ts  # longest admissible pose step: a wheel at full admissible speed
     f_s = frac_for(step)
-    s_shift = TRIG_FRAC + f_pos - f_s
-    if not 0 <= s_shift <= MAX_SHIFT:
-        raise DesignError(f"fixed-point scaling: displacement shift {s_shift} out of range")
+    d_shift = f_pos - f_s
+    if not 0 <= d_shift <= MAX_SHIFT:
+        raise DesignError(f"fixed-point scaling: position-difference shift {d_shift} out of range")
     bits = trig_bits_for(TRIG_ERROR)
     a_lin = 1.0 / (p.r * p.ts)
     a_rot = p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD
     a_lin_q, a_lin_shift, f_alin = product("1/(r Ts)", a_lin, f_s, f_speed)
     a_rot_q, a_rot_shift, f_arot = product("d/(2 r Ts)", a_rot, 0, f_speed)
     params = RefGenQParams(pos_frac=f_pos, speed_frac=f_speed, trig_frac=TRIG_FRAC, trig_bits=bits,
-                           sin_table=sine_table(bits), s_frac=f_s, s_shift=s_shift, a_lin=a_lin_q,
+                           sin_table=sine_table(bits), s_frac=f_s, d_shift=d_shift, a_lin=a_lin_q,
                            a_lin_shift=a_lin_shift, a_rot=a_rot_q, a_rot_shift=a_rot_shift)
     # Error bound, admissible poses: |x|,|y| <= position, step length <= `step`, |theta| <= ANGLE_RANGE.
     bam_err = 0.5 + ANGLE_RANGE * BAM_PER_RAD * 2.0 ** -52  # per angle conversion [BAM units]
     trig_err = (0.5 * math.pi / (1 << bits)) ** 2 / 8.0 + 2.0 ** -31 + 2.0 ** -31 + bam_err / BAM_PER_RAD
-    d_pos = 2.0 * _half(f_pos)  # dx from two quantized positions
+    d_pos = 2.0 * _half(f_pos) + _half(f_s)  # dx from two quantized positions, rounded to s format
     d_s = math.sqrt(2.0) * (1.0 + trig_err) * d_pos + trig_err * math.sqrt(2.0) * step + _half(f_s)
     d_lin = abs(a_lin_q) * 2.0 ** -f_alin * d_s + _err(a_lin, a_lin_q, f_alin) * step + _half(f_speed)
     dth_max = rg.speed * 2.0 * p.r * p.ts / p.d * BAM_PER_RAD  # [BAM]
     d_rot = abs(a_rot_q) * 2.0 ** -f_arot * 2.0 * bam_err + _err(a_rot, a_rot_q, f_arot) * dth_max + _half(f_speed)
     bound = Bound(d_lin + d_rot + FLOAT_SLACK, 0.0, "rad/s",
                   "per output; poses within +-position, steps no longer than a wheel at full admissible speed")
-    headroom = [Headroom("refgen cos dx + sin dy", 2 * (1 << TRIG_FRAC) * (1 << 31) + (1 << (s_shift - 1)))]
-    formats = [QFormat("position", f_pos), QFormat("displacement", f_s), QFormat("sine", TRIG_FRAC)]
+    headroom = [Headroom("refgen cos dx + sin dy", 2 * (1 << TRIG_FRAC) * (1 << 31) + (1 << (TRIG_FRAC - 1))),
+                Headroom("refgen position difference (+ rounding)",
+                         2 * POS_LIMIT + ((1 << (d_shift - 1)) if d_shift > 0 else 0))]
+    formats = [QFormat("position", f_pos, 64), QFormat("displacement", f_s), QFormat("sine", TRIG_FRAC)]
     return params, bound, headroom, formats, trig_err
 
 

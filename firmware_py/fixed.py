@@ -3,7 +3,8 @@
 Every quantity is a signed integer q standing for q * 2**-frac (its Q format,
 `params.QFormat`). Python ints are unbounded, so the C behaviour is spelled out:
 
-- Storage is int32. Every narrowing to int32 goes through `sat32` (saturate,
+- Storage is int32 (positions alone are int64: a 32-bit position over a
+  workspace of metres cannot resolve one 10 ms step finely enough). Every narrowing to int32 goes through `sat32` (saturate,
   never wrap; MATLAB fi: OverflowAction = 'Saturate').
 - Products and accumulations are int64. The design step (`codegen.scaling`)
   proves for every accumulator that no int64 overflow can occur for any int32
@@ -78,6 +79,33 @@ def div_nearest(n: int, d: int) -> int:
     return (n + (d >> 1)) // d
 
 
+def sat64(x: int) -> int:
+    """Narrow to int64, saturating (only positions are int64)."""
+    if x > INT64_MAX:
+        return INT64_MAX
+    if x < INT64_MIN:
+        return INT64_MIN
+    return x
+
+
+POS_LIMIT = 1 << 61  # |position| as int64: a difference plus a rounding term still fits int64
+
+
+def quantize_pos(x: float, frac: int) -> int:
+    """`quantize` onto the int64 position grid, saturated to +-POS_LIMIT; NaN -> 0."""
+    if isnan(x):
+        return 0
+    y = ldexp(x, frac)
+    if y >= POS_LIMIT:
+        return POS_LIMIT
+    if y <= -POS_LIMIT:
+        return -POS_LIMIT
+    n = floor(y)
+    if y - n >= 0.5:
+        n += 1
+    return n
+
+
 def quantize(x: float, frac: int) -> int:
     """A float onto the int32 grid 2**-frac: 'Nearest', saturated; NaN -> 0.
 
@@ -141,3 +169,13 @@ def angle_to_bam(theta: float) -> int:
 def bam_to_angle(b: int) -> float:
     """A binary angle as rad in (-pi, pi]."""
     return wrap_bam(b) / BAM_PER_RAD
+
+
+def reset_inputs(m_q, r_q) -> None:
+    """Zero a fixed controller's quantized input records."""
+    m_q.w_r = 0
+    m_q.w_l = 0
+    m_q.i_r = 0
+    m_q.i_l = 0
+    r_q.w_r = 0
+    r_q.w_l = 0

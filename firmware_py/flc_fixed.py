@@ -8,6 +8,7 @@ Exact path, per wheel, the float algorithm of `flc.py` in integers
     s[t] = MAX over the (at most four) firing rules of MIN(mu_E, mu_dE)
     mu_m = MAX(MIN(s[j_m], lo_m), MIN(s[j_m + 1], ONE - lo_m))   at the centroid samples
     num  = sum mu_m k_m, k_m = 2m + 1 - M (x_m = k_m out_max / M);  den = sum mu_m   (int64, exact)
+           (the sums skip the samples whose two terms both have strength 0: their mu_m is 0)
     out  = div_nearest(num * out_scale, den << out_scale_frac)    the one division (volt format)
 
 The index extraction `pos >> mu_frac` is the integer part of a non-negative
@@ -24,7 +25,7 @@ Then V(k) = clamp(V(k-1) + out) (incremental) or clamp(out), both in volt format
 """
 from __future__ import annotations
 
-from .fixed import dequantize, div_nearest, quantize, reset_outputs, rshift_round, sat32
+from .fixed import dequantize, div_nearest, quantize, reset_inputs, reset_outputs, rshift_round, sat32
 from .params import FlcQParams
 from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
@@ -43,14 +44,17 @@ def term_pos(x: int, off: int, scale: int, shift: int, top: int) -> int:
 
 
 class FlcWheelQ:
-    __slots__ = ("q", "lut", "e_prev", "u_prev", "saturated", "strength", "_one", "_mf", "_k0")
+    __slots__ = ("q", "lut", "e_prev", "u_prev", "saturated", "strength", "_one", "_mf", "_m", "_seg", "_hi")
 
     def __init__(self, q: FlcQParams, lut: bool = False) -> None:
         self.q = q
         self.lut = lut
         self._mf = q.mu_frac
         self._one = 1 << q.mu_frac
-        self._k0 = 1 - len(q.grid_j)
+        self._m = len(q.grid_j)
+        # grid_j is non-decreasing: the samples whose lower term is j are seg[j] .. seg[j+1]-1.
+        self._seg = tuple(sum(1 for x in q.grid_j if x < j) for j in range(N_TERMS))
+        self._hi = tuple(self._one - lo for lo in q.grid_lo)
         self.strength = [0] * N_TERMS
         self.e_prev = 0
         self.u_prev = 0
@@ -94,21 +98,23 @@ class FlcWheelQ:
                     s[t] = w
         num = 0
         den = 0
-        k = self._k0
-        grid_j = q.grid_j
         grid_lo = q.grid_lo
-        for m in range(len(grid_j)):
-            j = grid_j[m]
-            lo = grid_lo[m]
-            hi = one - lo
+        grid_hi = self._hi
+        seg = self._seg
+        k0 = 1 - self._m
+        for j in range(N_TERMS - 1):
             s_lo = s[j]
             s_hi = s[j + 1]
-            m_lo = s_lo if s_lo < lo else lo
-            m_hi = s_hi if s_hi < hi else hi
-            mu = m_lo if m_lo > m_hi else m_hi
-            num += mu * k
-            den += mu
-            k += 2
+            if s_lo == 0 and s_hi == 0:
+                continue  # every sample of this segment has mu = 0
+            for m in range(seg[j], seg[j + 1]):
+                lo = grid_lo[m]
+                hi = grid_hi[m]
+                m_lo = s_lo if s_lo < lo else lo
+                m_hi = s_hi if s_hi < hi else hi
+                mu = m_lo if m_lo > m_hi else m_hi
+                num += mu * (k0 + 2 * m)  # x_m = (2m + 1 - M) out_max / M
+                den += mu
         if den <= 0:
             return 0
         return div_nearest(num * q.out_scale, den << q.out_scale_frac)
@@ -175,6 +181,7 @@ class FlcControllerQ:
         self.right.reset()
         self.left.reset()
         reset_outputs(self.out, self.out_q)
+        reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         out = self.out_q

@@ -11,7 +11,7 @@ the accumulator cannot overflow int64 for any int32 inputs.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, quantize, reset_outputs, rshift_round, sat32
+from .fixed import dequantize, quantize, reset_inputs, reset_outputs, rshift_round, sat32
 from .params import LqrQParams
 from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
@@ -28,6 +28,7 @@ class LqrControllerQ:
 
     def reset(self) -> None:
         reset_outputs(self.out, self.out_q)
+        reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         q = self.q

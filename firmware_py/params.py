@@ -111,13 +111,13 @@ class QFormat:
 class RefGenQParams:
     """Fixed reference generator: positions, binary angles, a quarter-wave sine table."""
 
-    pos_frac: int  # x, y
+    pos_frac: int  # x, y: int64
     speed_frac: int  # output wheel speeds
     trig_frac: int  # sine table values (Q1.30)
     trig_bits: int  # the table has 2**trig_bits intervals over [0, pi/2]
     sin_table: tuple[int, ...]  # 2**trig_bits + 1 entries
-    s_frac: int  # displacement along the heading
-    s_shift: int  # cos*dx + sin*dy (frac trig_frac + pos_frac) -> s
+    s_frac: int  # dx, dy and the displacement along the heading
+    d_shift: int  # position difference (int64, pos_frac) -> dx (s_frac)
     a_lin: int  # 1/(r Ts)
     a_lin_shift: int  # s * a_lin -> speed
     a_rot: int  # d/(2 r Ts) per binary-angle unit

@@ -21,7 +21,7 @@ left-shifting a negative value is undefined behaviour there.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, mul_shift, quantize, reset_outputs, rshift_round, sat32
+from .fixed import dequantize, mul_shift, quantize, reset_inputs, reset_outputs, rshift_round, sat32
 from .params import PidQParams
 from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
@@ -77,6 +77,7 @@ class PidControllerQ:
         self.right.reset()
         self.left.reset()
         reset_outputs(self.out, self.out_q)
+        reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         out = self.out_q

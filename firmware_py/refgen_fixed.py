@@ -1,7 +1,8 @@
 """Fixed-point reference generator: `refgen.py` in integers, with a sine table.
 
-    dx  = sat32(x(k+1) - x(k)), dy likewise                      pos format
-    s   = sat32(rnd(cos(th) dx + sin(th) dy))                      s format (int64 accumulator)
+    dx  = sat32(rnd(x(k+1) - x(k) >> d_shift)), dy likewise         s format (positions: int64,
+                                                                   |x| <= 2**61, so no overflow)
+    s   = sat32(rnd(cos(th) dx + sin(th) dy >> 30))                s format (int64 accumulator)
     lin = sat32(rnd(a_lin s)),  a_lin = 1 / (r Ts)                 speed format
     dth = th(k+1) - th(k) modulo 2**32, as int32                   binary angle
     rot = sat32(rnd(a_rot dth)), a_rot = d / (2 r Ts) per BAM unit speed format
@@ -14,7 +15,7 @@ with linear interpolation; the design step states its error.
 """
 from __future__ import annotations
 
-from .fixed import angle_to_bam, dequantize, quantize, rshift_round, sat32, wrap_bam
+from .fixed import angle_to_bam, dequantize, quantize_pos, rshift_round, sat32, wrap_bam
 from .params import RefGenQParams
 from .signals import Pose, PoseQ, WheelRef, WheelRefQ
 
@@ -56,14 +57,18 @@ class RefGenQ:
         self.out.w_l = 0.0
         self.out_q.w_r = 0
         self.out_q.w_l = 0
+        for p in (self._p0, self._p1):
+            p.x = 0
+            p.y = 0
+            p.theta = 0
 
     def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
         q = self.q
-        dx = sat32(p1.x - p0.x)
-        dy = sat32(p1.y - p0.y)
+        dx = sat32(rshift_round(p1.x - p0.x, q.d_shift))
+        dy = sat32(rshift_round(p1.y - p0.y, q.d_shift))
         c = cos_bam(p0.theta, q.sin_table, q.trig_bits)
         s = sin_bam(p0.theta, q.sin_table, q.trig_bits)
-        disp = sat32(rshift_round(c * dx + s * dy, q.s_shift))
+        disp = sat32(rshift_round(c * dx + s * dy, q.trig_frac))
         lin = sat32(rshift_round(q.a_lin * disp, q.a_lin_shift))
         rot = sat32(rshift_round(q.a_rot * wrap_bam(p1.theta - p0.theta), q.a_rot_shift))
         out = self.out_q
@@ -74,11 +79,11 @@ class RefGenQ:
     def step(self, zd_now: Pose, zd_next: Pose) -> WheelRef:
         q = self.q
         p0, p1 = self._p0, self._p1
-        p0.x = quantize(zd_now.x, q.pos_frac)
-        p0.y = quantize(zd_now.y, q.pos_frac)
+        p0.x = quantize_pos(zd_now.x, q.pos_frac)
+        p0.y = quantize_pos(zd_now.y, q.pos_frac)
         p0.theta = angle_to_bam(zd_now.theta)
-        p1.x = quantize(zd_next.x, q.pos_frac)
-        p1.y = quantize(zd_next.y, q.pos_frac)
+        p1.x = quantize_pos(zd_next.x, q.pos_frac)
+        p1.y = quantize_pos(zd_next.y, q.pos_frac)
         p1.theta = angle_to_bam(zd_next.theta)
         oq = self.step_q(p0, p1)
         self.out.w_r = dequantize(oq.w_r, q.speed_frac)

@@ -42,15 +42,15 @@ def _inputs(n: int = 257):
 MS, RS, POSES = _inputs()
 
 
-def _net_after(obj, step) -> tuple[int, int]:
-    """(bytes, blocks) allocated by firmware code that survive N_STEPS steps."""
+def _net_after(obj, step, n_steps: int = N_STEPS) -> tuple[int, int]:
+    """(bytes, blocks) allocated by firmware code that survive `n_steps` steps."""
     for k in range(1000):  # warm-up
         step(k)
     obj.reset()
     tracemalloc.start()
     try:
         s0 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-        for k in range(N_STEPS):
+        for k in range(n_steps):
             step(k)
         obj.reset()
         s1 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
@@ -81,36 +81,19 @@ def test_refgen_step_is_allocation_free(fw, arith):
 @pytest.mark.parametrize("arith", ["float", "fixed"])
 @pytest.mark.parametrize("kind", ["lqr", "pid", "flc"])
 def test_tracker_step_is_allocation_free(fw, arith, kind):
+    """Reference generator and controller together (fewer steps: the parts are covered above)."""
     tr = Tracker(fw, kind, arith)
     n = len(MS)
-    assert _net_after(tr, lambda k: tr.step(MS[k % n], POSES[k % n], POSES[(k + 1) % n])) == (0, 0)
+    assert _net_after(tr, lambda k: tr.step(MS[k % n], POSES[k % n], POSES[(k + 1) % n]), 2000) == (0, 0)
 
 
 def test_a_leak_would_be_seen(fw):
-    """The measurement itself can fail: a step that keeps one float a call is caught."""
-    ctl = make_controller("lqr", fw, "float")
-    kept = []
-
-    class Leaky:
-        def reset(self):
-            ctl.reset()
+    """The measurement can fail: keeping each step's output float (made in firmware code) shows."""
+    ctl = make_controller("pid", fw, "fixed")
+    hoard = []
 
     def step(k):
-        kept.append(ctl.step(MS[k % len(MS)], RS[k % len(RS)]).v_r * 1.5)
+        hoard.append(ctl.step(MS[k % len(MS)], RS[k % len(RS)]).v_r)
 
-    size, count = _net_after(Leaky(), step)
-    # The leaked floats are allocated by lqr.py (v_r) or here; only firmware lines are traced,
-    # so do the arithmetic in the firmware: check the unfiltered effect instead.
-    assert len(kept) == 1000 + N_STEPS
-    leaky = make_controller("pid", fw, "fixed")
-    hoard = []
-    orig = leaky.right.step
-
-    def hoarding_step(e):
-        u = orig(e)
-        hoard.append(leaky.right.integ)  # keep the integrator's int alive: allocated in pid_fixed.py
-        return u
-
-    leaky.right.step = hoarding_step  # type: ignore[method-assign]
-    size, count = _net_after(leaky, lambda k: leaky.step(MS[k % len(MS)], RS[k % len(RS)]))
-    assert count > N_STEPS // 2 and size > 24 * (N_STEPS // 2)
+    size, count = _net_after(ctl, step)
+    assert count >= N_STEPS and size >= 24 * N_STEPS
