@@ -95,11 +95,11 @@ def quantize_pos(x: float, frac: int) -> int:
     """`quantize` onto the int64 position grid, saturated to +-POS_LIMIT; NaN -> 0."""
     if isnan(x):
         return 0
-    y = ldexp(x, frac)
-    if y >= POS_LIMIT:
+    if x >= ldexp(POS_LIMIT, -frac):
         return POS_LIMIT
-    if y <= -POS_LIMIT:
+    if x <= ldexp(-POS_LIMIT, -frac):
         return -POS_LIMIT
+    y = ldexp(x, frac)
     n = floor(y)
     if y - n >= 0.5:
         n += 1
@@ -115,11 +115,11 @@ def quantize(x: float, frac: int) -> int:
     """
     if isnan(x):
         return 0
-    y = ldexp(x, frac)
-    if y >= 2147483647.5:
+    if x >= ldexp(2147483647.5, -frac):  # also +inf; compared before scaling, which could overflow
         return INT32_MAX
-    if y < -2147483648.5:
+    if x < ldexp(-2147483648.5, -frac):
         return INT32_MIN
+    y = ldexp(x, frac)
     n = floor(y)
     if y - n >= 0.5:
         n += 1
