@@ -17,6 +17,7 @@ COMMAND_MODULES = (
     "hil.tune",
     "codegen.cmd_codegen",
     "hil.bench",
+    "hil.cmd_fixed",
 )
 
 

@@ -1,0 +1,91 @@
+"""`ddtrack fixed`: the fixed-point design (Q formats, headroom, quantized gains, bounds)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from codegen import config as config_mod
+from codegen import scaling
+from codegen.design import design
+from codegen.errors import ParamError
+
+from .reproduce import PARAM_SETS
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fixed", help="print the fixed-point scaling: Q formats, headroom proofs, gains, error bounds")
+    p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
+    p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
+    p.add_argument("--no-lut-bound", action="store_true", help="skip the LUT bound (its verification takes seconds)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.set_defaults(func=cmd_fixed)
+
+
+def facts(d, lut: bool = True) -> dict:
+    rep = d.scaling
+    fx = d.firmware.fixed
+    out = {
+        "ranges": {"speed": rep.ranges.speed, "current": rep.ranges.current, "volt": rep.ranges.volt,
+                   "position": rep.ranges.position},
+        "formats": [{"name": f.name, "q": f.q, "word": f.word, "frac": f.frac, "lsb": f.lsb, "max": f.max_real,
+                     "rounding": f.rounding, "overflow": f.overflow} for f in rep.formats],
+        "headroom": [{"name": h.name, "worst_bits": h.bits, "holds": h.holds} for h in rep.headroom],
+        "lqr": {"K": rep.k.tolist(), "K_q": rep.k_q.tolist(), "max_abs_dK": float(np.max(np.abs(rep.k - rep.k_q))),
+                "rho": rep.rho, "rho_q": rep.rho_q},
+        "pid_gains_q": rep.pid_gains_q,
+        "refgen": {"sine_table_intervals": 1 << fx.refgen.trig_bits, "trig_error": rep.trig_error},
+        "flc": {"mu_frac": fx.flc.mu_frac, "out_scale": fx.flc.out_scale, "out_scale_frac": fx.flc.out_scale_frac,
+                "lut_nodes": [fx.flc.lut_n_e, fx.flc.lut_n_de], "lut_bytes": 4 * len(fx.flc.lut),
+                "centroid_den_min": rep.flc_d_min},
+        "bounds": {k: {"const": b.const, "per_step": b.per_step, "at_1": b.at(1), "at_1000": b.at(1000),
+                       "unit": b.unit, "note": b.note} for k, b in rep.bounds.items()},
+    }
+    if lut:
+        lb = scaling.lut_bound(d.firmware, fx)
+        out["bounds"]["flc_lut"] = {"per_step": lb.per_step, "measured": lb.measured, "remainder": lb.remainder,
+                                    "arith": lb.arith, "verify_per_cell": lb.verify, "unit": "V",
+                                    "note": "LUT vs float exact FLC, per inference (sampled bound)"}
+    return out
+
+
+def text(d, f: dict) -> str:
+    lines = [f"Fixed-point design, {d.config.robot.La * 1e3:g} mH set. Every format: signed, rounding Nearest "
+             "(ties toward +inf), overflow Saturate.", "",
+             "Admissible ranges: |w| <= {speed:.4g} rad/s, |I| <= {current:.4g} A, |u| <= {volt:.4g} V, "
+             "|x|,|y| <= {position:.4g} m".format(**f["ranges"]), "",
+             f"{'quantity':40s} {'format':8s} {'word':>4s} {'frac':>4s} {'LSB':>10s} {'max':>12s}"]
+    for x in f["formats"]:
+        lines.append(f"{x['name']:40s} {x['q']:8s} {x['word']:4d} {x['frac']:4d} {x['lsb']:10.3g} {x['max']:12.6g}")
+    lines += ["", "int64 headroom (worst |value| over all int32 inputs):"]
+    for h in f["headroom"]:
+        lines.append(f"  {h['name']:44s} 2^{h['worst_bits']:.2f} <= 2^63 - 1  {'holds' if h['holds'] else 'FAILS'}")
+    q = f["lqr"]
+    lines += ["", f"LQR gain quantized: max |K - K_q| = {q['max_abs_dK']:.3g}; spectral radius of Ad - Bd K "
+                  f"{q['rho']:.9f}, of Ad - Bd K_q {q['rho_q']:.9f} (< 1: stable)",
+              "PID gains as quantized: " + ", ".join(f"{k} = {v:.9g}" for k, v in f["pid_gains_q"].items()),
+              f"Reference: sine table of {f['refgen']['sine_table_intervals']} intervals per quarter wave, "
+              f"error <= {f['refgen']['trig_error']:.3g}",
+              f"FLC: memberships Q1.{f['flc']['mu_frac']}, centroid denominator >= {f['flc']['centroid_den_min']:.4g} "
+              f"(units of one sample), LUT {f['flc']['lut_nodes'][0]}x{f['flc']['lut_nodes'][1]} nodes "
+              f"({f['flc']['lut_bytes']} bytes)", "",
+              "Worst-case |fixed - float| for admissible inputs (bound after n steps = const + per_step n):"]
+    for k, b in f["bounds"].items():
+        if k == "flc_lut":
+            lines.append(f"  {'flc (LUT)':10s} {b['per_step']:.3g} {b['unit']} per inference: measured "
+                         f"{b['measured']:.3g} on {b['verify_per_cell']}x{b['verify_per_cell']} points a cell, "
+                         f"remainder {b['remainder']:.3g}, arithmetic {b['arith']:.3g}")
+        else:
+            lines.append(f"  {k:10s} n=1: {b['at_1']:.3g} {b['unit']}, n=1000: {b['at_1000']:.3g} {b['unit']}  "
+                         f"({b['note']})")
+    return "\n".join(lines)
+
+
+def cmd_fixed(args) -> int:
+    cfg = config_mod.load(args.params)
+    if args.param_set not in PARAM_SETS:
+        raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
+    d = design(cfg.robot_set(args.param_set))
+    f = facts(d, lut=not args.no_lut_bound)
+    print(json.dumps(f, indent=2) if args.json else text(d, f))
+    return 0
