@@ -2,14 +2,19 @@
 from __future__ import annotations
 
 import json
+import os
+from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
 from codegen import config as config_mod
 from codegen import scaling
 from codegen.design import design
+from codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
 from codegen.errors import ParamError
 
+from . import reproduce, scenarios
+from .loop import run_case
 from .reproduce import PARAM_SETS
 
 
@@ -19,6 +24,9 @@ def register(sub) -> None:
     p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
     p.add_argument("--no-lut-bound", action="store_true", help="skip the LUT bound (its verification takes seconds)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--compare", action="store_true",
+                   help="also run the 18 cases in float, fixed and fixed with the FLC LUT, and print the EM differences")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes for --compare (default: one per core)")
     p.set_defaults(func=cmd_fixed)
 
 
@@ -87,5 +95,47 @@ def cmd_fixed(args) -> int:
         raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
     d = design(cfg.robot_set(args.param_set))
     f = facts(d, lut=not args.no_lut_bound)
-    print(json.dumps(f, indent=2) if args.json else text(d, f))
+    if args.compare:
+        f["em"] = compare(cfg, args.param_set, args.jobs)
+    print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else ""))
     return 0
+
+
+def _em_case(task: tuple) -> tuple:
+    cfg, param_set, traj, test, ctl, arith, path = task
+    d = reproduce._design(cfg.robot_set(param_set))
+    sc = scenarios.build(d.config, traj, test)
+    with np.errstate(all="ignore"):
+        em = run_case(d, sc, ctl, arith, flc_path=path).metrics.em
+    return traj, test, ctl, arith if path == "exact" else "lut", em
+
+
+def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
+    """EM of every case in float, fixed (exact FLC) and, for the FLC, fixed with the LUT."""
+    tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS
+             for a, p in (("float", "exact"), ("fixed", "exact"), ("fixed", "lut")) if p == "exact" or c == "flc"]
+    jobs = jobs or os.cpu_count() or 1
+    if jobs <= 1:
+        res = list(map(_em_case, tasks))
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as pool:
+            res = list(pool.map(_em_case, tasks, chunksize=1))
+    table: dict = {}
+    for tr, te, c, a, em in res:
+        table.setdefault((tr, te, c), {})[a] = em
+    return [{"trajectory": tr, "test": te, "controller": c, **v} for (tr, te, c), v in table.items()]
+
+
+def compare_text(rows: list[dict]) -> str:
+    out = ["Closed-loop EM, float vs fixed (same scenarios and noise):", "",
+           f"{'trajectory':10s} {'test':>4s} {'ctl':4s} {'float':>9s} {'fixed':>9s} {'diff':>8s} {'LUT':>9s} {'diff':>8s}"]
+    for r in rows:
+        f, q = r["float"], r["fixed"]
+        line = f"{r['trajectory']:10s} {r['test']:4d} {r['controller']:4s} {f:9.5g} {q:9.5g} {q / f - 1:+8.3%}"
+        if "lut" in r:
+            line += f" {r['lut']:9.5g} {r['lut'] / f - 1:+8.3%}"
+        out.append(line)
+    worst = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] != "flc")
+    out += ["", f"LQR and PID: largest |EM_fixed / EM_float - 1| = {worst:.2e}. The FLC loop is chaotic at these "
+                "universes: see docs/fixed_point.md."]
+    return "\n".join(out)

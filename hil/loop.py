@@ -29,9 +29,10 @@ VoltLink = Callable[[Voltages], None]
 class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
-    def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float") -> None:
+    def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float",
+                 flc_path: str = "exact") -> None:
         self.scenario = scenario
-        self.tracker = Tracker(design.firmware, controller, arith)
+        self.tracker = Tracker(design.firmware, controller, arith, flc_path)
         self._zd_now = Pose()
         self._zd_next = Pose()
 
@@ -110,9 +111,10 @@ class CaseResult:
 
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
-             meas_link: MeasLink | None = None, volt_link: VoltLink | None = None) -> CaseResult:
+             meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
+             flc_path: str = "exact") -> CaseResult:
     """One closed-loop run in this process."""
-    ctl = ControllerSide(design, scenario, controller, arith)
+    ctl = ControllerSide(design, scenario, controller, arith, flc_path)
     sim = PlantSide(design, scenario)
     wheel_ref = sim.record.wheel_ref
     ref = ctl.tracker.ref

@@ -375,3 +375,29 @@ def test_make_controller_arguments(d):
     from dataclasses import replace
     with pytest.raises(ValueError, match="no fixed-point scaling"):
         make_controller("lqr", replace(d.firmware, fixed=None), "fixed")
+
+
+def test_pid_anti_windup_decision_at_the_limit_is_the_documented_exception(d):
+    """On a fresh PID, u_raw = (kp + N kd) e. Sweeping e across the limit, float and fixed
+    may decide saturation differently for e within the bound of the threshold: the output of
+    that step still agrees within the bound, but the integrators then differ by about ki Ts e.
+    This is why the n-step bound excludes such steps (and why the sequence test resyncs)."""
+    p, pq = d.firmware.pid, d.firmware.fixed.pid
+    tol = d.scaling.bounds["pid"].at(1)
+    e_star = p.u_max / (p.kp + p.n * p.kd)
+    lsb = 2.0 ** -pq.speed_frac
+    flips = 0
+    m, r = Measurement(), WheelRef()
+    for k in range(-400, 400):
+        e = e_star + k * lsb / 4
+        cf, cq = make_controller("pid", d.firmware, "float"), make_controller("pid", d.firmware, "fixed")
+        r.w_r = e
+        a, b = cf.step(m, r), cq.step(m, r)
+        assert abs(a.v_r - b.v_r) <= tol
+        di = abs(cf.right.integ - dequantize(cq.right.integ, pq.integ_frac))
+        if cf.right.saturated != cq.right.saturated:
+            flips += 1
+            assert di == pytest.approx(p.ki * p.ts * e, rel=1e-3)  # one side integrated, the other held
+        else:
+            assert di <= 2.0 ** -pq.integ_frac
+    assert flips > 0
