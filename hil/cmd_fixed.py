@@ -136,6 +136,6 @@ def compare_text(rows: list[dict]) -> str:
             line += f" {r['lut']:9.5g} {r['lut'] / f - 1:+8.3%}"
         out.append(line)
     worst = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] != "flc")
-    out += ["", f"LQR and PID: largest |EM_fixed / EM_float - 1| = {worst:.2e}. The FLC loop is chaotic at these "
-                "universes: see docs/fixed_point.md."]
+    worst_flc = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] == "flc")
+    out += ["", f"LQR and PID: largest |EM_fixed / EM_float - 1| = {worst:.2e}; FLC (exact path): {worst_flc:.2e}."]
     return "\n".join(out)

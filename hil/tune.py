@@ -1,7 +1,11 @@
 """Grid search of the FLC universes (the paper's Fig. 6 ranges are not in its text).
 
-`ddtrack tune-flc` prints the grid's table and the best point; the defaults in
-`codegen/defaults.toml` came from this command (docs/reproduction.md says which run).
+`ddtrack tune-flc` ranks the grid by the sum of EM over the six rows, then walks down
+the ranking to the first point whose loop is *robust*: the fixed-point firmware's EM is
+within `ROBUST_TOL` of the float firmware's on every row. A universe so narrow that the
+noise drives the FLC from shoulder to shoulder makes the loop chaotic (a 1e-6 rad/s
+perturbation changes the EM by per cent); such a tuning cannot be carried to an MCU.
+The defaults in `codegen/defaults.toml` came from this command.
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ GRID = {
 }
 # The output universe is V per step (incremental) or V (absolute).
 OUT_GRID = {"incremental": (0.02, 0.05, 0.1), "absolute": (0.5, 1.0, 2.0, 4.0)}
+ROBUST_TOL = 0.005
 
 
 def tune(cfg, mode: str = "incremental", jobs: int | None = None, progress=None) -> list[tuple[float, dict]]:
@@ -37,6 +42,16 @@ def tune(cfg, mode: str = "incremental", jobs: int | None = None, progress=None)
     return sorted(((s, by_label[k]) for k, s in scores.items()), key=lambda x: x[0])
 
 
+def fixed_deviation(cfg, mode: str, pt: dict, jobs: int | None = None) -> float:
+    """Largest |EM_fixed / EM_float - 1| over the six rows for universe point `pt`."""
+    ov = (("flc", "mode", mode),) + tuple(("flc", k, v) for k, v in pt.items())
+    tasks = [Task("calibrated", tr, te, "flc", arith, overrides=ov) for tr in TRAJECTORIES for te in TESTS
+             for arith in ("float", "fixed")]
+    rows = run_tasks(cfg, tasks, jobs)
+    em = {(r.task.trajectory, r.task.test, r.task.arith): r.em for r in rows}
+    return max(abs(em[(tr, te, "fixed")] / em[(tr, te, "float")] - 1.0) for tr in TRAJECTORIES for te in TESTS)
+
+
 def register(sub) -> None:
     p = sub.add_parser("tune-flc", help="grid search of the FLC universes on the calibrated set")
     p.add_argument("--params", metavar="FILE")
@@ -51,5 +66,13 @@ def cmd_tune(args) -> int:
     print(f"FLC ({args.mode}) universes ranked by the sum of EM over the six rows (calibrated set):")
     for score, pt in ranked[:10]:
         print(f"  sum EM {score:9.4f}  " + "  ".join(f"{k} = {v:g}" for k, v in pt.items()))
-    print(f"best: " + ", ".join(f"{k} = {v:g}" for k, v in ranked[0][1].items()), file=sys.stderr)
-    return 0
+    print(f"Robustness, best first: largest |EM_fixed / EM_float - 1| over the six rows (limit {ROBUST_TOL:.1%}):")
+    for score, pt in ranked:
+        dev = fixed_deviation(cfg, args.mode, pt, args.jobs)
+        label = ", ".join(f"{k} = {v:g}" for k, v in pt.items())
+        print(f"  {label}: {dev:.3%}{'' if dev <= ROBUST_TOL else '  (chaotic: rejected)'}")
+        if dev <= ROBUST_TOL:
+            print(f"chosen: {label} (sum EM {score:.4f})")
+            return 0
+    print("no robust point in the grid", file=sys.stderr)
+    return 1

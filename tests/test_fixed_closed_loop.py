@@ -1,48 +1,29 @@
 """Closed loop: the fixed-point firmware's EM against the float firmware's, all 18 cases.
 
-The criterion is |EM_fixed / EM_float - 1| <= 2 %. The FLC loop with the tuned
-universes is chaotic: a perturbation of 1e-6 rad/s on the measured speeds
-(two LSBs of the speed format, far below the 0.39 rad/s noise) moves the
-float loop's own EM by several per cent on some cases. No implementation that
-is not bit-identical to the float one can meet 2 % there, so for an FLC case
-that misses it the test requires two things instead, both measured here: the
-float loop itself spreads by more than 2 % under such perturbations (it is
-chaotic on that case), and the fixed EM lies inside that float ensemble's range
-widened by 2 %. LQR and PID cases get the plain criterion.
+The criterion is the issue's: |EM_fixed / EM_float - 1| <= 2 % on every case. It holds
+because the FLC universes are tuned for a robust loop (`ddtrack tune-flc` rejects
+universes where the fixed and float EMs differ by more than 0.5 %: a loop that chaotic
+could not be carried to an MCU). `test_chaotic_universe_is_detected` keeps the reason
+visible: at the narrower universes it rejected, the same comparison fails.
 """
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
+from codegen.design import design
 from hil import scenarios
 from hil.loop import run_case
 
 TOL = 0.02
-N_ENSEMBLE = 10
-PERTURBATION_LSB = 2  # uniform +-2 LSB of the speed format on each measured speed, every step
 
 
-def _em(design, sc, ctl, arith, link=None):
+def _em(design_, sc, ctl, arith):
     with np.errstate(all="ignore"):
-        return run_case(design, sc, ctl, arith, meas_link=link).metrics.em
-
-
-def _perturbed_float_ems(design, sc, ctl):
-    amp = PERTURBATION_LSB * 2.0 ** -design.firmware.fixed.lqr.speed_frac
-    out = []
-    for seed in range(N_ENSEMBLE):
-        pert = np.random.default_rng(seed).uniform(-amp, amp, (sc.n_steps, 2))
-        k = [0]
-
-        def link(m, pert=pert, k=k):
-            m.w_r += float(pert[k[0], 0])
-            m.w_l += float(pert[k[0], 1])
-            k[0] += 1
-
-        out.append(_em(design, sc, ctl, "float", link))
-    return np.array(out)
+        return run_case(design_, sc, ctl, arith).metrics.em
 
 
 @pytest.mark.parametrize("trajectory", TRAJECTORIES)
@@ -54,18 +35,18 @@ def test_fixed_em_within_2_percent_of_float(cal_design, trajectory, test):
         em_f = _em(cal_design, sc, ctl, "float")
         em_q = _em(cal_design, sc, ctl, "fixed")
         rel = em_q / em_f - 1.0
-        if abs(rel) <= TOL:
-            continue
-        if ctl != "flc":
+        if not abs(rel) <= TOL:
             failures.append(f"{ctl}: EM float {em_f:.6g} fixed {em_q:.6g} ({rel:+.2%})")
-            continue
-        ens = _perturbed_float_ems(cal_design, sc, ctl)
-        spread = (ens.max() - ens.min()) / em_f
-        lo, hi = ens.min() - TOL * em_f, ens.max() + TOL * em_f
-        if not (spread > TOL and lo <= em_q <= hi):
-            failures.append(f"{ctl}: EM float {em_f:.6g} fixed {em_q:.6g} ({rel:+.2%}); float under "
-                            f"+-{PERTURBATION_LSB} LSB perturbations {ens.min():.6g}..{ens.max():.6g}")
     assert not failures, "; ".join(failures)
+
+
+def test_chaotic_universe_is_detected(cal_design):
+    """At e_max = de_max = 0.5 (rejected by tune-flc) 8 / Test 2 differs by far more than 2 %."""
+    cfg = cal_design.config
+    cfg = replace(cfg, flc=replace(cfg.flc, e_max=0.5, de_max=0.5))
+    d = design(cfg)
+    sc = scenarios.build(cfg, "eight", 2)
+    assert abs(_em(d, sc, "flc", "fixed") / _em(d, sc, "flc", "float") - 1.0) > TOL
 
 
 @pytest.mark.parametrize("ctl", ["lqr", "pid"])
