@@ -20,6 +20,7 @@ TRAJECTORIES = ("circle", "s", "eight")
 TESTS = (1, 2)
 FLC_MODES = ("incremental", "absolute")
 NOISE_CONVENTIONS = ("simulink", "variance")
+ESTIMATORS = ("odometry", "external")
 
 
 @dataclass(frozen=True)
@@ -78,6 +79,23 @@ class ScenarioConfig:
 
 
 @dataclass(frozen=True)
+class BeyondConfig:
+    """The project's own controllers (SPEC section 4): LQI weights, outer loop, pose estimate."""
+
+    lqi_Q: tuple[tuple[float, ...], ...]  # 6x6 on [w_r, w_l, I_r, I_l, s_r, s_l]
+    lqi_R: tuple[tuple[float, ...], ...]  # 2x2
+    kx: float
+    ky: float
+    kth: float
+    dv_max: float
+    domega_max: float
+    wheel_accel_max: float
+    estimator: str
+    ext_sigma_xy: float
+    ext_sigma_theta: float
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig
     calibrated: tuple[tuple[str, float], ...]  # (robot field, value) for the calibrated set
@@ -86,6 +104,7 @@ class Config:
     pid: PidConfig
     flc: FlcConfig
     scenario: ScenarioConfig
+    beyond: BeyondConfig
 
     def robot_set(self, name: str) -> "Config":
         """'printed' (Table II as printed) or 'calibrated' (with the overrides)."""
@@ -122,6 +141,23 @@ def _integer(section: str, name: str, value: Any, minimum: int) -> int:
     if value < minimum:
         raise ParamError(field, value, f"must be >= {minimum}")
     return value
+
+
+def _beyond(t: dict) -> BeyondConfig:
+    sec = "beyond"
+    _take(sec, t, BeyondConfig)
+    if t["estimator"] not in ESTIMATORS:
+        raise ParamError("beyond.estimator", t["estimator"], f"must be one of {', '.join(ESTIMATORS)}")
+    return BeyondConfig(
+        lqi_Q=_matrix(sec, "lqi_Q", t["lqi_Q"], 6), lqi_R=_matrix(sec, "lqi_R", t["lqi_R"], 2),
+        kx=_number(sec, "kx", t["kx"], _POS), ky=_number(sec, "ky", t["ky"], _POS),
+        kth=_number(sec, "kth", t["kth"], _POS),
+        dv_max=_number(sec, "dv_max", t["dv_max"], _POS), domega_max=_number(sec, "domega_max", t["domega_max"], _POS),
+        wheel_accel_max=_number(sec, "wheel_accel_max", t["wheel_accel_max"], _POS),
+        estimator=t["estimator"],
+        ext_sigma_xy=_number(sec, "ext_sigma_xy", t["ext_sigma_xy"], _POS),
+        ext_sigma_theta=_number(sec, "ext_sigma_theta", t["ext_sigma_theta"], _POS),
+    )
 
 
 def _matrix(section: str, name: str, value: Any, n: int) -> tuple[tuple[float, ...], ...]:
@@ -179,7 +215,7 @@ def _start(value: Any) -> str | tuple[float, float, float]:
 def parse(data: dict) -> Config:
     """Validate a parsed TOML document into a `Config`."""
     for key in data:
-        if key not in ("robot", "calibrated", "control", "lqr", "pid", "flc", "scenario"):
+        if key not in ("robot", "calibrated", "control", "lqr", "pid", "flc", "scenario", "beyond"):
             raise ParamError(key, data[key], "unknown section")
     robot = _robot(_table(data, "robot"))
     cal_t = _table(data, "calibrated")
@@ -224,8 +260,17 @@ def parse(data: dict) -> Config:
         start=_start(t["start"]),
         substeps=_integer("scenario", "substeps", t["substeps"], 1),
     )
+    beyond = _beyond(_table(data, "beyond"))
     return Config(robot=robot, calibrated=tuple(calibrated.items()), control=control, lqr=lqr, pid=pid, flc=flc,
-                  scenario=scenario)
+                  scenario=scenario, beyond=beyond)
+
+
+def noise_sigma(cfg: Config) -> float:
+    """Measurement noise standard deviation from the paper's "noise power"."""
+    sc = cfg.scenario
+    # Simulink's band-limited white noise block: variance = power / sample time.
+    var = sc.noise_power / cfg.control.Ts if sc.noise_convention == "simulink" else sc.noise_power
+    return math.sqrt(var)
 
 
 def load(path: str | Path | None = None) -> Config:

@@ -7,6 +7,7 @@ and the PID / FLC parameters. Nothing here runs on the MCU.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import control
 import numpy as np
@@ -16,6 +17,9 @@ from firmware_py.params import FirmwareParams, FlcParams, LqrParams, PidParams, 
 
 from .config import Config, RobotConfig
 from .errors import DesignError
+
+if TYPE_CHECKING:
+    from .design_beyond import BeyondDesign
 
 # Table I as printed: rows E, columns dE, both in the order PB PM PS Z NS NM NB.
 TABLE_I_PRINTED = (
@@ -65,17 +69,17 @@ def check_controllable(ad: np.ndarray, bd: np.ndarray) -> None:
                           "no LQR gain exists for it")
 
 
-def _check_weight(name: str, m: np.ndarray, strict: bool) -> None:
+def _check_weight(name: str, m: np.ndarray, strict: bool, section: str = "lqr") -> None:
     if not np.all(np.isfinite(m)):
-        raise DesignError(f"lqr.{name} has non-finite entries")
+        raise DesignError(f"{section}.{name} has non-finite entries")
     if not np.allclose(m, m.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(m).max())):
-        raise DesignError(f"lqr.{name} = {m.tolist()} is not symmetric")
+        raise DesignError(f"{section}.{name} = {m.tolist()} is not symmetric")
     eig = np.linalg.eigvalsh(m)
     lo = eig.min()
     if strict and not lo > 0.0:
-        raise DesignError(f"lqr.{name} is not positive definite (smallest eigenvalue {lo:.6g})")
+        raise DesignError(f"{section}.{name} is not positive definite (smallest eigenvalue {lo:.6g})")
     if not strict and lo < -1e-12 * max(1.0, np.abs(eig).max()):
-        raise DesignError(f"lqr.{name} is not positive semidefinite (smallest eigenvalue {lo:.6g})")
+        raise DesignError(f"{section}.{name} is not positive semidefinite (smallest eigenvalue {lo:.6g})")
 
 
 def design_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -130,6 +134,7 @@ class Design:
     k: np.ndarray
     lqr_poles: np.ndarray
     pid_poles: np.ndarray
+    beyond: "BeyondDesign | None" = None  # LQI and outer loop (codegen.design_beyond)
 
     @property
     def pid_stable(self) -> bool:
@@ -154,7 +159,11 @@ def design(cfg: Config) -> Design:
     flc = FlcParams(e_max=cfg.flc.e_max, de_max=cfg.flc.de_max, out_max=cfg.flc.out_max,
                     rules=table_i_rules(), resolution=cfg.flc.resolution,
                     incremental=cfg.flc.mode == "incremental", u_max=u_max)
-    fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc)
+    from .design_beyond import design_beyond  # the project's own controllers, SPEC section 4
+
+    bey = design_beyond(cfg, ad, bd)
+    fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,
+                        lqi=bey.lqi, outer=bey.outer)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
                   lqr_poles=np.linalg.eigvals(ad - bd @ k),
-                  pid_poles=pid_closed_loop_poles(robot, pid))
+                  pid_poles=pid_closed_loop_poles(robot, pid), beyond=bey)

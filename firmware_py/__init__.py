@@ -7,18 +7,19 @@ controller is created once from frozen parameters and offers `reset()` and
 from __future__ import annotations
 
 from .flc import FlcController
+from .lqi import LqiController
 from .lqr import LqrController
 from .params import FirmwareParams
 from .pid import PidController
 from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
-CONTROLLER_KINDS = ("lqr", "pid", "flc")
+CONTROLLER_KINDS = ("lqr", "pid", "flc", "lqi")  # lqi: the project's own (SPEC section 4)
 ARITHMETICS = ("float", "fixed")
 
 
 def make_controller(kind: str, params: FirmwareParams, arith: str = "float"):
-    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc') in `arith` ('float' or 'fixed')."""
+    """The wheel-speed controller `kind` ('lqr', 'pid', 'flc' or 'lqi') in `arith` ('float' or 'fixed')."""
     if arith not in ARITHMETICS:
         raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
     if arith == "fixed":
@@ -29,6 +30,10 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float"):
         return PidController(params.pid)
     if kind == "flc":
         return FlcController(params.flc)
+    if kind == "lqi":
+        if params.lqi is None:
+            raise ValueError("controller = 'lqi': these firmware parameters carry no LQI gains")
+        return LqiController(params.lqi)
     raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
 
 

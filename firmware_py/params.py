@@ -57,6 +57,49 @@ class FlcParams:
 
 
 @dataclass(frozen=True, slots=True)
+class LqiParams:
+    """LQR with an integral state per wheel (the project's own, SPEC section 4).
+
+    s(k+1) = s(k) + Ts (w_d - w_meas) per wheel (held while that output is
+    saturated and the step would push it further); U = U_d + K [X_d - X; s].
+    """
+
+    k: tuple[float, ...]  # 2x6 gain, row-major, on [e_wr, e_wl, e_ir, e_il, s_r, s_l]
+    i_per_w: float  # B / km [A s/rad]
+    u_per_w: float  # kb + Ra B / km [V s/rad]
+    ts: float  # control period [s]
+    u_max: float  # output limit [V], symmetric
+
+
+# Pose estimator options of the outer loop.
+ESTIMATOR_ODOMETRY = 0  # dead reckoning from the measured wheel speeds
+ESTIMATOR_EXTERNAL = 1  # odometry corrected by an external pose fix each period
+
+
+@dataclass(frozen=True, slots=True)
+class OuterParams:
+    """Pose-tracking outer loop: Kanayama-type law on robot-frame errors plus its pose estimate.
+
+    v = v_d cos e_th + kx e_x,  omega = omega_d + v_d ky e_y + kth sin e_th,
+    with the corrections kx e_x and v_d ky e_y + kth sin e_th each clamped, and each
+    wheel-speed reference slew-limited.
+    """
+
+    ts: float  # control period [s]
+    r: float  # wheel radius [m]
+    d: float  # wheel separation [m]
+    kx: float  # [1/s]
+    ky: float  # [1/m^2]
+    kth: float  # [1/s]
+    dv_max: float  # limit of the speed correction [m/s]
+    domega_max: float  # limit of the turn-rate correction [rad/s]
+    dw_max: float  # slew limit of each wheel-speed reference per period [rad/s]
+    estimator: int  # ESTIMATOR_ODOMETRY or ESTIMATOR_EXTERNAL
+    l_xy: float  # external fix: correction gain on x, y per period (0..1]
+    l_th: float  # external fix: correction gain on theta per period (0..1]
+
+
+@dataclass(frozen=True, slots=True)
 class FirmwareParams:
     """Everything the firmware uses, one object."""
 
@@ -64,3 +107,5 @@ class FirmwareParams:
     lqr: LqrParams
     pid: PidParams
     flc: FlcParams
+    lqi: LqiParams | None = None  # the project's own controllers (SPEC section 4)
+    outer: OuterParams | None = None

@@ -11,15 +11,23 @@ STATUS_FAULT = 2  # safe state: outputs forced to zero
 
 
 class Measurement:
-    """Measured wheel speeds [rad/s] and motor currents [A]."""
+    """Measured wheel speeds [rad/s] and motor currents [A]; optionally an external pose fix.
 
-    __slots__ = ("w_r", "w_l", "i_r", "i_l")
+    `has_pose` says whether x [m], y [m], theta [rad, wrapped] hold a fix this
+    period (external localization); only the outer loop's 'external' estimator reads them.
+    """
+
+    __slots__ = ("w_r", "w_l", "i_r", "i_l", "x", "y", "theta", "has_pose")
 
     def __init__(self) -> None:
         self.w_r = 0.0
         self.w_l = 0.0
         self.i_r = 0.0
         self.i_l = 0.0
+        self.x = 0.0
+        self.y = 0.0
+        self.theta = 0.0
+        self.has_pose = False
 
 
 class WheelRef:

@@ -2,33 +2,62 @@
 
 Each period: the reference generator turns Z_d(k), Z_d(k+1) into desired wheel
 speeds, and the wheel-speed controller turns those and the measurement into
-voltages. The HIL controller process and the in-process loop both run this.
+voltages. With `outer=True` the pose-tracking outer loop (`outer.py`) sits in
+between: it estimates the pose from the measurement and corrects the wheel-speed
+reference towards Z_d(k). The HIL controller process and the in-process loop
+both run this.
 """
 from __future__ import annotations
 
 from . import make_controller
+from .outer import PoseEstimator, PoseLaw
 from .params import FirmwareParams
 from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 
 class Tracker:
-    __slots__ = ("refgen", "ctl", "kind", "arith")
+    __slots__ = ("refgen", "ctl", "kind", "arith", "estimator", "law")
 
-    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float") -> None:
+    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float", outer: bool = False) -> None:
         self.kind = kind
         self.arith = arith
         self.refgen = RefGen(params.refgen)
         self.ctl = make_controller(kind, params, arith)
+        self.estimator: PoseEstimator | None = None
+        self.law: PoseLaw | None = None
+        if outer:
+            if params.outer is None:
+                raise ValueError("outer=True: these firmware parameters carry no outer-loop gains")
+            if arith != "float":
+                raise NotImplementedError("the outer loop exists in float only so far")
+            self.estimator = PoseEstimator(params.outer)
+            self.law = PoseLaw(params.outer)
 
     @property
     def ref(self) -> WheelRef:
-        """The wheel-speed reference of the last step."""
+        """The wheel-speed reference of the last step (after the outer loop, if any)."""
+        return self.law.out if self.law is not None else self.refgen.out
+
+    @property
+    def feedforward(self) -> WheelRef:
+        """The reference generator's wheel speeds of the last step."""
         return self.refgen.out
+
+    def set_pose(self, x: float, y: float, theta: float) -> None:
+        """Initial pose for the outer loop's estimate (no effect without it)."""
+        if self.estimator is not None:
+            self.estimator.reset(x, y, theta)
 
     def reset(self) -> None:
         self.refgen.reset()
         self.ctl.reset()
+        if self.estimator is not None:
+            self.estimator.reset()
+            self.law.reset()
 
     def step(self, meas: Measurement, zd_now: Pose, zd_next: Pose) -> Voltages:
-        return self.ctl.step(meas, self.refgen.step(zd_now, zd_next))
+        ref = self.refgen.step(zd_now, zd_next)
+        if self.law is not None:
+            ref = self.law.step(ref, zd_now, self.estimator.step(meas))
+        return self.ctl.step(meas, ref)

@@ -7,13 +7,17 @@ the CAN runners connect the same two objects through frames.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
+from codegen.config import RobotConfig
 from codegen.design import Design
-from firmware_py import Measurement, Pose, Voltages
+from codegen.errors import ParamError
+from firmware_py import CONTROLLER_KINDS, Measurement, Pose, Voltages
+from firmware_py.outer import wrap_pi
+from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, FirmwareParams
 from firmware_py.tracker import Tracker
 
 from . import metrics
@@ -26,17 +30,42 @@ MeasLink = Callable[[Measurement], None]
 VoltLink = Callable[[Voltages], None]
 
 
+def split_controller(name: str) -> tuple[str, bool, int | None]:
+    """'lqi+pose+ext' -> ('lqi', True, ESTIMATOR_EXTERNAL): inner kind, outer loop on, pose estimate.
+
+    '+pose' adds the outer loop with the parameter file's estimator, '+pose+ext' / '+pose+odo'
+    force the external / odometry estimate. Plain 'lqr', 'pid', 'flc', 'lqi' have no outer loop.
+    """
+    kind, *mods = name.split("+")
+    ok = kind in CONTROLLER_KINDS and mods in ([], ["pose"], ["pose", "ext"], ["pose", "odo"])
+    if not ok:
+        raise ParamError("controller", name, f"must be one of {', '.join(CONTROLLER_KINDS)}, optionally followed by "
+                                             "'+pose', '+pose+ext' or '+pose+odo'")
+    estimator = None if len(mods) < 2 else (ESTIMATOR_EXTERNAL if mods[1] == "ext" else ESTIMATOR_ODOMETRY)
+    return kind, bool(mods), estimator
+
+
+def firmware_for(params: FirmwareParams, estimator: int | None) -> FirmwareParams:
+    """The firmware parameters with the outer loop's estimator forced (None: as designed)."""
+    if estimator is None or params.outer is None:
+        return params
+    return replace(params, outer=replace(params.outer, estimator=estimator))
+
+
 class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
     def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float") -> None:
         self.scenario = scenario
-        self.tracker = Tracker(design.firmware, controller, arith)
+        kind, outer, estimator = split_controller(controller)
+        self.tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, outer=outer)
         self._zd_now = Pose()
         self._zd_next = Pose()
+        self.tracker.set_pose(*scenario.start)  # odometry starts from the known start pose
 
     def reset(self) -> None:
         self.tracker.reset()
+        self.tracker.set_pose(*self.scenario.start)
 
     def step(self, k: int, meas: Measurement) -> Voltages:
         zd = self.scenario.zd
@@ -62,13 +91,29 @@ class Record:
         self.pose = np.zeros((self.n, 3))
 
 
+def fill_measurement(m: Measurement, true_wi, noise, true_pose, pose_noise) -> Measurement:
+    """The measurement of one sample: true (w_r, w_l, i_r, i_l) + noise; with `pose_noise`, the
+    external fix: true pose + noise, heading wrapped as a localization system reports it."""
+    m.w_r = float(true_wi[0] + noise[0])
+    m.w_l = float(true_wi[1] + noise[1])
+    m.i_r = float(true_wi[2] + noise[2])
+    m.i_l = float(true_wi[3] + noise[3])
+    if pose_noise is not None:
+        m.x = float(true_pose[0] + pose_noise[0])
+        m.y = float(true_pose[1] + pose_noise[1])
+        m.theta = wrap_pi(float(true_pose[2] + pose_noise[2]))
+        m.has_pose = True
+    return m
+
+
 class PlantSide:
     """Simulator for one run: voltages in, noisy measurements out, true pose logged."""
 
-    def __init__(self, design: Design, scenario: Scenario) -> None:
+    def __init__(self, design: Design, scenario: Scenario, robot: RobotConfig | None = None) -> None:
         cfg = design.config
         self.scenario = scenario
-        self.plant = Plant(cfg.robot, scenario.ts, scenario.substeps, scenario.load)
+        # `robot`: a plant that differs from the one the controllers were designed for (robustness sweep).
+        self.plant = Plant(robot or cfg.robot, scenario.ts, scenario.substeps, scenario.load)
         self.plant.reset(*scenario.start)
         self.meas = Measurement()
         self.record = Record(scenario.n_steps)
@@ -80,13 +125,9 @@ class PlantSide:
         rec.pose[k] = (p.x, p.y, p.theta)
         rec.wheel[k] = (p.w_r, p.w_l)
         rec.torque[k] = p.torques()
-        nz = self.scenario.noise[k]
-        m = self.meas
-        m.w_r = p.w_r + nz[0]
-        m.w_l = p.w_l + nz[1]
-        m.i_r = p.i_r + nz[2]
-        m.i_l = p.i_l + nz[3]
-        return m
+        pn = self.scenario.pose_noise
+        return fill_measurement(self.meas, (p.w_r, p.w_l, p.i_r, p.i_l), self.scenario.noise[k],
+                                (p.x, p.y, p.theta), None if pn is None else pn[k])
 
     def apply(self, v_r: float, v_l: float) -> None:
         """Hold (v_r, v_l) over period k and advance to k+1."""
@@ -110,10 +151,11 @@ class CaseResult:
 
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
-             meas_link: MeasLink | None = None, volt_link: VoltLink | None = None) -> CaseResult:
-    """One closed-loop run in this process."""
+             meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
+             robot: RobotConfig | None = None) -> CaseResult:
+    """One closed-loop run in this process (`robot`: plant parameters other than the design's)."""
     ctl = ControllerSide(design, scenario, controller, arith)
-    sim = PlantSide(design, scenario)
+    sim = PlantSide(design, scenario, robot)
     wheel_ref = sim.record.wheel_ref
     ref = ctl.tracker.ref
     for k in range(scenario.n_steps):

@@ -5,11 +5,19 @@ period (ZOH) and saturated to +-v_sat; the continuous model is integrated with
 fixed-step RK4, `substeps` steps a period, load torques evaluated at sub-step
 times. Pure scalar Python: one step is cheaper this way than with numpy on a
 7-vector, and the same code serves the in-process and the CAN runs.
+
+`batch=True` runs M robots at once with the same equations: the state fields
+and, where they differ, the robot parameters are numpy arrays of shape (M,)
+(the robustness sweep); only the trigonometry and the saturation switch to
+their numpy forms.
 """
 from __future__ import annotations
 
-from math import cos, pi, sin
+import math
+from math import pi, sin
 from typing import Callable
+
+import numpy as np
 
 from codegen.config import RobotConfig
 
@@ -33,13 +41,16 @@ class Plant:
     """Two DC-motor wheels and unicycle kinematics."""
 
     __slots__ = ("robot", "ts", "substeps", "load", "t", "x", "y", "theta", "w_r", "w_l", "i_r", "i_l",
-                 "v_r", "v_l", "_h", "_c")
+                 "v_r", "v_l", "batch", "_h", "_c", "_cos", "_sin")
 
-    def __init__(self, robot: RobotConfig, ts: float, substeps: int = 10, load: TorqueFn = no_torque) -> None:
+    def __init__(self, robot: RobotConfig, ts: float, substeps: int = 10, load: TorqueFn = no_torque,
+                 batch: bool = False) -> None:
         self.robot = robot
         self.ts = ts
         self.substeps = substeps
         self.load = load
+        self.batch = batch
+        self._cos, self._sin = (np.cos, np.sin) if batch else (math.cos, math.sin)
         self._h = ts / substeps
         r = robot
         # Coefficients of the derivative, derived once.
@@ -63,6 +74,9 @@ class Plant:
 
     def saturate(self, v: float) -> float:
         lim = self.robot.v_sat
+        if self.batch:
+            v = np.asarray(v, dtype=float)
+            return np.where(np.isnan(v), 0.0, np.clip(v, -lim, lim))
         if v != v:  # NaN command: the driver applies nothing
             return 0.0
         return lim if v > lim else (-lim if v < -lim else v)
@@ -72,7 +86,7 @@ class Plant:
         _, _, th, wr, wl, ir, il = s
         tl_r, tl_l = self.load(t)
         v = r2 * (wr + wl)
-        return (v * cos(th), v * sin(th), rd * (wr - wl),
+        return (v * self._cos(th), v * self._sin(th), rd * (wr - wl),
                 km_j * ir - b_j * wr - inv_j * tl_r,
                 km_j * il - b_j * wl - inv_j * tl_l,
                 inv_l * v_r - kb_l * wr - ra_l * ir,

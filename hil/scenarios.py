@@ -11,7 +11,7 @@ from math import pi
 
 import numpy as np
 
-from codegen.config import TRAJECTORIES, Config
+from codegen.config import TRAJECTORIES, Config, noise_sigma
 from codegen.errors import ParamError
 
 from .plant import TorqueFn, torque_for_test
@@ -60,6 +60,8 @@ class Scenario:
     noise: np.ndarray  # (n_steps, 4): additive noise on w_r, w_l, I_r, I_l
     substeps: int
     load: TorqueFn
+    # (n_steps, 3): additive noise of the external pose fix on x, y, theta (outer loop's 'external' option)
+    pose_noise: np.ndarray | None = None
 
     @property
     def name(self) -> str:
@@ -70,12 +72,6 @@ class Scenario:
         return np.arange(self.n_steps) * self.ts
 
 
-def noise_sigma(cfg: Config) -> float:
-    """Measurement noise standard deviation from the paper's "noise power"."""
-    sc = cfg.scenario
-    # Simulink's band-limited white noise block: variance = power / sample time.
-    var = sc.noise_power / cfg.control.Ts if sc.noise_convention == "simulink" else sc.noise_power
-    return float(np.sqrt(var))
 
 
 def start_pose(spec: str | tuple[float, float, float], zd0: np.ndarray) -> tuple[float, float, float]:
@@ -101,6 +97,10 @@ def build(cfg: Config, trajectory: str, test: int, *, start: str | tuple[float, 
     # One noise stream per (trajectory, test): every controller sees the same noise.
     rng = np.random.default_rng(np.random.SeedSequence([base, TRAJECTORIES.index(trajectory), test]))
     noise = sigma * rng.standard_normal((n, N_NOISE_CHANNELS))
+    # The external fix's noise: its own stream, so the wheel and current noise above stay as they were.
+    b = cfg.beyond
+    rng_pose = np.random.default_rng(np.random.SeedSequence([base, TRAJECTORIES.index(trajectory), test, 1]))
+    pose_noise = rng_pose.standard_normal((n, 3)) * np.array([b.ext_sigma_xy, b.ext_sigma_xy, b.ext_sigma_theta])
     return Scenario(trajectory=trajectory, test=test, ts=ts, n_steps=n, zd=zd,
                     start=start_pose(sc.start if start is None else start, zd[0]),
-                    noise=noise, substeps=sc.substeps, load=torque_for_test(test))
+                    noise=noise, substeps=sc.substeps, load=torque_for_test(test), pose_noise=pose_noise)

@@ -1,0 +1,135 @@
+"""Offline design of the project's own controllers (SPEC section 4, docs/beyond.md).
+
+- LQI: the wheel-speed model of SPEC section 2 augmented with one integral state
+  per wheel, s(k+1) = s(k) + Ts (w_d - w), and an LQR (`control.dlqr`) on it.
+  The augmented model is checked for controllability first.
+- Outer loop: the Kanayama gains as given, plus the linearised error dynamics
+  the report shows; the external-fix correction gains as the steady-state
+  Kalman gains (`control.dlqe`) of a random walk driven by the odometry noise
+  and observed through the external fix.
+
+Nothing here runs on the MCU.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import control
+import numpy as np
+
+from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, LqiParams, OuterParams
+
+from .config import BeyondConfig, Config, noise_sigma
+from .errors import DesignError
+
+N_AUG = 6  # [w_r, w_l, I_r, I_l, s_r, s_l]
+ESTIMATOR_CODES = {"odometry": ESTIMATOR_ODOMETRY, "external": ESTIMATOR_EXTERNAL}
+
+
+def augment(ad: np.ndarray, bd: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """Error model with integral states, in the firmware's coordinates.
+
+    With eps = X - X_d (constant reference) and sigma = -s:
+    [eps; sigma](k+1) = [[Ad, 0], [Ts C, I]] [eps; sigma](k) + [Bd; 0] dU,
+    C = [I2, 0] picks the wheel speeds. dU = -K [eps; sigma] = K [X_d - X; s],
+    which is the firmware's law with the same K.
+    """
+    n, m = bd.shape
+    c = np.hstack([np.eye(m), np.zeros((m, n - m))])
+    aa = np.block([[ad, np.zeros((n, m))], [ts * c, np.eye(m)]])
+    ba = np.vstack([bd, np.zeros((m, m))])
+    return aa, ba
+
+
+def check_augmented_controllable(aa: np.ndarray, ba: np.ndarray) -> None:
+    n = aa.shape[0]
+    rank = int(np.linalg.matrix_rank(control.ctrb(aa, ba)))
+    if rank < n:
+        raise DesignError(f"LQI: the model augmented with integral states is not controllable (rank {rank} < {n}); "
+                          "the wheel-speed model has a zero at z = 1 or is itself uncontrollable")
+
+
+def design_lqi(ad: np.ndarray, bd: np.ndarray, ts: float, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """K (2x6) of dU = -K [eps; sigma] minimising sum x'Qx + dU'R dU on the augmented model."""
+    from .design import _check_weight
+
+    _check_weight("lqi_Q", q, strict=False, section="beyond")
+    _check_weight("lqi_R", r, strict=True, section="beyond")
+    aa, ba = augment(ad, bd, ts)
+    check_augmented_controllable(aa, ba)
+    if np.all(np.diag(q)[-2:] == 0.0):
+        raise DesignError("beyond.lqi_Q: the integral states carry no weight; the LQI would be the LQR")
+    try:
+        k, _, _ = control.dlqr(aa, ba, q, r)
+    except Exception as exc:  # python-control raises several types for a bad problem
+        raise DesignError(f"LQI: discrete Riccati equation has no stabilising solution ({exc})") from None
+    k = np.asarray(k)
+    rho = max(abs(np.linalg.eigvals(aa - ba @ k)))
+    if not rho < 1.0:
+        raise DesignError(f"LQI closed loop is not stable (spectral radius {rho:.6f})")
+    return k
+
+
+def outer_error_matrix(b: BeyondConfig, v_d: float, omega_d: float) -> np.ndarray:
+    """Kanayama error dynamics linearised at e = 0 for constant (v_d, omega_d): de/dt = A e."""
+    return np.array([[-b.kx, omega_d, 0.0],
+                     [-omega_d, 0.0, v_d],
+                     [0.0, -v_d * b.ky, -b.kth]])
+
+
+def random_walk_gain(q: float, r: float) -> float:
+    """Steady-state Kalman gain of x(k+1) = x(k) + w, y = x + v (var w = q, var v = r)."""
+    l, _, _ = control.dlqe(np.eye(1), np.eye(1), np.eye(1), np.array([[q]]), np.array([[r]]))
+    return float(np.asarray(l)[0, 0])
+
+
+@dataclass(frozen=True)
+class OdometryNoise:
+    """Random-walk rates of the odometry driven by the wheel-speed measurement noise, per period."""
+
+    sigma_w: float  # wheel-speed noise [rad/s]
+    q_s: float  # variance of the path increment [m^2]
+    q_th: float  # variance of the heading increment [rad^2]
+
+
+def odometry_noise(cfg: Config) -> OdometryNoise:
+    robot, ts = cfg.robot, cfg.control.Ts
+    sw = noise_sigma(cfg)
+    # ds = (r Ts / 2)(w_r + w_l), dth = (r Ts / d)(w_r - w_l), independent noise on each wheel. The
+    # trapezoid averages two samples, which leaves the long-run random-walk rate unchanged.
+    return OdometryNoise(sigma_w=sw, q_s=2.0 * (0.5 * robot.r * ts * sw) ** 2,
+                         q_th=2.0 * (robot.r * ts * sw / robot.d) ** 2)
+
+
+@dataclass(frozen=True)
+class BeyondDesign:
+    lqi: LqiParams
+    outer: OuterParams
+    k_lqi: np.ndarray  # 2x6
+    aa: np.ndarray  # augmented model
+    ba: np.ndarray
+    lqi_poles: np.ndarray
+    odometry: OdometryNoise
+
+    def outer_poles(self, cfg: Config, v_d: float, omega_d: float) -> np.ndarray:
+        return np.linalg.eigvals(outer_error_matrix(cfg.beyond, v_d, omega_d))
+
+
+def design_beyond(cfg: Config, ad: np.ndarray, bd: np.ndarray) -> BeyondDesign:
+    robot, ts, b = cfg.robot, cfg.control.Ts, cfg.beyond
+    q = np.array(b.lqi_Q, dtype=float)
+    r = np.array(b.lqi_R, dtype=float)
+    k = design_lqi(ad, bd, ts, q, r)
+    aa, ba = augment(ad, bd, ts)
+    lqi = LqiParams(k=tuple(float(x) for x in k.reshape(-1)), i_per_w=robot.B / robot.km,
+                    u_per_w=robot.kb + robot.Ra * robot.B / robot.km, ts=ts, u_max=cfg.control.u_max)
+    odo = odometry_noise(cfg)
+    if odo.q_s > 0.0:
+        l_xy = random_walk_gain(odo.q_s, b.ext_sigma_xy ** 2)
+        l_th = random_walk_gain(odo.q_th, b.ext_sigma_theta ** 2)
+    else:  # noise-free odometry: an external fix adds nothing but its own noise
+        l_xy = l_th = 0.0
+    outer = OuterParams(ts=ts, r=robot.r, d=robot.d, kx=b.kx, ky=b.ky, kth=b.kth, dv_max=b.dv_max,
+                        domega_max=b.domega_max, dw_max=b.wheel_accel_max * ts, estimator=ESTIMATOR_CODES[b.estimator], l_xy=l_xy, l_th=l_th)
+    return BeyondDesign(lqi=lqi, outer=outer, k_lqi=k, aa=aa, ba=ba, lqi_poles=np.linalg.eigvals(aa - ba @ k),
+                        odometry=odo)
