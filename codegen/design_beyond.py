@@ -50,14 +50,21 @@ def check_augmented_controllable(aa: np.ndarray, ba: np.ndarray) -> None:
 
 
 def design_lqi(ad: np.ndarray, bd: np.ndarray, ts: float, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """K (2x6) of dU = -K [eps; sigma] minimising sum x'Qx + dU'R dU on the augmented model."""
+    """K (m x (n+m)) of dU = -K [eps; sigma] minimising sum x'Qx + dU'R dU on the augmented model.
+
+    Raises DesignError for bad weights, an augmented model that is not controllable (a plant
+    zero at z = 1 makes the integral states unreachable), or no stabilising Riccati solution.
+    """
     from .design import _check_weight
 
     _check_weight("lqi_Q", q, strict=False, section="beyond")
     _check_weight("lqi_R", r, strict=True, section="beyond")
     aa, ba = augment(ad, bd, ts)
     check_augmented_controllable(aa, ba)
-    if np.all(np.diag(q)[-2:] == 0.0):
+    m = bd.shape[1]
+    if q.shape != (bd.shape[0] + m, bd.shape[0] + m):
+        raise DesignError(f"beyond.lqi_Q must be {bd.shape[0] + m}x{bd.shape[0] + m}, got {q.shape[0]}x{q.shape[1]}")
+    if np.all(np.diag(q)[-m:] == 0.0):
         raise DesignError("beyond.lqi_Q: the integral states carry no weight; the LQI would be the LQR")
     try:
         k, _, _ = control.dlqr(aa, ba, q, r)

@@ -15,7 +15,7 @@ from codegen.design import design
 from codegen.errors import ParamError
 from firmware_py import ARITHMETICS
 
-from . import report, reproduce
+from . import beyond, report, reproduce
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -29,7 +29,8 @@ def register(sub) -> None:
 
     p = sub.add_parser("simulate", help="run one case and print its metrics")
     _common(p)
-    p.add_argument("--controller", required=True, help=f"one of {', '.join(CONTROLLERS)}")
+    p.add_argument("--controller", required=True,
+                   help=f"one of {', '.join(CONTROLLERS)} or the project's own: {', '.join(beyond.BEYOND_CONTROLLERS)}")
     p.add_argument("--trajectory", required=True, help=f"one of {', '.join(TRAJECTORIES)}")
     p.add_argument("--test", required=True, help="1 (no load torque) or 2 (the paper's load torques)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
@@ -43,6 +44,9 @@ def register(sub) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-studies", action="store_true", help="skip the sensitivity studies")
+    p.add_argument("--beyond", action="store_true",
+                   help="also run the project's own controllers (LQI, pose-tracking outer loop) in their own table "
+                        "against the issue-6 targets, with evidence runs and the odometry-drift measurement")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -72,7 +76,9 @@ def _check_choice(name: str, value: str, choices) -> None:
 
 def cmd_simulate(args) -> int:
     cfg = config_mod.load(args.params)
-    _check_choice("--controller", args.controller, CONTROLLERS)
+    _check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
+    if args.arith != "float" and args.controller in beyond.BEYOND_CONTROLLERS:
+        raise ParamError("--arith", args.arith, f"controller {args.controller!r} exists in float only so far")
     _check_choice("--trajectory", args.trajectory, TRAJECTORIES)
     _check_choice("--test", args.test, ("1", "2"))
     _check_choice("--set", args.param_set, reproduce.PARAM_SETS)
@@ -108,8 +114,17 @@ def cmd_reproduce(args) -> int:
     tasks = reproduce.main_tasks(args.arith, keep_record=not args.no_figures)
     if not args.no_studies:
         tasks += reproduce.study_tasks(args.arith)
+    if args.beyond:
+        if args.arith != "float":
+            raise ParamError("--arith", args.arith, "--beyond: the project's own controllers exist in float only so far")
+        tasks += beyond.beyond_tasks(args.arith, keep_record=not args.no_figures)
+        if not args.no_studies:
+            tasks += beyond.evidence_tasks(args.arith)
     print(f"ddtrack reproduce: {len(tasks)} runs ({args.arith} firmware)", file=sys.stderr)
-    rows = reproduce.run_tasks(cfg, tasks, args.jobs, reproduce.progress_printer())
+    all_rows = reproduce.run_tasks(cfg, tasks, args.jobs, reproduce.progress_printer())
+    # The paper's tables and checks only ever see the paper's controllers.
+    rows = [r for r in all_rows if not beyond.is_beyond(r.task)]
+    brows = [r for r in all_rows if beyond.is_beyond(r.task)]
     out = Path(args.out)
     text = [design_text(designs)]
     text.append(report.main_table(rows, "calibrated",
@@ -120,14 +135,31 @@ def cmd_reproduce(args) -> int:
     text.append(report.checks_text(checks))
     if not args.no_studies:
         text.append(report.study_table(rows))
+    drift = None
+    if args.beyond:
+        if not args.no_studies:
+            print("ddtrack reproduce: odometry drift over 16 noise seeds", file=sys.stderr)
+            drift = beyond.odometry_drift(cfg, designs["calibrated"], jobs=args.jobs)
+        text.append(beyond.design_text(designs["calibrated"], cfg.robot_set("calibrated")))
+        text.append(beyond.targets_table(brows, rows))
+        text.append(beyond.summary_text(brows))
+        if drift:
+            text.append(beyond.drift_text(drift))
     body = "\n\n".join(text)
     print(body)
     extra = {"arith": args.arith, "design": {ps: design_facts(d) for ps, d in designs.items()}}
     report.write_results(rows, checks, extra, out)
     (out / "report.txt").write_text(body + "\n", encoding="utf-8")
     written = [out / "results.json", out / "results.csv", out / "report.txt"]
+    if args.beyond:
+        (out / "beyond.json").write_text(json.dumps(beyond.as_dict(brows, drift), indent=2,
+                                                    default=report._json_default) + "\n", encoding="utf-8")
+        written.append(out / "beyond.json")
     if not args.no_figures:
         written += report.figures(rows, out / "figures")
+        if args.beyond:
+            written += report.figures(beyond.main_rows(brows), out / "figures")
+            written += beyond.comparison_figures(rows, brows, out / "figures")
     print(f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0
 

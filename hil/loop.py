@@ -152,8 +152,10 @@ class CaseResult:
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
              meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
-             robot: RobotConfig | None = None) -> CaseResult:
-    """One closed-loop run in this process (`robot`: plant parameters other than the design's)."""
+             robot: RobotConfig | None = None,
+             observer: Callable[[int, ControllerSide], None] | None = None) -> CaseResult:
+    """One closed-loop run in this process (`robot`: plant parameters other than the design's;
+    `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate)."""
     ctl = ControllerSide(design, scenario, controller, arith)
     sim = PlantSide(design, scenario, robot)
     wheel_ref = sim.record.wheel_ref
@@ -163,6 +165,8 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
         if meas_link is not None:
             meas_link(meas)
         out = ctl.step(k, meas)
+        if observer is not None:
+            observer(k, ctl)
         wheel_ref[k] = (ref.w_r, ref.w_l)
         if volt_link is not None:
             volt_link(out)

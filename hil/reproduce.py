@@ -62,8 +62,8 @@ class Row:
         d = {"param_set": t.param_set, "study": t.study, "trajectory": t.trajectory, "test": t.test,
              "controller": t.controller, "arith": t.arith, "EM": self.em, "REM": self.rem, "LEM": self.lem,
              "chatter": self.chatter, "final_error": self.final_error, "diverged": self.diverged}
-        paper = PAPER[(t.test, t.trajectory)][t.controller]
-        if not t.study:
+        paper = PAPER[(t.test, t.trajectory)].get(t.controller)  # None for the project's own controllers
+        if not t.study and paper is not None:
             d.update({"paper_EM": paper[0], "paper_REM": paper[1], "paper_LEM": paper[2]})
         return d
 
