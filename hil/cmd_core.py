@@ -91,7 +91,11 @@ def cmd_simulate(args) -> int:
     print(f"{task.label} ({args.arith}): EM {row.em:.6g}  REM {row.rem:.6g}  LEM {row.lem:.6g}  "
           f"chatter {row.chatter:.4g}  final error {row.final_error:.4g} m"
           f"{'  DIVERGED' if row.diverged else ''}  ({dt:.2f} s)")
-    print(f"paper: EM {d['paper_EM']}  REM {d['paper_REM']}  LEM {d['paper_LEM']}")
+    if "paper_EM" in d:
+        print(f"paper: EM {d['paper_EM']}  REM {d['paper_REM']}  LEM {d['paper_LEM']}")
+    else:
+        em_t, eff_t, _ = beyond.targets(args.trajectory, int(args.test))
+        print(f"target (docs/beyond.md): EM <= {em_t:.4g}, REM + LEM <= {eff_t:.3g}")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
