@@ -17,9 +17,10 @@ only, so a pose error, once made, stays. Here, each period:
        omega = omega_d + sat(v_d ky e_y + kth sin e_th)
        w_r,l = slew((v +- d omega / 2) / r)
 
-   The slew limit (dw_max per period, i.e. a wheel acceleration limit) keeps
-   the start from rest, where the path already moves, and any large
-   correction from asking for more torque than needed.
+   The slew limit (dw_max per period on the larger wheel change, both wheels
+   scaled by the same factor so the commanded curvature is kept) bounds the
+   wheel acceleration: the start from rest, where the path already moves,
+   and any large correction ask for no more torque than that.
 
    Kanayama scales the heading term by v_d as well; here it is not, so the
    heading loop keeps its bandwidth on slow paths (the 8-shape runs at ~0.1 m/s).
@@ -178,20 +179,19 @@ class PoseLaw:
         if self.fault:
             v = v_d
             om = om_d
-        self.limited = limited
         out = self.out
-        out.w_r = self._slew(out.w_r, (v + self._half_d * om) * self._inv_r)
-        out.w_l = self._slew(out.w_l, (v - self._half_d * om) * self._inv_r)
+        # Slew limit on both wheels with one factor, so the reference keeps its curvature while it ramps.
+        d_r = (v + self._half_d * om) * self._inv_r - out.w_r
+        d_l = (v - self._half_d * om) * self._inv_r - out.w_l
+        a_r = d_r if d_r >= 0.0 else -d_r
+        a_l = d_l if d_l >= 0.0 else -d_l
+        big = a_r if a_r > a_l else a_l
+        if big > p.dw_max:
+            scale = p.dw_max / big
+            d_r *= scale
+            d_l *= scale
+            limited = True
+        self.limited = limited
+        out.w_r += d_r
+        out.w_l += d_l
         return out
-
-    def _slew(self, prev: float, target: float) -> float:
-        """Wheel-speed reference moved towards `target` by at most dw_max this period."""
-        lim = self.p.dw_max
-        step = target - prev
-        if step > lim:
-            self.limited = True
-            return prev + lim
-        if step < -lim:
-            self.limited = True
-            return prev - lim
-        return target

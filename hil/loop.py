@@ -61,6 +61,7 @@ class ControllerSide:
         self.tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, outer=outer)
         self._zd_now = Pose()
         self._zd_next = Pose()
+        self._zd = scenario.zd.tolist()  # plain floats: cheaper per step than indexing numpy
         self.tracker.set_pose(*scenario.start)  # odometry starts from the known start pose
 
     def reset(self) -> None:
@@ -68,9 +69,9 @@ class ControllerSide:
         self.tracker.set_pose(*self.scenario.start)
 
     def step(self, k: int, meas: Measurement) -> Voltages:
-        zd = self.scenario.zd
-        self._zd_now.set(float(zd[k, 0]), float(zd[k, 1]), float(zd[k, 2]))
-        self._zd_next.set(float(zd[k + 1, 0]), float(zd[k + 1, 1]), float(zd[k + 1, 2]))
+        zd = self._zd
+        self._zd_now.set(*zd[k])
+        self._zd_next.set(*zd[k + 1])
         return self.tracker.step(meas, self._zd_now, self._zd_next)
 
 
