@@ -140,3 +140,45 @@ def design_beyond(cfg: Config, ad: np.ndarray, bd: np.ndarray) -> BeyondDesign:
                         domega_max=b.domega_max, dw_max=b.wheel_accel_max * ts, estimator=ESTIMATOR_CODES[b.estimator], l_xy=l_xy, l_th=l_th)
     return BeyondDesign(lqi=lqi, outer=outer, k_lqi=k, aa=aa, ba=ba, lqi_poles=np.linalg.eigvals(aa - ba @ k),
                         odometry=odo)
+
+
+@dataclass(frozen=True)
+class WheelLoopFacts:
+    """One wheel's closed loop on the linear model, for the design report."""
+
+    noise_effort_rate: float  # E[tau^2] from the measurement noise [N^2 m^2] = REM or LEM per second
+    disturbance_gain: float  # |w error| per N m of load torque at 0.5 Hz (Test 2's left-wheel torque) [rad/s / N m]
+    spectral_radius: float
+
+
+def wheel_loop_facts(cfg: Config, k_w: float, k_i: float, k_s: float | None) -> WheelLoopFacts:
+    """Per wheel: V = -k_w w_m - k_i I_m (+ k_s s, s(k+1) = s(k) - Ts w_m) around a zero reference.
+
+    The wheels decouple (Q, R diagonal give a block-diagonal K), so one wheel tells the story.
+    Measurement noise: white, the scenario's sigma on w and I.
+    """
+    import scipy.linalg
+
+    r, ts = cfg.robot, cfg.control.Ts
+    a = np.array([[-r.B / r.J, r.km / r.J], [-r.kb / r.La, -r.Ra / r.La]])
+    b = np.array([[0.0, -1.0 / r.J], [1.0 / r.La, 0.0]])  # inputs V, tauL
+    sysd = control.c2d(control.ss(a, b, np.eye(2), 0), ts, "zoh")
+    ad, bv, be = np.asarray(sysd.A), np.asarray(sysd.B)[:, :1], np.asarray(sysd.B)[:, 1:]
+    n = 3 if k_s is not None else 2
+    acl = np.zeros((n, n))
+    acl[:2, :2] = ad - bv @ np.array([[k_w, k_i]])
+    bn = np.zeros((n, 2))
+    bn[:2, :] = -bv @ np.array([[k_w, k_i]])
+    if k_s is not None:
+        acl[:2, 2:] = bv * k_s
+        acl[2, 0] = -ts
+        acl[2, 2] = 1.0
+        bn[2, 0] = -ts
+    sigma = noise_sigma(cfg)
+    p = scipy.linalg.solve_discrete_lyapunov(acl, bn @ bn.T * sigma ** 2)
+    bdist = np.zeros((n, 1))
+    bdist[:2] = be
+    cl = control.ss(acl, bdist, np.eye(n)[:1], 0, ts)
+    gain = abs(complex(control.evalfr(cl, np.exp(1j * np.pi * ts))))
+    return WheelLoopFacts(noise_effort_rate=float(r.km ** 2 * p[1, 1]), disturbance_gain=gain,
+                          spectral_radius=float(max(abs(np.linalg.eigvals(acl)))))

@@ -136,6 +136,7 @@ def design_text(d: Design, cfg: Config) -> str:
     lines = ["Beyond-the-paper design (calibrated set):",
              f"  LQI (augmented model controllable, rank 6): K row r = {k} on [e_wr, e_wl, e_ir, e_il, s_r, s_l], "
              f"|eig| max {np.max(np.abs(b.lqi_poles)):.4f}",
+             *_wheel_facts_lines(d, cfg),
              f"  outer loop: kx {o.kx:g} 1/s, ky {o.ky:g} 1/m^2, kth {o.kth:g} 1/s, |dv| <= {o.dv_max:g} m/s, "
              f"|domega| <= {o.domega_max:g} rad/s, wheel reference slew {o.dw_max / o.ts:g} rad/s^2",
              f"  external-fix filter gains (steady-state Kalman, wheel noise {b.odometry.sigma_w:.4g} rad/s, fix "
@@ -150,6 +151,19 @@ def design_text(d: Design, cfg: Config) -> str:
         lines.append(f"  linearised outer-loop poles at the {TRAJECTORY_NAMES[tr]}'s mean v_d {v:.3f} m/s, "
                      f"omega_d {om:.3f} rad/s: " + ", ".join(f"{p.real:.3f}{p.imag:+.3f}j" for p in poles))
     return "\n".join(lines)
+
+
+def _wheel_facts_lines(d: Design, cfg: Config) -> list[str]:
+    from codegen.design_beyond import wheel_loop_facts
+
+    k, kl = d.beyond.k_lqi, d.k
+    lines = []
+    for name, f in (("LQI", wheel_loop_facts(cfg, k[0, 0], k[0, 2], k[0, 4])),
+                    ("LQR", wheel_loop_facts(cfg, kl[0, 0], kl[0, 2], None))):
+        lines.append(f"  {name} wheel loop on the linear model: measurement noise costs {f.noise_effort_rate:.4f} "
+                     f"(N m)^2 per second per wheel (REM or LEM per s); a 0.5 Hz load torque leaves "
+                     f"{f.disturbance_gain:.3f} rad/s of speed error per N m")
+    return lines
 
 
 def _paper_best_reproduced(paper_rows: list[Row], tr: str, te: int) -> Row | None:

@@ -187,3 +187,26 @@ def test_a_bad_lqi_weight_is_a_one_line_cli_error(tmp_path, capsys):
     f.write_text(text)
     assert main(["simulate", "--params", str(f), "--controller", "lqi", "--trajectory", "s", "--test", "1"]) == 2
     assert "ddtrack: error: beyond.lqi_R is not positive definite" in capsys.readouterr().err
+
+
+def test_noise_effort_rate_of_the_design_report_matches_the_firmware(d):
+    """The design report's (N m)^2 per second from measurement noise, against the firmware in a noisy run."""
+    from codegen.config import noise_sigma
+    from codegen.design_beyond import wheel_loop_facts
+
+    cfg = d.config
+    k = d.beyond.k_lqi
+    facts = wheel_loop_facts(cfg, k[0, 0], k[0, 2], k[0, 4])
+    ad, bd, _ = _disturbed_model(cfg.robot, cfg.control.Ts)
+    ctl = LqiController(d.firmware.lqi)
+    rng = np.random.default_rng(5)
+    sigma = noise_sigma(cfg)
+    x = np.zeros(4)
+    m, ref = Measurement(), WheelRef()
+    tau2 = []
+    for _ in range(30000):
+        m.w_r, m.w_l, m.i_r, m.i_l = x + sigma * rng.standard_normal(4)
+        out = ctl.step(m, ref)
+        x = ad @ x + bd @ np.array([out.v_r, out.v_l])
+        tau2.append((cfg.robot.km * x[2]) ** 2)
+    assert np.mean(tau2[1000:]) == pytest.approx(facts.noise_effort_rate, rel=0.1)
