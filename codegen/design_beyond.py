@@ -128,8 +128,10 @@ def design_beyond(cfg: Config, ad: np.ndarray, bd: np.ndarray) -> BeyondDesign:
     r = np.array(b.lqi_R, dtype=float)
     k = design_lqi(ad, bd, ts, q, r)
     aa, ba = augment(ad, bd, ts)
+    k_s = min(abs(k[0, 4]), abs(k[1, 5]))
     lqi = LqiParams(k=tuple(float(x) for x in k.reshape(-1)), i_per_w=robot.B / robot.km,
-                    u_per_w=robot.kb + robot.Ra * robot.B / robot.km, ts=ts, u_max=cfg.control.u_max)
+                    u_per_w=robot.kb + robot.Ra * robot.B / robot.km, ts=ts, u_max=cfg.control.u_max,
+                    s_max=cfg.control.u_max / k_s)
     odo = odometry_noise(cfg)
     if odo.q_s > 0.0:
         l_xy = random_walk_gain(odo.q_s, b.ext_sigma_xy ** 2)

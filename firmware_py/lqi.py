@@ -8,7 +8,8 @@ integral states s_r, s_l:
 
 each output saturated to +-u_max. Anti-windup by clamping, per wheel: s_i
 holds while output i is saturated and the integrator's own contribution to
-output i would push it further. A new integral is stored only if finite.
+output i would push it further; s_i is also limited to +-s_max (the integral
+alone never asks for more than u_max). A new integral is stored only if finite.
 The design (codegen.design_beyond) computes K for exactly this ordering and sign.
 """
 from __future__ import annotations
@@ -65,15 +66,19 @@ class LqiController:
         ds_r = p.ts * e0
         ds_l = p.ts * e1
         if not (sat_r * k[4] * ds_r > 0.0):
-            new = s_r + ds_r
-            if isfinite(new):
-                self.s_r = new
+            self.s_r = self._integrate(s_r, ds_r)
         if not (sat_l * k[11] * ds_l > 0.0):
-            new = s_l + ds_l
-            if isfinite(new):
-                self.s_l = new
+            self.s_l = self._integrate(s_l, ds_l)
         out = self.out
         out.v_r = u_r
         out.v_l = u_l
         out.status = STATUS_SATURATED if (sat_r != 0.0 or sat_l != 0.0) else STATUS_OK
         return out
+
+    def _integrate(self, s: float, ds: float) -> float:
+        """s + ds clamped to +-s_max; s unchanged if the sum is not finite."""
+        new = s + ds
+        if not isfinite(new):
+            return s
+        lim = self.p.s_max
+        return lim if new > lim else (-lim if new < -lim else new)

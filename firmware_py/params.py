@@ -60,7 +60,7 @@ class FlcParams:
 class LqiParams:
     """LQR with an integral state per wheel (the project's own, SPEC section 4).
 
-    s(k+1) = s(k) + Ts (w_d - w_meas) per wheel (held while that output is
+    s(k+1) = sat(s(k) + Ts (w_d - w_meas), s_max) per wheel (held while that output is
     saturated and the step would push it further); U = U_d + K [X_d - X; s].
     """
 
@@ -69,6 +69,7 @@ class LqiParams:
     u_per_w: float  # kb + Ra B / km [V s/rad]
     ts: float  # control period [s]
     u_max: float  # output limit [V], symmetric
+    s_max: float  # integral-state limit [rad], symmetric: the integral alone can ask for at most u_max
 
 
 # Pose estimator options of the outer loop.

@@ -210,3 +210,14 @@ def test_noise_effort_rate_of_the_design_report_matches_the_firmware(d):
         x = ad @ x + bd @ np.array([out.v_r, out.v_l])
         tau2.append((cfg.robot.km * x[2]) ** 2)
     assert np.mean(tau2[1000:]) == pytest.approx(facts.noise_effort_rate, rel=0.1)
+
+
+def test_integral_state_is_limited(d):
+    p = d.firmware.lqi
+    assert p.s_max == pytest.approx(p.u_max / abs(d.beyond.k_lqi[0, 4]))
+    ctl = LqiController(replace(p, u_max=1e9))  # never saturates: only the state limit acts
+    m, ref = Measurement(), WheelRef()
+    ref.w_r, ref.w_l = 1e4, -1e4
+    for _ in range(100):
+        ctl.step(m, ref)
+    assert (ctl.s_r, ctl.s_l) == (p.s_max, -p.s_max)
