@@ -31,7 +31,16 @@ BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
                       "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")
 EM_FACTOR = 0.1  # target: EM <= EM_FACTOR * the paper's best EM in the row
 
-# (study name, overrides, controllers, rows): one assumption changed per study.
+
+def _diag(*v: float) -> tuple[tuple[float, ...], ...]:
+    return tuple(tuple(x if i == j else 0.0 for j in range(len(v))) for i, x in enumerate(v))
+
+
+# A gain set tuned for the circle alone: stiff inner loop, fast start, fast outer loop.
+STIFF = (("beyond", "lqi_Q", _diag(100.0, 100.0, 0.0, 0.0, 1e4, 1e4)), ("beyond", "wheel_accel_max", 40.0),
+         ("beyond", "kx", 5.0), ("beyond", "ky", 25.0), ("beyond", "kth", 10.0))
+
+# (study name, overrides, controllers, rows): one assumption changed per study (or one named set).
 _ROWS_CIRCLE = tuple((("circle", te) for te in TESTS))
 _ALL_ROWS = tuple((tr, te) for tr in TRAJECTORIES for te in TESTS)
 EVIDENCE = (
@@ -44,6 +53,10 @@ EVIDENCE = (
      ("lqi+pose+ext",), _ALL_ROWS),
     ("beyond:noise=variance", (("scenario", "noise_convention", "variance"),), ("lqi+pose", "lqi+pose+ext"),
      _ALL_ROWS),
+    ("beyond:stiff gains", STIFF, ("lqi+pose+ext",), _ALL_ROWS),
+    ("beyond:stiff, variance, 1 mrad",
+     STIFF + (("scenario", "noise_convention", "variance"), ("beyond", "ext_sigma_theta", 1e-3)),
+     ("lqi+pose+ext",), _ALL_ROWS),
 )
 
 
@@ -166,6 +179,24 @@ def _wheel_facts_lines(d: Design, cfg: Config) -> list[str]:
     return lines
 
 
+def effort_floor(cfg: Config, trajectory: str, test: int) -> float:
+    """REM + LEM of following the feedforward wheel speeds exactly (B w + J dw/dt + tauL), the
+    robot already moving at the start: the part of the effort no controller can avoid."""
+    c = cfg.robot_set("calibrated")
+    rb = c.robot
+    sc = scenarios.build(c, trajectory, test)
+    dz = np.diff(sc.zd, axis=0)
+    th = sc.zd[:-1, 2]
+    lin = (np.cos(th) * dz[:, 0] + np.sin(th) * dz[:, 1]) / (rb.r * sc.ts)
+    rot = rb.d * dz[:, 2] / (2.0 * rb.r * sc.ts)
+    load = np.array([sc.load(t) for t in sc.t])
+    total = 0.0
+    for j, w in enumerate((lin + rot, lin - rot)):
+        tau = rb.B * w + rb.J * np.gradient(w, sc.ts) + load[:, j]
+        total += float(np.sum(tau * tau) * sc.ts)
+    return total
+
+
 def _paper_best_reproduced(paper_rows: list[Row], tr: str, te: int) -> Row | None:
     rs = [r for r in paper_rows if r.task.param_set == "calibrated" and not r.task.study
           and r.task.trajectory == tr and r.task.test == te]
@@ -176,7 +207,7 @@ def main_rows(rows: list[Row]) -> list[Row]:
     return [r for r in rows if is_beyond(r.task) and not r.task.study]
 
 
-def targets_table(rows: list[Row], paper_rows: list[Row]) -> str:
+def targets_table(rows: list[Row], paper_rows: list[Row], cfg: Config) -> str:
     tab = {(r.task.trajectory, r.task.test, r.task.controller): r for r in main_rows(rows)}
     out = ["Beyond the paper: the project's own controllers (calibrated set; the paper's rows above are untouched)",
            f"Target per row: EM <= {EM_FACTOR:g} x the paper's best EM, and REM + LEM <= the paper's LQR REM + LEM. "
@@ -187,7 +218,8 @@ def targets_table(rows: list[Row], paper_rows: list[Row]) -> str:
             pb = _paper_best_reproduced(paper_rows, tr, te)
             rep = f"; best paper controller as reproduced: {pb.task.controller.upper()} EM {pb.em:.4g}" if pb else ""
             out.append(f"{TRAJECTORY_NAMES[tr]} / Test {te}: EM target {em_t:.4g} (paper best {best.upper()} "
-                       f"{PAPER[(te, tr)][best][0]:g}), REM+LEM target {eff_t:.3g}{rep}")
+                       f"{PAPER[(te, tr)][best][0]:g}), REM+LEM target {eff_t:.3g} (following the path exactly "
+                       f"from a moving start needs {effort_floor(cfg, tr, te):.3g}){rep}")
             out.append(f"  {'controller':14s} | {'EM':>8s} {'REM':>8s} {'LEM':>8s} {'REM+LEM':>8s} | "
                        f"{'EM':>4s} {'effort':>6s} | {'chatter':>8s}")
             for c in BEYOND_CONTROLLERS:
@@ -246,7 +278,7 @@ def summary_text(rows: list[Row]) -> str:
     missed = [k for k, c in v.items() if not c]
     if missed:
         out.append("")
-        out.append("Why (one assumption changed per run; EM, REM+LEM):")
+        out.append("Why (one assumption or one named set changed per run; EM / REM+LEM):")
         for name, _, ctls, rws in EVIDENCE:
             parts = []
             for tr, te in rws:

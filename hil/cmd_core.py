@@ -145,7 +145,7 @@ def cmd_reproduce(args) -> int:
             print("ddtrack reproduce: odometry drift over 16 noise seeds", file=sys.stderr)
             drift = beyond.odometry_drift(cfg, designs["calibrated"], jobs=args.jobs)
         text.append(beyond.design_text(designs["calibrated"], cfg.robot_set("calibrated")))
-        text.append(beyond.targets_table(brows, rows))
+        text.append(beyond.targets_table(brows, rows, cfg))
         text.append(beyond.summary_text(brows))
         if drift:
             text.append(beyond.drift_text(drift))
