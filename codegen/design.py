@@ -6,7 +6,7 @@ and the PID / FLC parameters. Nothing here runs on the MCU.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import control
@@ -17,6 +17,7 @@ from firmware_py.params import FirmwareParams, FlcParams, LqrParams, PidParams, 
 
 from .config import Config, RobotConfig
 from .errors import DesignError
+from .scaling import ScalingReport, scale
 
 if TYPE_CHECKING:
     from .design_beyond import BeyondDesign
@@ -134,6 +135,7 @@ class Design:
     k: np.ndarray
     lqr_poles: np.ndarray
     pid_poles: np.ndarray
+    scaling: ScalingReport | None = None  # fixed-point design facts (codegen.scaling)
     beyond: "BeyondDesign | None" = None  # LQI and outer loop (codegen.design_beyond)
 
     @property
@@ -164,6 +166,8 @@ def design(cfg: Config) -> Design:
     bey = design_beyond(cfg, ad, bd)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,
                         lqi=bey.lqi, outer=bey.outer)
+    fixed, scaling = scale(cfg, fw, ad, bd)
+    fw = replace(fw, fixed=fixed)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
                   lqr_poles=np.linalg.eigvals(ad - bd @ k),
-                  pid_poles=pid_closed_loop_poles(robot, pid), beyond=bey)
+                  pid_poles=pid_closed_loop_poles(robot, pid), scaling=scaling, beyond=bey)

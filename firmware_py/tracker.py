@@ -9,21 +9,21 @@ both run this.
 """
 from __future__ import annotations
 
-from . import make_controller
+from . import make_controller, make_refgen
 from .outer import PoseEstimator, PoseLaw
 from .params import FirmwareParams
-from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 
 class Tracker:
     __slots__ = ("refgen", "ctl", "kind", "arith", "estimator", "law")
 
-    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float", outer: bool = False) -> None:
+    def __init__(self, params: FirmwareParams, kind: str, arith: str = "float", flc_path: str = "exact",
+                 outer: bool = False) -> None:
         self.kind = kind
         self.arith = arith
-        self.refgen = RefGen(params.refgen)
-        self.ctl = make_controller(kind, params, arith)
+        self.refgen = make_refgen(params, arith)
+        self.ctl = make_controller(kind, params, arith, flc_path)
         self.estimator: PoseEstimator | None = None
         self.law: PoseLaw | None = None
         if outer:

@@ -14,6 +14,10 @@ from codegen.errors import DdtrackError
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = (
     "hil.cmd_core",
+    "hil.tune",
+    "codegen.cmd_codegen",
+    "hil.bench",
+    "hil.cmd_fixed",
     "hil.cmd_sweep",
 )
 

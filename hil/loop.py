@@ -55,10 +55,11 @@ def firmware_for(params: FirmwareParams, estimator: int | None) -> FirmwareParam
 class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
-    def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float") -> None:
+    def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float",
+                 flc_path: str = "exact") -> None:
         self.scenario = scenario
         kind, outer, estimator = split_controller(controller)
-        self.tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, outer=outer)
+        self.tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, flc_path, outer=outer)
         self._zd_now = Pose()
         self._zd_next = Pose()
         self._zd = scenario.zd.tolist()  # plain floats: cheaper per step than indexing numpy
@@ -153,11 +154,11 @@ class CaseResult:
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
              meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
-             robot: RobotConfig | None = None,
+             flc_path: str = "exact", robot: RobotConfig | None = None,
              observer: Callable[[int, ControllerSide], None] | None = None) -> CaseResult:
     """One closed-loop run in this process (`robot`: plant parameters other than the design's;
     `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate)."""
-    ctl = ControllerSide(design, scenario, controller, arith)
+    ctl = ControllerSide(design, scenario, controller, arith, flc_path)
     sim = PlantSide(design, scenario, robot)
     wheel_ref = sim.record.wheel_ref
     ref = ctl.tracker.ref

@@ -46,3 +46,14 @@ def chatter(torque: np.ndarray, ts: float) -> float:
     if len(torque) < 2:
         return 0.0
     return float(np.abs(np.diff(torque, axis=0)).sum(axis=1).mean() / ts)
+
+
+def diverged(pose: np.ndarray, wheel: np.ndarray, wheel_ref: np.ndarray) -> bool:
+    """A run diverged: the pose is not finite, or over the last quarter the wheel-speed error
+    (true minus reference, (N, 2)) is as large as the reference itself."""
+    if not bool(np.all(np.isfinite(pose))):
+        return True
+    q = wheel.shape[0] * 3 // 4
+    err_rms = float(np.sqrt(np.mean((wheel[q:] - wheel_ref[q:]) ** 2)))
+    ref_rms = float(np.sqrt(np.mean(wheel_ref[q:] ** 2)))
+    return err_rms > ref_rms

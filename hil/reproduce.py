@@ -84,17 +84,14 @@ def _design(c: Config) -> Design:
     return _DESIGNS[c]
 
 
-def row_from_result(task: Task, res: CaseResult, v_sat: float) -> Row:
+def row_from_result(task: Task, res: CaseResult) -> Row:
     rec = res.record
     m = res.metrics
     ts = res.scenario.ts
     err = rec.pose[-1, :2] - res.scenario.zd[rec.pose.shape[0] - 1, :2]
-    finite = bool(np.all(np.isfinite(rec.pose)))
-    # Diverged: the drive spends most of the run at its voltage limit.
-    saturated = float(np.mean(np.abs(rec.volt) >= v_sat * (1 - 1e-9)))
     row = Row(task=task, em=m.em, rem=m.rem, lem=m.lem, chatter=metrics.chatter(rec.torque, ts),
               final_error=float(np.hypot(*err)), duration=res.scenario.n_steps * ts,
-              diverged=(not finite) or saturated > 0.5)
+              diverged=metrics.diverged(rec.pose, rec.wheel, rec.wheel_ref))
     if task.keep_record:
         row.record = {"t": res.scenario.t, "pose": rec.pose, "zd": res.scenario.zd[: rec.pose.shape[0]],
                       "wheel": rec.wheel, "wheel_ref": rec.wheel_ref, "torque": rec.torque, "volt": rec.volt}
@@ -108,7 +105,7 @@ def run_task(args: tuple[Config, Task]) -> Row:
     sc = scenarios.build(d.config, task.trajectory, task.test, start=task.start)
     with np.errstate(all="ignore"):
         res = run_case(d, sc, task.controller, task.arith)
-    return row_from_result(task, res, c.robot.v_sat)
+    return row_from_result(task, res)
 
 
 def main_tasks(arith: str = "float", param_sets: Iterable[str] = PARAM_SETS, keep_record: bool = True) -> list[Task]:
@@ -129,11 +126,12 @@ def study_tasks(arith: str = "float") -> list[Task]:
             for ctl in CONTROLLERS:
                 tasks.append(Task("calibrated", traj, test, ctl, arith, study="noise=variance",
                                   overrides=(("scenario", "noise_convention", "variance"),)))
-    # FLC output form: absolute instead of incremental.
+    # FLC output form: absolute instead of incremental, with the universes that
+    # `ddtrack tune-flc --mode absolute` ranks first (docs/reproduction.md).
+    absolute = (("flc", "mode", "absolute"), ("flc", "e_max", 1.0), ("flc", "de_max", 2.0), ("flc", "out_max", 4.0))
     for traj in TRAJECTORIES:
         for test in TESTS:
-            tasks.append(Task("calibrated", traj, test, "flc", arith, study="flc=absolute",
-                              overrides=(("flc", "mode", "absolute"),)))
+            tasks.append(Task("calibrated", traj, test, "flc", arith, study="flc=absolute", overrides=absolute))
     return tasks
 
 

@@ -94,7 +94,8 @@ class BatchPlantSide:
         n = sc.n_steps
         self.pose = np.zeros((n, self.m, 3))
         self.torque = np.zeros((n, self.m, 2))
-        self.volt = np.zeros((n, self.m, 2))
+        self.wheel = np.zeros((n, self.m, 2))  # true w_r, w_l
+        self.wheel_ref = np.zeros((n, self.m, 2))  # the firmware's reference (filled by run_batch)
         self.k = 0
 
     def measure(self) -> list[Measurement]:
@@ -102,6 +103,7 @@ class BatchPlantSide:
         pose = np.stack([p.x, p.y, p.theta], axis=1)
         self.pose[k] = pose
         self.torque[k] = np.stack(p.torques(), axis=1)
+        self.wheel[k] = np.stack([p.w_r, p.w_l], axis=1)
         true_wi = np.stack([p.w_r, p.w_l, p.i_r, p.i_l], axis=1).tolist()
         noise = self.noise[k].tolist()
         poses = pose.tolist()
@@ -112,20 +114,16 @@ class BatchPlantSide:
 
     def apply(self, v_r: np.ndarray, v_l: np.ndarray) -> None:
         self.plant.step(v_r, v_l)
-        self.volt[self.k, :, 0] = self.plant.v_r
-        self.volt[self.k, :, 1] = self.plant.v_l
         self.k += 1
 
-    def results(self, v_sat: float) -> list[tuple[float, float, float, bool]]:
+    def results(self) -> list[tuple[float, float, float, bool]]:
         """(EM, REM, LEM, diverged) per run, by the same metric code as every other run."""
         zd = self.scenario.zd[: self.k]
         out = []
         for j in range(self.m):
             pose = self.pose[:, j, :]
             m = metrics.compute(pose, zd, self.torque[:, j, :], self.scenario.ts)
-            saturated = float(np.mean(np.abs(self.volt[:, j, :]) >= v_sat * (1 - 1e-9)))
-            diverged = (not bool(np.all(np.isfinite(pose)))) or saturated > 0.5
-            out.append((m.em, m.rem, m.lem, diverged))
+            out.append((m.em, m.rem, m.lem, metrics.diverged(pose, self.wheel[:, j, :], self.wheel_ref[:, j, :])))
         return out
 
 
@@ -136,13 +134,17 @@ def run_batch(d: Design, scs: list[Scenario], robot: RobotConfig, controller: st
     sim = BatchPlantSide(scs, robot)
     v_r = np.zeros(len(scs))
     v_l = np.zeros(len(scs))
+    refs = [side.tracker.ref for side in sides]
     for k in range(scs[0].n_steps):
+        ref_k = sim.wheel_ref[k]
         for j, (side, m) in enumerate(zip(sides, sim.measure())):
             out = side.step(k, m)
             v_r[j] = out.v_r
             v_l[j] = out.v_l
+            ref_k[j, 0] = refs[j].w_r
+            ref_k[j, 1] = refs[j].w_l
         sim.apply(v_r, v_l)
-    return sim.results(robot.v_sat)
+    return sim.results()
 
 
 _DESIGNS: dict[Config, Design] = {}
