@@ -24,7 +24,7 @@ from codegen.design import Design
 from . import metrics, scenarios
 from .loop import ControllerSide, run_case
 from .paper import PAPER
-from .reproduce import Row, Task, _design, config_for, fmt
+from .reproduce import Row, Task, _design, fmt
 from .scenarios import TRAJECTORY_NAMES
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",

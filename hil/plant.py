@@ -60,6 +60,8 @@ class Plant:
     def reset(self, x: float = 0.0, y: float = 0.0, theta: float = 0.0, w_r: float = 0.0, w_l: float = 0.0,
               i_r: float = 0.0, i_l: float = 0.0, t: float = 0.0) -> None:
         self.t = t
+        if self.batch:  # own copies: step() updates the state arrays in place
+            x, y, theta, w_r, w_l, i_r, i_l = (np.array(v, dtype=float) for v in (x, y, theta, w_r, w_l, i_r, i_l))
         self.x, self.y, self.theta = x, y, theta
         self.w_r, self.w_l, self.i_r, self.i_l = w_r, w_l, i_r, i_l
         self.v_r = self.v_l = 0.0

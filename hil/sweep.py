@@ -86,8 +86,7 @@ class BatchPlantSide:
         self.m = len(scs)
         self.scenario = sc
         self.plant = Plant(robot, sc.ts, sc.substeps, sc.load, batch=True)
-        zeros = np.zeros(self.m)
-        self.plant.reset(*(np.full(self.m, v) for v in sc.start), zeros, zeros, zeros, zeros)
+        self.plant.reset(*(np.full(self.m, v) for v in sc.start), *(np.zeros(self.m) for _ in range(4)))
         self.noise = np.stack([s.noise for s in scs], axis=1)  # (n, M, 4)
         self.pose_noise = None if sc.pose_noise is None else np.stack([s.pose_noise for s in scs], axis=1)
         self.meas = [Measurement() for _ in range(self.m)]
