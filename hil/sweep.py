@@ -29,6 +29,7 @@ from firmware_py import Measurement
 
 from . import metrics, scenarios
 from .loop import ControllerSide, fill_measurement, split_controller
+from .paper import PAPER
 from .plant import Plant
 from .scenarios import Scenario
 
@@ -298,14 +299,18 @@ def box_plot(res: SweepResult, path) -> None:
     import matplotlib.pyplot as plt
 
     s = res.spec
-    fig, ax = plt.subplots(figsize=(1.6 * len(s.controllers) + 3, 5), constrained_layout=True)
+    fig, ax = plt.subplots(figsize=(max(7.0, 1.6 * len(s.controllers) + 3), 5), constrained_layout=True)
     data = [res.em[c] for c in s.controllers]
     ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
     ax.set_xticks(range(1, len(s.controllers) + 1), s.controllers, rotation=20)
     ax.set_yscale("log")
+    paper_best = min(v[0] for v in PAPER[(s.test, s.trajectory)].values())
+    ax.axhline(paper_best, color="tab:red", ls="--", lw=1, label=f"paper's best EM ({paper_best:g})")
+    ax.axhline(0.1 * paper_best, color="tab:green", ls=":", lw=1, label=f"target, a tenth of it ({0.1 * paper_best:.4g})")
+    ax.legend(fontsize=8, loc="upper right")
     ax.set_ylabel("EM (log scale)")
-    ax.set_title(f"EM over {s.runs} runs: {s.trajectory} / Test {s.test}, plant +-{s.spread * 100:g} %, "
-                 f"noise seeds (whiskers 5-95 %)")
+    ax.set_title(f"EM over {s.runs} runs: {s.trajectory} / Test {s.test}\nplant +-{s.spread * 100:g} % and noise "
+                 f"seeds (seed {s.seed}); whiskers 5-95 %", fontsize=10)
     ax.grid(True, which="both", axis="y", alpha=0.3)
     fig.savefig(path, dpi=90)
     plt.close(fig)
