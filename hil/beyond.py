@@ -348,6 +348,7 @@ def comparison_figures(paper_rows: list[Row], rows: list[Row], out_dir: Path,
                 ax.semilogy(rec["t"], np.maximum(err, 1e-6), style, lw=1, label=f"{c} (EM {r.em:.3g})")
             duration = rec["t"][-1] + (rec["t"][1] - rec["t"][0])
             ax.axhline(em_t / duration, color="k", lw=0.8, ls=":", label="mean error at the EM target")
+            ax.set_ylim(bottom=1e-4)
             ax.set_title(f"{TRAJECTORY_NAMES[tr]} / Test {te}")
             ax.set_xlabel("t [s]")
             ax.grid(True, which="both", alpha=0.3)
