@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from .flc import FlcController
 from .flc_fixed import FLC_PATHS, FlcControllerQ
+from .lqi import LqiController
 from .lqr_fixed import LqrControllerQ
 from .pid_fixed import PidControllerQ
 from .refgen_fixed import RefGenQ
@@ -17,7 +18,7 @@ from .pid import PidController
 from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
-CONTROLLER_KINDS = ("lqr", "pid", "flc")
+CONTROLLER_KINDS = ("lqr", "pid", "flc", "lqi")  # lqi: the project's own (SPEC section 4)
 ARITHMETICS = ("float", "fixed")
 
 
@@ -29,7 +30,7 @@ def _fixed(params: FirmwareParams):
 
 
 def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc_path: str = "exact"):
-    """The wheel-speed controller `kind` ('lqr', 'pid' or 'flc') in `arith` ('float' or 'fixed').
+    """The wheel-speed controller `kind` ('lqr', 'pid', 'flc' or 'lqi') in `arith` ('float' or 'fixed').
 
     `flc_path` picks the fixed FLC's evaluation: 'exact' (Mamdani inference and
     centroid) or 'lut' (the control-surface table, bilinear); the float FLC is
@@ -43,6 +44,8 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
     if arith == "fixed":
         if kind not in CONTROLLER_KINDS:
             raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
+        if kind == "lqi":
+            raise NotImplementedError("controller = 'lqi': the fixed-point LQI is not built yet (float only)")
         fx = _fixed(params)
         if kind == "lqr":
             return LqrControllerQ(fx.lqr)
@@ -57,6 +60,10 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
         return PidController(params.pid)
     if kind == "flc":
         return FlcController(params.flc)
+    if kind == "lqi":
+        if params.lqi is None:
+            raise ValueError("controller = 'lqi': these firmware parameters carry no LQI gains")
+        return LqiController(params.lqi)
     raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
 
 

@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "codegen.cmd_codegen",
     "hil.bench",
     "hil.cmd_fixed",
+    "hil.cmd_sweep",
 )
 
 

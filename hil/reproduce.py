@@ -62,8 +62,8 @@ class Row:
         d = {"param_set": t.param_set, "study": t.study, "trajectory": t.trajectory, "test": t.test,
              "controller": t.controller, "arith": t.arith, "EM": self.em, "REM": self.rem, "LEM": self.lem,
              "chatter": self.chatter, "final_error": self.final_error, "diverged": self.diverged}
-        paper = PAPER[(t.test, t.trajectory)][t.controller]
-        if not t.study:
+        paper = PAPER[(t.test, t.trajectory)].get(t.controller)  # None for the project's own controllers
+        if not t.study and paper is not None:
             d.update({"paper_EM": paper[0], "paper_REM": paper[1], "paper_LEM": paper[2]})
         return d
 
@@ -89,14 +89,9 @@ def row_from_result(task: Task, res: CaseResult) -> Row:
     m = res.metrics
     ts = res.scenario.ts
     err = rec.pose[-1, :2] - res.scenario.zd[rec.pose.shape[0] - 1, :2]
-    finite = bool(np.all(np.isfinite(rec.pose)))
-    # Diverged: over the last quarter the wheel-speed error is as large as the reference itself.
-    q = rec.wheel.shape[0] * 3 // 4
-    err_rms = float(np.sqrt(np.mean((rec.wheel[q:] - rec.wheel_ref[q:]) ** 2)))
-    ref_rms = float(np.sqrt(np.mean(rec.wheel_ref[q:] ** 2)))
     row = Row(task=task, em=m.em, rem=m.rem, lem=m.lem, chatter=metrics.chatter(rec.torque, ts),
               final_error=float(np.hypot(*err)), duration=res.scenario.n_steps * ts,
-              diverged=(not finite) or err_rms > ref_rms)
+              diverged=metrics.diverged(rec.pose, rec.wheel, rec.wheel_ref))
     if task.keep_record:
         row.record = {"t": res.scenario.t, "pose": rec.pose, "zd": res.scenario.zd[: rec.pose.shape[0]],
                       "wheel": rec.wheel, "wheel_ref": rec.wheel_ref, "torque": rec.torque, "volt": rec.volt}
