@@ -3,6 +3,18 @@
 Output is a pure function of the parameters: no timestamps, floats printed so they
 round-trip (`repr`), provenance = SHA-256 of the canonical parameter record plus the
 generator version.
+
+Headers (all in one folder, `c_export/generated/` for the default parameters):
+
+- `ddtrack_params.h`: the float values (for a float build and for reading).
+- `ddtrack_fixed_params.h`: Q formats and every integer constant of the fixed-point
+  firmware, each with its float value beside it (in a comment: the fixed build has no
+  floating point at all).
+- `ddtrack_flc_tables.h`: rule table, output-grid tables, MF breakpoints, control-surface LUT.
+- `ddtrack_sin_table.h`: the reference generator's quarter-wave sine table.
+
+Every integer is checked before anything is written: it must fit its storage word, and a
+coefficient must be its design value rounded 'Nearest' onto its Q format.
 """
 from __future__ import annotations
 
@@ -15,11 +27,17 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from firmware_py.params import FUZZY_TERMS, FirmwareParams
+from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
+from firmware_py.params import FUZZY_TERMS, FirmwareParams, FixedParams, QFormat
 
 from .errors import DdtrackError
 
-GENERATOR_VERSION = "ddtrack-codegen 1"
+GENERATOR_VERSION = "ddtrack-codegen 2"
+
+PARAMS_HEADER = "ddtrack_params.h"
+FIXED_HEADER = "ddtrack_fixed_params.h"
+FLC_TABLES_HEADER = "ddtrack_flc_tables.h"
+SIN_TABLE_HEADER = "ddtrack_sin_table.h"
 
 
 class CodegenError(DdtrackError):
@@ -34,6 +52,24 @@ def c_double(x: float) -> str:
     if "e" not in s and "." not in s and "inf" not in s:
         s += ".0"
     return s
+
+
+def c_int(v: int, word: int = 32) -> str:
+    """A C integer constant of `word` bits (INT32_C / INT64_C); refuses values that do not fit."""
+    lo, hi = (INT32_MIN, INT32_MAX) if word == 32 else (INT64_MIN, INT64_MAX)
+    if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+        raise CodegenError(f"integer constant {v!r} does not fit int{word}")
+    macro = f"INT{word}_C"
+    if v == lo:  # -2^31 has no literal: 2^31 itself does not fit
+        return f"(-{macro}({hi}) - 1)"
+    return f"{macro}({v})"
+
+
+def c_table_int(v: int) -> str:
+    """An int32 table entry (a plain decimal: the array's element type gives it its width)."""
+    if isinstance(v, bool) or not isinstance(v, int) or not INT32_MIN <= v <= INT32_MAX:
+        raise CodegenError(f"table entry {v!r} does not fit int32")
+    return "(-2147483647 - 1)" if v == INT32_MIN else str(v)
 
 
 def canonical(params: FirmwareParams) -> str:
@@ -57,14 +93,23 @@ def _guard(name: str) -> str:
 
 def _define(name: str, value: str, comment: str = "") -> str:
     tail = f"  /* {comment} */" if comment else ""
-    return f"#define {name} ({value}){tail}\n"
+    body = value if value.startswith("{") else f"({value})"  # an initializer list takes no parentheses
+    return f"#define {name} {body}{tail}\n"
 
+
+def _rows(values, per_line: int, fmt=str, indent: str = "    ") -> str:
+    vals = [fmt(v) for v in values]
+    return "".join(indent + ", ".join(vals[i:i + per_line]) + ",\n" for i in range(0, len(vals), per_line))
+
+
+# ---- float header ---------------------------------------------------------------------------------
 
 def generate_params_header(params: FirmwareParams) -> str:
-    name = "ddtrack_params.h"
+    name = PARAMS_HEADER
     g = _guard(name)
     rg, lqr, pid, flc = params.refgen, params.lqr, params.pid, params.flc
-    out = [_banner(name, params, "controller parameters (float values)"), f"#ifndef {g}\n#define {g}\n\n"]
+    out = [_banner(name, params, "controller parameters (float values; not used by the fixed-point build)"),
+           f"#ifndef {g}\n#define {g}\n\n"]
     out.append("/* Reference generator (paper eq. 7) */\n")
     out.append(_define("DDT_TS", c_double(rg.ts), "control period [s]"))
     out.append(_define("DDT_WHEEL_R", c_double(rg.r), "wheel radius [m]"))
@@ -85,35 +130,273 @@ def generate_params_header(params: FirmwareParams) -> str:
     out.append(_define("DDT_FLC_U_MAX", c_double(flc.u_max), "[V]"))
     out.append(_define("DDT_FLC_RESOLUTION", str(flc.resolution)))
     out.append(_define("DDT_FLC_INCREMENTAL", "1" if flc.incremental else "0"))
+    out.append("\n/* MF breakpoints: triangle centres NB..PB (shoulders at both ends), evenly spaced */\n")
+    for label, half in (("E", flc.e_max), ("DE", flc.de_max), ("OUT", flc.out_max)):
+        centres = [(j - 3) * half / 3.0 for j in range(7)]
+        out.append(_define(f"DDT_FLC_{label}_CENTRES_INIT", "{" + ", ".join(c_double(c) for c in centres) + "}",
+                           f"spacing {c_double(half / 3.0)}"))
     out.append(f"\n#endif /* {g} */\n")
     return "".join(out)
 
 
+# ---- fixed-point header ---------------------------------------------------------------------------
+
+class _Fixed:
+    """Collects the integer constants of one header, checking each as it goes."""
+
+    def __init__(self) -> None:
+        self.lines: list[str] = []
+
+    def text(self, s: str) -> None:
+        self.lines.append(s)
+
+    def count(self, name: str, v: int, comment: str = "", lo: int = 0, hi: int = 62) -> None:
+        """A shift, a fraction or a size: a small non-negative integer."""
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise CodegenError(f"{name} = {v!r}: must be an integer in [{lo}, {hi}]")
+        self.lines.append(_define(name, str(v), comment))
+
+    def coef(self, name: str, v: int, frac: int, design: float | None, what: str, word: int = 32) -> None:
+        """An integer coefficient standing for v * 2^-frac, with its design value beside it."""
+        try:
+            lit = c_int(v, word)
+        except CodegenError:
+            raise CodegenError(f"{name} ({what}) = {v!r} does not fit its Q format "
+                               f"{QFormat(name, frac, word).q} (int{word})") from None
+        rep = math.ldexp(v, -frac)
+        if design is not None:
+            if not math.isfinite(design):
+                raise CodegenError(f"{name} ({what}): design value {design!r} is not finite")
+            # Nearest onto the grid: |design * 2^frac - v| <= 1/2 (ldexp is exact).
+            if not abs(math.ldexp(design, frac) - v) <= 0.5:
+                raise CodegenError(f"{name} ({what}) = {v} does not represent its design value {design!r} "
+                                   f"in {QFormat(name, frac, word).q} (that would be "
+                                   f"{math.floor(math.ldexp(design, frac) + 0.5)})")
+            note = f"{what}: {c_double(design)}; {QFormat(name, frac, word).q} holds {c_double(rep)}"
+        else:
+            note = f"{what}: {QFormat(name, frac, word).q}, {c_double(rep)}"
+        self.lines.append(_define(name, lit, note))
+
+
+def _check_formats(fx: FixedParams) -> None:
+    """The C firmware shares one speed and one volt format across modules."""
+    f_w = fx.format("speed").frac
+    f_v = fx.format("volt").frac
+    for mod in (fx.refgen, fx.lqr, fx.pid, fx.flc):
+        if mod.speed_frac != f_w:
+            raise CodegenError(f"{type(mod).__name__}.speed_frac = {mod.speed_frac}: the speed format is Q.{f_w}")
+    for mod in (fx.lqr, fx.pid, fx.flc):
+        if mod.volt_frac != f_v:
+            raise CodegenError(f"{type(mod).__name__}.volt_frac = {mod.volt_frac}: the volt format is Q.{f_v}")
+    if fx.lqr.current_frac != fx.format("current").frac:
+        raise CodegenError("LqrQParams.current_frac differs from the current format")
+
+
+def _fixed_or_error(params: FirmwareParams) -> FixedParams:
+    if params.fixed is None:
+        raise CodegenError("these parameters carry no fixed-point scaling (build them with codegen.design.design)")
+    return params.fixed
+
+
+def generate_fixed_header(params: FirmwareParams) -> str:
+    name = FIXED_HEADER
+    g = _guard(name)
+    fx = _fixed_or_error(params)
+    _check_formats(fx)
+    rg, lq, pq, fq = fx.refgen, fx.lqr, fx.pid, fx.flc
+    f_w, f_i, f_v = fx.format("speed").frac, fx.format("current").frac, fx.format("volt").frac
+    o = _Fixed()
+    o.text(_banner(name, params, "fixed-point parameters: integers, float values in the comments"))
+    o.text(f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n")
+    o.text(f'#define DDT_PARAMS_SHA256 "{provenance(params)}"\n\n')
+    o.text("/* Q formats: the integer q stands for q * 2^-FRAC (signed, WORD bits).\n"
+           " * Rounding 'Nearest' (to nearest, ties toward +inf), overflow 'Saturate' (MATLAB fi terms). */\n")
+    seen = set()
+    for f in fx.formats:
+        macro = "DDT_Q_" + f.name.upper().replace(" ", "_") + "_FRAC"
+        if macro in seen:
+            raise CodegenError(f"two Q formats named {f.name!r}")
+        seen.add(macro)
+        o.count(macro, f.frac, f"{f.name}: {f.q}, int{f.word}, LSB {c_double(f.lsb)}", hi=63)
+
+    o.text("\n/* Reference generator: int64 positions (|x| <= DDT_RG_POS_LIMIT), 32-bit binary angles */\n")
+    p = params.refgen
+    o.count("DDT_RG_POS_FRAC", rg.pos_frac, "", hi=63)
+    o.coef("DDT_RG_POS_LIMIT", POS_LIMIT, rg.pos_frac, None, "largest |position|", word=64)
+    o.count("DDT_RG_S_FRAC", rg.s_frac, "dx, dy, displacement", hi=63)
+    o.count("DDT_RG_D_SHIFT", rg.d_shift, "position difference -> displacement")
+    o.count("DDT_RG_TRIG_FRAC", rg.trig_frac, "sine table values")
+    o.count("DDT_RG_TRIG_BITS", rg.trig_bits, "2^TRIG_BITS table intervals over [0, pi/2]", lo=1, hi=rg.trig_frac)
+    o.coef("DDT_RG_A_LIN", rg.a_lin, rg.a_lin_shift + f_w - rg.s_frac, 1.0 / (p.r * p.ts), "1/(r Ts) [1/m s]")
+    o.count("DDT_RG_A_LIN_SHIFT", rg.a_lin_shift)
+    o.coef("DDT_RG_A_ROT", rg.a_rot, rg.a_rot_shift + f_w, p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD,
+           "d/(2 r Ts) per binary-angle unit")
+    o.count("DDT_RG_A_ROT_SHIFT", rg.a_rot_shift)
+
+    o.text("\n/* LQR: acc = c_ff w_d + K (X_d - X) in int64 (frac ACC_FRAC), u = clamp(rnd(acc >> ACC_SHIFT)) */\n")
+    lp = params.lqr
+    o.coef("DDT_LQR_I_PER_W", lq.i_per_w, lq.i_per_w_shift + f_i - f_w, lp.i_per_w, "B/km [A s/rad]")
+    o.count("DDT_LQR_I_PER_W_SHIFT", lq.i_per_w_shift)
+    o.count("DDT_LQR_ACC_FRAC", lq.acc_frac, "", hi=63)
+    o.count("DDT_LQR_ACC_SHIFT", lq.acc_shift)
+    o.coef("DDT_LQR_C_FF", lq.c_ff, lq.acc_frac - f_w, lp.u_per_w, "kb + Ra B/km [V s/rad]")
+    if len(lq.k) != 8 or len(lp.k) != 8:
+        raise CodegenError(f"LQR gain has {len(lq.k)} entries, must be 2x4")
+    for i, (kq, kf) in enumerate(zip(lq.k, lp.k)):
+        col = i % 4
+        o.coef(f"DDT_LQR_K{i // 4}{col}", kq, lq.acc_frac - (f_w if col < 2 else f_i), kf,
+               f"K[{i // 4}][{col}] [{'V s/rad' if col < 2 else 'V/A'}]")
+    o.coef("DDT_LQR_U_MAX", lq.u_max, f_v, lp.u_max, "output limit [V]")
+
+    o.text("\n/* PID: per wheel, integrator I (Q.INTEG_FRAC), derivative-filter state F (Q.FILT_FRAC) */\n")
+    pp = params.pid
+    o.count("DDT_PID_FILT_FRAC", pq.filt_frac)
+    o.count("DDT_PID_INTEG_FRAC", pq.integ_frac)
+    o.coef("DDT_PID_KD", pq.kd, pq.kd_shift + pq.filt_frac - f_w, pp.kd, "kd [V s/rad]")
+    o.count("DDT_PID_KD_SHIFT", pq.kd_shift)
+    o.coef("DDT_PID_N_TS", pq.n_ts, pq.n_ts_shift, pp.n * pp.ts, "N Ts")
+    o.count("DDT_PID_N_TS_SHIFT", pq.n_ts_shift)
+    o.coef("DDT_PID_KI_TS", pq.ki_ts, pq.ki_ts_shift + pq.integ_frac - f_w, pp.ki * pp.ts, "ki Ts [V s/rad]")
+    o.count("DDT_PID_KI_TS_SHIFT", pq.ki_ts_shift)
+    o.count("DDT_PID_ACC_FRAC", pq.acc_frac, "", hi=63)
+    o.count("DDT_PID_ACC_SHIFT", pq.acc_shift)
+    o.coef("DDT_PID_KP", pq.kp, pq.acc_frac - f_w, pp.kp, "kp [V s/rad]")
+    o.coef("DDT_PID_N", pq.n, pq.acc_frac - pq.filt_frac, pp.n, "N [1/s]")
+    if pq.integ_lshift != pq.acc_frac - pq.integ_frac:
+        raise CodegenError(f"PidQParams.integ_lshift = {pq.integ_lshift}: must be acc_frac - integ_frac")
+    o.count("DDT_PID_INTEG_LSHIFT", pq.integ_lshift, "I * 2^INTEG_LSHIFT has frac ACC_FRAC")
+    o.coef("DDT_PID_U_MIN", pq.u_min, f_v, pp.u_min, "lower output limit [V]")
+    o.coef("DDT_PID_U_MAX", pq.u_max, f_v, pp.u_max, "upper output limit [V]")
+    o.coef("DDT_PID_INTEG_MAX", pq.integ_max, pq.integ_frac, None, "design bound on |I| (not used by the step)")
+
+    o.text("\n/* FLC: position on the term axis pos = clamp(rnd((x + OFF) * SCALE >> SHIFT)), 1.0 = DDT_FLC_ONE */\n")
+    fp = params.flc
+    o.count("DDT_FLC_MU_FRAC", fq.mu_frac, "memberships and rule strengths", hi=30)
+    o.text(_define("DDT_FLC_ONE", "INT32_C(1) << DDT_FLC_MU_FRAC", "membership 1.0"))
+    o.coef("DDT_FLC_E_OFF", fq.e_off, f_w, fp.e_max, "e_max [rad/s]")
+    o.coef("DDT_FLC_E_SCALE", fq.e_scale, fq.e_shift + fq.mu_frac - f_w, 3 / fp.e_max, "3/e_max")
+    o.count("DDT_FLC_E_SHIFT", fq.e_shift)
+    o.coef("DDT_FLC_DE_OFF", fq.de_off, f_w, fp.de_max, "de_max [rad/s per step]")
+    o.coef("DDT_FLC_DE_SCALE", fq.de_scale, fq.de_shift + fq.mu_frac - f_w, 3 / fp.de_max, "3/de_max")
+    o.count("DDT_FLC_DE_SHIFT", fq.de_shift)
+    m = len(fq.grid_j)
+    if m != fp.resolution or len(fq.grid_lo) != m:
+        raise CodegenError(f"FLC output grid has {m} samples, flc.resolution = {fp.resolution}")
+    o.count("DDT_FLC_RESOLUTION", m, "centroid samples", lo=1, hi=1 << 20)
+    o.coef("DDT_FLC_OUT_SCALE", fq.out_scale, f_v + fq.out_scale_frac, fp.out_max / m, "out_max / resolution")
+    o.count("DDT_FLC_OUT_SCALE_FRAC", fq.out_scale_frac)
+    o.count("DDT_FLC_INCREMENTAL", 1 if fq.incremental else 0,
+            "1: V(k) = sat(V(k-1) + out) (fuzzy-PI); 0: V(k) = sat(out)", hi=1)
+    o.coef("DDT_FLC_U_MAX", fq.u_max, f_v, fp.u_max, "output limit [V]")
+    if (fq.lut_n_e - 1) % 6 or (fq.lut_n_de - 1) % 6 or fq.lut_n_e < 7 or fq.lut_n_de < 7:
+        raise CodegenError(f"FLC LUT of {fq.lut_n_e} x {fq.lut_n_de} nodes: must be 6 sub + 1 per axis")
+    if len(fq.lut) != fq.lut_n_e * fq.lut_n_de:
+        raise CodegenError(f"FLC LUT has {len(fq.lut)} values for {fq.lut_n_e} x {fq.lut_n_de} nodes")
+    o.count("DDT_FLC_LUT_N_E", fq.lut_n_e, "LUT nodes along E (through every MF peak)", lo=7, hi=1 << 12)
+    o.count("DDT_FLC_LUT_N_DE", fq.lut_n_de, "LUT nodes along dE", lo=7, hi=1 << 12)
+    o.coef("DDT_FLC_LUT_E_SCALE", fq.lut_e_scale, fq.lut_e_shift + fq.mu_frac - f_w,
+           3 * ((fq.lut_n_e - 1) // 6) / fp.e_max, "3 sub / e_max")
+    o.count("DDT_FLC_LUT_E_SHIFT", fq.lut_e_shift)
+    o.coef("DDT_FLC_LUT_DE_SCALE", fq.lut_de_scale, fq.lut_de_shift + fq.mu_frac - f_w,
+           3 * ((fq.lut_n_de - 1) // 6) / fp.de_max, "3 sub / de_max")
+    o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
+    o.text(f"\n#endif /* {g} */\n")
+    return "".join(o.lines)
+
+
+# ---- tables ---------------------------------------------------------------------------------------
+
+def _segments(grid_j: tuple[int, ...]) -> tuple[int, ...]:
+    """seg[j]: first sample whose lower output term is >= j (grid_j is non-decreasing); seg[6] = M."""
+    if any(b < a for a, b in zip(grid_j, grid_j[1:])) or any(not 0 <= j <= 5 for j in grid_j):
+        raise CodegenError("FLC output grid: lower terms must be non-decreasing in 0..5")
+    return tuple(sum(1 for x in grid_j if x < j) for j in range(7))
+
+
 def generate_flc_tables_header(params: FirmwareParams) -> str:
-    name = "ddtrack_flc_tables.h"
+    name = FLC_TABLES_HEADER
     g = _guard(name)
     flc = params.flc
-    out = [_banner(name, params, "fuzzy rule table and membership breakpoints"), f"#ifndef {g}\n#define {g}\n\n",
-           "#include <stdint.h>\n\n"]
+    fx = _fixed_or_error(params)
+    fq = fx.flc
+    f_w, f_v, one = fx.format("speed").frac, fx.format("volt").frac, 1 << fq.mu_frac
+    if len(fq.rules) != 7 or any(len(r) != 7 or any(not 0 <= t <= 6 for t in r) for r in fq.rules):
+        raise CodegenError("FLC rule table must be 7 x 7 term indices in 0..6")
+    if fq.rules != flc.rules:
+        raise CodegenError("FLC rule tables of the float and the fixed parameters differ")
+    out = [_banner(name, params, "fuzzy rule table, MF breakpoints, output grid, control-surface LUT (integers)"),
+           f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n",
+           "/* Included by ddt_flc.c only: every table is static. Formats: ddtrack_fixed_params.h. */\n\n"]
     out.append("/* Term indices, NB..PB */\n")
     out.append("enum { " + ", ".join(f"DDT_{t} = {i}" for i, t in enumerate(FUZZY_TERMS)) + " };\n\n")
     out.append("/* Table I: output term for rules[E][dE], both axes in NB..PB order */\n")
     out.append("static const uint8_t ddt_flc_rules[7][7] = {\n")
-    for i, row in enumerate(flc.rules):
+    for i, row in enumerate(fq.rules):
         out.append("    {" + ", ".join(f"DDT_{FUZZY_TERMS[t]}" for t in row) + f"}},  /* E = {FUZZY_TERMS[i]} */\n")
     out.append("};\n\n")
-    for label, half in (("E", flc.e_max), ("DE", flc.de_max), ("OUT", flc.out_max)):
+    out.append("/* MF breakpoints (triangle centres NB..PB, shoulders at both ends) in the speed format, as\n"
+               " * array initializers (documentation and test points; the step uses OFF/SCALE/SHIFT) */\n")
+    for label, half in (("e", flc.e_max), ("de", flc.de_max)):
         centres = [(j - 3) * half / 3.0 for j in range(7)]
-        out.append(f"/* {label} universe: triangle centres (shoulders at both ends), spacing {c_double(half / 3.0)} */\n")
-        out.append(f"static const double ddt_flc_{label.lower()}_centres[7] = {{"
-                   + ", ".join(c_double(c) for c in centres) + "};\n")
+        qs = []
+        for c in centres:
+            v = math.floor(math.ldexp(c, f_w) + 0.5)
+            if not INT32_MIN <= v <= INT32_MAX:
+                raise CodegenError(f"flc.{label}_max = {half!r}: MF breakpoint {c!r} does not fit the speed format "
+                                   f"{QFormat('speed', f_w).q}")
+            qs.append(v)
+        out.append(_define(f"DDT_FLC_{label.upper()}_BREAKPOINTS_INIT", "{" + ", ".join(c_table_int(v) for v in qs) + "}"))
+        out.append(f"/*   = {', '.join(c_double(c) for c in centres)} rad/s{'' if label == 'e' else ' per step'} */\n")
+    centres = [(j - 3) * flc.out_max / 3.0 for j in range(7)]
+    out.append(f"/* output terms' centres: {', '.join(c_double(c) for c in centres)} V"
+               f"{' per step' if flc.incremental else ''} */\n\n")
+    m = len(fq.grid_j)
+    seg = _segments(fq.grid_j)
+    out.append(f"/* Centroid samples m = 0..{m - 1} at x_m = (2m + 1 - M) out_max / M: lower output term j_m,\n"
+               " * its membership lo_m (Q.MU_FRAC; the upper term's is ONE - lo_m), and per term j the first\n"
+               " * sample whose lower term is >= j (grid_j is non-decreasing). */\n")
+    out.append(f"static const uint8_t ddt_flc_grid_j[{m}] = {{\n" + _rows(fq.grid_j, 25) + "};\n")
+    for lo in fq.grid_lo:
+        if not 0 <= lo <= one:
+            raise CodegenError(f"FLC output grid membership {lo} outside [0, {one}]")
+    out.append(f"static const int32_t ddt_flc_grid_lo[{m}] = {{\n" + _rows(fq.grid_lo, 10, c_table_int) + "};\n")
+    out.append("static const int32_t ddt_flc_grid_seg[7] = {" + ", ".join(c_table_int(s) for s in seg) + "};\n\n")
+    out.append(f"/* Control surface of the exact FLC at the LUT nodes, volt format Q.{f_v}, row-major [iE][idE]:\n"
+               f" * E node i = -e_max + 2 e_max i / (N_E - 1), dE node j likewise. */\n")
+    out.append(f"static const int32_t ddt_flc_lut[{fq.lut_n_e * fq.lut_n_de}] = {{\n")
+    for i in range(fq.lut_n_e):
+        row = fq.lut[i * fq.lut_n_de:(i + 1) * fq.lut_n_de]
+        out.append(f"    /* E node {i} */\n" + _rows(row, 12, c_table_int))
+    out.append("};\n")
     out.append(f"\n#endif /* {g} */\n")
     return "".join(out)
 
 
+def generate_sin_table_header(params: FirmwareParams) -> str:
+    name = SIN_TABLE_HEADER
+    g = _guard(name)
+    rg = _fixed_or_error(params).refgen
+    n = 1 << rg.trig_bits
+    if len(rg.sin_table) != n + 1:
+        raise CodegenError(f"sine table has {len(rg.sin_table)} entries, must be 2^{rg.trig_bits} + 1")
+    for i, v in enumerate(rg.sin_table):
+        ref = math.floor(math.ldexp(math.sin(0.5 * math.pi * i / n), rg.trig_frac) + 0.5)
+        if v != ref:
+            raise CodegenError(f"sine table entry {i} = {v}: sin(pi/2 {i}/{n}) in Q.{rg.trig_frac} is {ref}")
+    out = [_banner(name, params, "quarter-wave sine table of the reference generator"),
+           f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n",
+           "/* Included by ddt_refgen.c only. */\n",
+           f"/* ddt_sin_table[i] = round(sin(pi/2 i / {n}) 2^{rg.trig_frac}), i = 0..{n} (Nearest) */\n",
+           f"static const int32_t ddt_sin_table[{n + 1}] = {{\n", _rows(rg.sin_table, 10, c_table_int), "};\n",
+           f"\n#endif /* {g} */\n"]
+    return "".join(out)
+
+
 GENERATORS = {
-    "ddtrack_params.h": generate_params_header,
-    "ddtrack_flc_tables.h": generate_flc_tables_header,
+    PARAMS_HEADER: generate_params_header,
+    FIXED_HEADER: generate_fixed_header,
+    FLC_TABLES_HEADER: generate_flc_tables_header,
+    SIN_TABLE_HEADER: generate_sin_table_header,
 }
 
 
@@ -123,17 +406,39 @@ def generate(params: FirmwareParams) -> dict[str, str]:
 
 
 def write_outputs(files: dict[str, str], out_dir: str | Path) -> list[Path]:
-    """Write all files or none: they go to a temporary folder first, then move in."""
+    """Write all files or none.
+
+    They go to a temporary folder in `out_dir` first, then move in one by one; should a
+    move fail, the files already moved are put back as they were."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=".ddtrack-codegen-", dir=out))
+    created = not out.exists()
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=".ddtrack-codegen-", dir=out))
+    except OSError as exc:
+        raise CodegenError(f"cannot write to {out}: {exc.strerror or exc}") from None
+    moved: list[tuple[Path, Path | None]] = []  # (target, backup of what it replaced)
     try:
         for name, text in files.items():
             (tmp / name).write_text(text, encoding="utf-8", newline="\n")
-        written = []
+        (tmp / ".old").mkdir()
         for name in files:
-            os.replace(tmp / name, out / name)
-            written.append(out / name)
-        return written
+            target = out / name
+            backup = None
+            if target.exists():
+                backup = tmp / ".old" / name
+                shutil.copy2(target, backup)
+            os.replace(tmp / name, target)
+            moved.append((target, backup))
+        return [out / name for name in files]
+    except OSError as exc:
+        for target, backup in reversed(moved):
+            if backup is None:
+                target.unlink(missing_ok=True)
+            else:
+                os.replace(backup, target)
+        raise CodegenError(f"cannot write the headers to {out} ({exc.strerror or exc}); nothing was changed") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()

@@ -1,0 +1,41 @@
+/* ddt_test_shim.c: test-only exports for the host library the Python tests load (ctypes).
+ * Not part of the firmware: the inline helpers of ddt_fixed.h as functions, the struct
+ * layouts, and two deliberate faults that prove the sanitizers are active. */
+#include <stddef.h>
+
+#include "ddt_fixed.h"
+#include "ddtrack.h"
+
+int32_t ddt_test_sat32(int64_t x) { return ddt_sat32(x); }
+int64_t ddt_test_rshift_round(int64_t x, int s) { return ddt_rshift_round(x, s); }
+int32_t ddt_test_mul_shift(int32_t a, int32_t b, int s) { return ddt_mul_shift(a, b, s); }
+int64_t ddt_test_div_nearest(int64_t n, int64_t d) { return ddt_div_nearest(n, d); }
+int32_t ddt_test_wrap_bam(uint32_t b) { return ddt_wrap_bam(b); }
+int64_t ddt_test_lshift(int64_t x, int s) { return ddt_lshift(x, s); }
+
+/* sizeof and offsetof of every record, in one table the bindings compare with ctypes. */
+size_t ddt_test_layout(int i)
+{
+    static const size_t table[] = {
+        sizeof(ddt_meas_q_t), sizeof(ddt_wheel_ref_q_t), sizeof(ddt_pose_q_t), offsetof(ddt_pose_q_t, theta),
+        sizeof(ddt_volt_q_t), offsetof(ddt_volt_q_t, status),
+        sizeof(ddt_refgen_t), sizeof(ddt_lqr_t),
+        sizeof(ddt_pid_wheel_t), sizeof(ddt_pid_t), offsetof(ddt_pid_t, left), offsetof(ddt_pid_t, out),
+        sizeof(ddt_flc_wheel_t), sizeof(ddt_flc_t), offsetof(ddt_flc_t, left), offsetof(ddt_flc_t, out),
+    };
+    return (i >= 0 && (size_t)i < sizeof table / sizeof table[0]) ? table[i] : 0;
+}
+
+/* Deliberate faults (called in a subprocess by the tests): signed overflow for UBSan,
+ * an out-of-bounds read for ASan. `volatile` keeps the compiler from folding them. */
+int32_t ddt_test_fault_overflow(int32_t a)
+{
+    volatile int32_t b = a;
+    return b + INT32_MAX;
+}
+
+int32_t ddt_test_fault_oob(int i)
+{
+    volatile int32_t buf[4] = {1, 2, 3, 4};
+    return buf[i];
+}
