@@ -6,7 +6,7 @@ generator version.
 
 Headers (all in one folder, `c_export/generated/` for the default parameters):
 
-- `ddtrack_params.h`: the float values (for a float build and for reading).
+- `ddtrack_params.h`: the float values, DDT_FLOAT_* (for a float build and for reading).
 - `ddtrack_fixed_params.h`: Q formats and every integer constant of the fixed-point
   firmware, each with its float value beside it (in a comment: the fixed build has no
   floating point at all).
@@ -111,29 +111,29 @@ def generate_params_header(params: FirmwareParams) -> str:
     out = [_banner(name, params, "controller parameters (float values; not used by the fixed-point build)"),
            f"#ifndef {g}\n#define {g}\n\n"]
     out.append("/* Reference generator (paper eq. 7) */\n")
-    out.append(_define("DDT_TS", c_double(rg.ts), "control period [s]"))
-    out.append(_define("DDT_WHEEL_R", c_double(rg.r), "wheel radius [m]"))
-    out.append(_define("DDT_WHEEL_D", c_double(rg.d), "wheel separation [m]"))
+    out.append(_define("DDT_FLOAT_TS", c_double(rg.ts), "control period [s]"))
+    out.append(_define("DDT_FLOAT_WHEEL_R", c_double(rg.r), "wheel radius [m]"))
+    out.append(_define("DDT_FLOAT_WHEEL_D", c_double(rg.d), "wheel separation [m]"))
     out.append("\n/* LQR: U = U_d + K (X_d - X), X = [w_r, w_l, I_r, I_l] */\n")
     for i, k in enumerate(lqr.k):
-        out.append(_define(f"DDT_LQR_K{i // 4}{i % 4}", c_double(k)))
-    out.append(_define("DDT_LQR_I_PER_W", c_double(lqr.i_per_w), "B / km [A s/rad]"))
-    out.append(_define("DDT_LQR_U_PER_W", c_double(lqr.u_per_w), "kb + Ra B / km [V s/rad]"))
-    out.append(_define("DDT_LQR_U_MAX", c_double(lqr.u_max), "[V]"))
+        out.append(_define(f"DDT_FLOAT_LQR_K{i // 4}{i % 4}", c_double(k)))
+    out.append(_define("DDT_FLOAT_LQR_I_PER_W", c_double(lqr.i_per_w), "B / km [A s/rad]"))
+    out.append(_define("DDT_FLOAT_LQR_U_PER_W", c_double(lqr.u_per_w), "kb + Ra B / km [V s/rad]"))
+    out.append(_define("DDT_FLOAT_LQR_U_MAX", c_double(lqr.u_max), "[V]"))
     out.append("\n/* PID: Simulink parallel form, forward Euler, clamping anti-windup */\n")
     for field in ("kp", "ki", "kd", "n", "ts", "u_min", "u_max"):
-        out.append(_define(f"DDT_PID_{field.upper()}", c_double(getattr(pid, field))))
-    out.append("\n/* FLC: Mamdani, Table I, MIN/MAX, centroid on DDT_FLC_RESOLUTION midpoints */\n")
-    out.append(_define("DDT_FLC_E_MAX", c_double(flc.e_max), "[rad/s]"))
-    out.append(_define("DDT_FLC_DE_MAX", c_double(flc.de_max), "[rad/s per step]"))
-    out.append(_define("DDT_FLC_OUT_MAX", c_double(flc.out_max), "[V] or [V per step]"))
-    out.append(_define("DDT_FLC_U_MAX", c_double(flc.u_max), "[V]"))
-    out.append(_define("DDT_FLC_RESOLUTION", str(flc.resolution)))
-    out.append(_define("DDT_FLC_INCREMENTAL", "1" if flc.incremental else "0"))
+        out.append(_define(f"DDT_FLOAT_PID_{field.upper()}", c_double(getattr(pid, field))))
+    out.append("\n/* FLC: Mamdani, Table I, MIN/MAX, centroid on DDT_FLOAT_FLC_RESOLUTION midpoints */\n")
+    out.append(_define("DDT_FLOAT_FLC_E_MAX", c_double(flc.e_max), "[rad/s]"))
+    out.append(_define("DDT_FLOAT_FLC_DE_MAX", c_double(flc.de_max), "[rad/s per step]"))
+    out.append(_define("DDT_FLOAT_FLC_OUT_MAX", c_double(flc.out_max), "[V] or [V per step]"))
+    out.append(_define("DDT_FLOAT_FLC_U_MAX", c_double(flc.u_max), "[V]"))
+    out.append(_define("DDT_FLOAT_FLC_RESOLUTION", str(flc.resolution)))
+    out.append(_define("DDT_FLOAT_FLC_INCREMENTAL", "1" if flc.incremental else "0"))
     out.append("\n/* MF breakpoints: triangle centres NB..PB (shoulders at both ends), evenly spaced */\n")
     for label, half in (("E", flc.e_max), ("DE", flc.de_max), ("OUT", flc.out_max)):
         centres = [(j - 3) * half / 3.0 for j in range(7)]
-        out.append(_define(f"DDT_FLC_{label}_CENTRES_INIT", "{" + ", ".join(c_double(c) for c in centres) + "}",
+        out.append(_define(f"DDT_FLOAT_FLC_{label}_CENTRES_INIT", "{" + ", ".join(c_double(c) for c in centres) + "}",
                            f"spacing {c_double(half / 3.0)}"))
     out.append(f"\n#endif /* {g} */\n")
     return "".join(out)
@@ -239,6 +239,8 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.count("DDT_LQR_I_PER_W_SHIFT", lq.i_per_w_shift)
     o.count("DDT_LQR_ACC_FRAC", lq.acc_frac, "", hi=63)
     o.count("DDT_LQR_ACC_SHIFT", lq.acc_shift)
+    if lq.acc_shift != lq.acc_frac - f_v:
+        raise CodegenError(f"LqrQParams.acc_shift = {lq.acc_shift}: must be acc_frac - volt frac = {lq.acc_frac - f_v}")
     o.coef("DDT_LQR_C_FF", lq.c_ff, lq.acc_frac - f_w, lp.u_per_w, "kb + Ra B/km [V s/rad]")
     if len(lq.k) != 8 or len(lp.k) != 8:
         raise CodegenError(f"LQR gain has {len(lq.k)} entries, must be 2x4")
@@ -260,6 +262,8 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.count("DDT_PID_KI_TS_SHIFT", pq.ki_ts_shift)
     o.count("DDT_PID_ACC_FRAC", pq.acc_frac, "", hi=63)
     o.count("DDT_PID_ACC_SHIFT", pq.acc_shift)
+    if pq.acc_shift != pq.acc_frac - f_v:
+        raise CodegenError(f"PidQParams.acc_shift = {pq.acc_shift}: must be acc_frac - volt frac = {pq.acc_frac - f_v}")
     o.coef("DDT_PID_KP", pq.kp, pq.acc_frac - f_w, pp.kp, "kp [V s/rad]")
     o.coef("DDT_PID_N", pq.n, pq.acc_frac - pq.filt_frac, pp.n, "N [1/s]")
     if pq.integ_lshift != pq.acc_frac - pq.integ_frac:

@@ -137,10 +137,14 @@ def coef_frac(*values: float, cap: int = MAX_SHIFT) -> int:
     return f
 
 
-def q(v: float, frac: int) -> int:
-    """v on the grid 2**-frac ('Nearest'); refuses to saturate."""
+def q(v: float, frac: int, what: str | None = None) -> int:
+    """v on the grid 2**-frac ('Nearest'); refuses to saturate. `what` names v in the error."""
     n = math.floor(v * 2.0 ** frac + 0.5) if math.isfinite(v) else None
     if n is None or abs(n) > INT32_MAX:
+        if what:
+            f = QFormat(what, frac)
+            raise DesignError(f"fixed-point scaling: {what} = {v!r} does not fit its Q format {f.q} "
+                              f"(|x| <= {f.max_real:.6g})")
         raise DesignError(f"value {v!r} does not fit int32 at frac {frac}")
     return n
 
@@ -151,7 +155,7 @@ def product(name: str, v: float, f_in: int, f_out: int) -> tuple[int, int, int]:
     shift = f_c + f_in - f_out
     if shift < 0:
         raise DesignError(f"fixed-point scaling: {name} = {v:.6g} is too large for its formats "
-                          f"(it would need a left shift of {-shift})")
+                          f"(it would need a left shift of {-shift}: input Q.{f_in}, output Q.{f_out})")
     return q(v, f_c), shift, f_c
 
 
@@ -228,14 +232,16 @@ def design_lqr(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
             break
         f_acc -= 1
     if shift < 0:
-        raise DesignError("fixed-point scaling: LQR accumulator fraction below the volt format's")
+        raise DesignError(f"fixed-point scaling: the LQR gain (max |K| = {np.abs(k).max():.6g}) and feedforward "
+                          f"({p.u_per_w:.6g} V s/rad) need an accumulator fraction {f_acc} below the volt "
+                          f"format's {f_v}: too large for the fixed-point formats")
     k_q = np.array([kq[i] * 2.0 ** -(f_cw if i % 4 < 2 else f_ci) for i in range(8)]).reshape(2, 4)
     rho = float(max(abs(np.linalg.eigvals(ad - bd @ k))))
     rho_q = float(max(abs(np.linalg.eigvals(ad - bd @ k_q))))
     if not rho_q < 1.0:
         raise DesignError(f"quantized LQR gain gives an unstable loop (spectral radius {rho_q:.6f})")
     params = LqrQParams(speed_frac=f_w, current_frac=f_i, volt_frac=f_v, i_per_w=ipw_q, i_per_w_shift=ipw_shift,
-                        c_ff=c_ff, k=tuple(kq), acc_frac=f_acc, acc_shift=shift, u_max=q(p.u_max, f_v))
+                        c_ff=c_ff, k=tuple(kq), acc_frac=f_acc, acc_shift=shift, u_max=q(p.u_max, f_v, "control.u_max"))
     # Bound: admissible |w| <= speed, |I| <= current; one step (the law is memoryless).
     dw, di_, dv = _half(f_w), _half(f_i), _half(f_v)
     e_w, e_i = 2.0 * rg.speed, p.i_per_w * rg.speed + rg.current
@@ -271,9 +277,9 @@ def design_pid(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_v: int):
     u_lim = max(p.u_max, -p.u_min)
     r_i = (u_lim + abs(p.kp) * e + abs(p.n) * r_dx + abs(kits) * e) * (1.0 + 2.0 ** -10)
     f_i = frac_for(r_i)
-    kd_q, kd_shift, f_kd = product("kd", p.kd, f_w, f_f)
-    nts_q, nts_shift, f_nts = product("N Ts", nts, f_f, f_f)
-    kits_q, kits_shift, f_kits = product("ki Ts", kits, f_w, f_i)
+    kd_q, kd_shift, f_kd = product("pid.kd", p.kd, f_w, f_f)
+    nts_q, nts_shift, f_nts = product("pid.N * control.Ts", nts, f_f, f_f)
+    kits_q, kits_shift, f_kits = product("pid.ki * control.Ts", kits, f_w, f_i)
     f_acc = min(coef_frac(p.kp) + f_w, coef_frac(p.n) + f_f, f_i + 31)
     while True:
         kp_q, n_q = q(p.kp, f_acc - f_w), q(p.n, f_acc - f_f)
@@ -283,11 +289,12 @@ def design_pid(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_v: int):
             break
         f_acc -= 1
     if shift < 0:
-        raise DesignError("fixed-point scaling: PID accumulator fraction below the volt format's")
+        raise DesignError(f"fixed-point scaling: pid.kp = {p.kp!r}, pid.kd = {p.kd!r} and pid.N = {p.n!r} need an accumulator "
+                          f"fraction {f_acc} below the volt format's {f_v}: too large for the fixed-point formats")
     params = PidQParams(speed_frac=f_w, volt_frac=f_v, filt_frac=f_f, integ_frac=f_i, kd=kd_q, kd_shift=kd_shift,
                         n_ts=nts_q, n_ts_shift=nts_shift, ki_ts=kits_q, ki_ts_shift=kits_shift, kp=kp_q, n=n_q,
-                        integ_lshift=f_acc - f_i, acc_frac=f_acc, acc_shift=shift, u_min=q(p.u_min, f_v),
-                        u_max=q(p.u_max, f_v), integ_max=q(r_i, f_i))
+                        integ_lshift=f_acc - f_i, acc_frac=f_acc, acc_shift=shift, u_min=q(p.u_min, f_v, "-control.u_max"),
+                        u_max=q(p.u_max, f_v, "control.u_max"), integ_max=q(r_i, f_i))
     # Bound, admissible |w| <= speed, step n >= 1 (see docs/fixed_point.md for the derivation).
     kpq, nq = kp_q * 2.0 ** -(f_acc - f_w), n_q * 2.0 ** -(f_acc - f_f)
     ntsq = nts_q * 2.0 ** -f_nts
@@ -314,7 +321,7 @@ def design_pid(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_v: int):
 def _axis(name: str, half_width: float, cells: int, f_w: int, f_mu: int):
     """pos = rnd((x + half_width) * cells / half_width) on the mu grid."""
     scale = cells / half_width
-    sq, shift, f_sc = product(f"{name} scale", scale, f_w, f_mu)
+    sq, shift, f_sc = product(name, scale, f_w, f_mu)
     return sq, shift, f_sc, scale
 
 
@@ -393,17 +400,17 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
     one = 1 << f_mu
     _, js, los = output_grid(p)
     grid_lo = tuple(min(one, max(0, math.floor(lo * one + 0.5))) for lo in los)
-    e_sq, e_shift, e_fsc, e_scale = _axis("E", p.e_max, 3, f_w, f_mu)
-    d_sq, d_shift, d_fsc, d_scale = _axis("dE", p.de_max, 3, f_w, f_mu)
-    le_sq, le_shift, le_fsc, le_scale = _axis("LUT E", p.e_max, 3 * sub, f_w, f_mu)
-    ld_sq, ld_shift, ld_fsc, ld_scale = _axis("LUT dE", p.de_max, 3 * sub, f_w, f_mu)
+    e_sq, e_shift, e_fsc, e_scale = _axis("3/flc.e_max", p.e_max, 3, f_w, f_mu)
+    d_sq, d_shift, d_fsc, d_scale = _axis("3/flc.de_max", p.de_max, 3, f_w, f_mu)
+    le_sq, le_shift, le_fsc, le_scale = _axis(f"{3 * sub}/flc.e_max (LUT)", p.e_max, 3 * sub, f_w, f_mu)
+    ld_sq, ld_shift, ld_fsc, ld_scale = _axis(f"{3 * sub}/flc.de_max (LUT)", p.de_max, 3 * sub, f_w, f_mu)
     n_nodes = 6 * sub + 1
     lut = tuple(q(u, f_v) for u in _lut_nodes(p, sub))
-    e_off, de_off = q(p.e_max, f_w), q(p.de_max, f_w)
+    e_off, de_off = q(p.e_max, f_w, "flc.e_max"), q(p.de_max, f_w, "flc.de_max")
     params = FlcQParams(speed_frac=f_w, volt_frac=f_v, mu_frac=f_mu, e_off=e_off, e_scale=e_sq, e_shift=e_shift,
                         de_off=de_off, de_scale=d_sq, de_shift=d_shift, rules=p.rules, grid_j=tuple(js),
                         grid_lo=grid_lo, out_scale=gq, out_scale_frac=fg, incremental=p.incremental,
-                        u_max=q(p.u_max, f_v), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
+                        u_max=q(p.u_max, f_v, "control.u_max"), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
                         lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut)
     # Exact path bound: membership error eta, then the centroid's sensitivity to it.
     d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)

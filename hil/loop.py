@@ -30,9 +30,10 @@ class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
     def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float",
-                 flc_path: str = "exact") -> None:
+                 flc_path: str = "exact", tracker: Tracker | None = None) -> None:
         self.scenario = scenario
-        self.tracker = Tracker(design.firmware, controller, arith, flc_path)
+        # `tracker`: another implementation with Tracker's API (e.g. codegen.cfirmware.CTracker, the C firmware)
+        self.tracker = tracker if tracker is not None else Tracker(design.firmware, controller, arith, flc_path)
         self._zd_now = Pose()
         self._zd_next = Pose()
 
@@ -112,9 +113,9 @@ class CaseResult:
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
              meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
-             flc_path: str = "exact") -> CaseResult:
-    """One closed-loop run in this process."""
-    ctl = ControllerSide(design, scenario, controller, arith, flc_path)
+             flc_path: str = "exact", tracker: Tracker | None = None) -> CaseResult:
+    """One closed-loop run in this process (`tracker`: see ControllerSide)."""
+    ctl = ControllerSide(design, scenario, controller, arith, flc_path, tracker)
     sim = PlantSide(design, scenario)
     wheel_ref = sim.record.wheel_ref
     ref = ctl.tracker.ref

@@ -34,8 +34,11 @@ int32_t ddt_test_fault_overflow(int32_t a)
     return b + INT32_MAX;
 }
 
+static int32_t fault_buf[4] = {1, 2, 3, 4};
+int32_t *volatile ddt_test_fault_ptr = fault_buf; /* loaded through volatile: UBSan cannot size it, ASan can */
+
 int32_t ddt_test_fault_oob(int i)
 {
-    volatile int32_t buf[4] = {1, 2, 3, 4};
-    return buf[i];
+    int32_t *p = ddt_test_fault_ptr;
+    return p[i];
 }

@@ -1,0 +1,408 @@
+"""The C fixed-point firmware (`c_export/`) loaded with ctypes, behind the Python firmware's API.
+
+`CLib` declares the C functions and checks the struct layouts and the parameter hash
+against the library. `make_controller` / `make_refgen` / `CTracker` return objects with
+the API of `firmware_py` (the float `step(meas, ref)` quantizes at the boundary exactly as
+the Python fixed controllers do, because it *is* their `step`, only `step_q` runs in C), so
+`hil.loop.run_case(..., tracker=CTracker(...))` drives the Python plant with the C firmware.
+
+`replay(backend, vectors)` runs a vector set (plain lists of integers, JSON-able) through
+`PyBackend` (the Python fixed-point firmware, the oracle) or `CBackend` (the C library):
+the conformance tests compare the two step by step, in this process and, with the
+AddressSanitizer build, in a subprocess (`python -m codegen.cbuild replay`).
+"""
+from __future__ import annotations
+
+import ctypes
+from ctypes import POINTER, Structure, byref, c_bool, c_char_p, c_int, c_int32, c_int64, c_size_t, c_uint8, c_uint32
+
+from firmware_py import fixed as fx
+from firmware_py.flc_fixed import FlcControllerQ
+from firmware_py.lqr_fixed import LqrControllerQ
+from firmware_py.params import FirmwareParams, FixedParams
+from firmware_py.pid_fixed import PidControllerQ
+from firmware_py.refgen_fixed import RefGenQ, cos_bam, sin_bam
+from firmware_py.signals import MeasurementQ, PoseQ, WheelRefQ
+from firmware_py.tracker import Tracker
+
+from .errors import DdtrackError
+
+
+class CFirmwareError(DdtrackError):
+    pass
+
+
+# ---- the C records ----------------------------------------------------------------------------------
+
+class MeasQ(Structure):
+    _fields_ = [("w_r", c_int32), ("w_l", c_int32), ("i_r", c_int32), ("i_l", c_int32)]
+
+
+class WheelRefQ_(Structure):
+    _fields_ = [("w_r", c_int32), ("w_l", c_int32)]
+
+
+class PoseQ_(Structure):
+    _fields_ = [("x", c_int64), ("y", c_int64), ("theta", c_uint32)]
+
+
+class VoltQ(Structure):
+    _fields_ = [("v_r", c_int32), ("v_l", c_int32), ("status", c_uint8)]
+
+
+class RefGenS(Structure):
+    _fields_ = [("out", WheelRefQ_)]
+
+
+class LqrS(Structure):
+    _fields_ = [("out", VoltQ)]
+
+
+class PidWheelS(Structure):
+    _fields_ = [("integ", c_int32), ("filt", c_int32), ("saturated", c_bool)]
+
+
+class PidS(Structure):
+    _fields_ = [("right", PidWheelS), ("left", PidWheelS), ("out", VoltQ)]
+
+
+class FlcWheelS(Structure):
+    _fields_ = [("e_prev", c_int32), ("u_prev", c_int32), ("saturated", c_bool)]
+
+
+class FlcS(Structure):
+    _fields_ = [("right", FlcWheelS), ("left", FlcWheelS), ("out", VoltQ)]
+
+
+# The order of ddt_test_layout() in c_export/test/ddt_test_shim.c.
+_LAYOUT = (ctypes.sizeof(MeasQ), ctypes.sizeof(WheelRefQ_), ctypes.sizeof(PoseQ_), PoseQ_.theta.offset,
+           ctypes.sizeof(VoltQ), VoltQ.status.offset, ctypes.sizeof(RefGenS), ctypes.sizeof(LqrS),
+           ctypes.sizeof(PidWheelS), ctypes.sizeof(PidS), PidS.left.offset, PidS.out.offset,
+           ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset)
+
+_API = {
+    "ddt_params_sha256": (c_char_p, []),
+    "ddt_refgen_init": (None, [POINTER(RefGenS)]),
+    "ddt_refgen_reset": (None, [POINTER(RefGenS)]),
+    "ddt_refgen_step": (POINTER(WheelRefQ_), [POINTER(RefGenS), POINTER(PoseQ_), POINTER(PoseQ_)]),
+    "ddt_sin_bam": (c_int32, [c_uint32]),
+    "ddt_cos_bam": (c_int32, [c_uint32]),
+    "ddt_lqr_init": (None, [POINTER(LqrS)]),
+    "ddt_lqr_reset": (None, [POINTER(LqrS)]),
+    "ddt_lqr_step": (POINTER(VoltQ), [POINTER(LqrS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_pid_init": (None, [POINTER(PidS)]),
+    "ddt_pid_reset": (None, [POINTER(PidS)]),
+    "ddt_pid_step": (POINTER(VoltQ), [POINTER(PidS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_flc_init": (None, [POINTER(FlcS)]),
+    "ddt_flc_reset": (None, [POINTER(FlcS)]),
+    "ddt_flc_step_exact": (POINTER(VoltQ), [POINTER(FlcS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_flc_step_lut": (POINTER(VoltQ), [POINTER(FlcS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_flc_infer_exact": (c_int32, [c_int32, c_int32]),
+    "ddt_flc_infer_lut": (c_int32, [c_int32, c_int32]),
+}
+_SHIM = {
+    "ddt_test_sat32": (c_int32, [c_int64]),
+    "ddt_test_rshift_round": (c_int64, [c_int64, c_int]),
+    "ddt_test_mul_shift": (c_int32, [c_int32, c_int32, c_int]),
+    "ddt_test_div_nearest": (c_int64, [c_int64, c_int64]),
+    "ddt_test_wrap_bam": (c_int32, [c_uint32]),
+    "ddt_test_lshift": (c_int64, [c_int64, c_int]),
+    "ddt_test_layout": (c_size_t, [c_int]),
+    "ddt_test_fault_overflow": (c_int32, [c_int32]),
+    "ddt_test_fault_oob": (c_int32, [c_int]),
+}
+
+
+class CLib:
+    """The loaded C library. `expect_sha256`: refuse a library built from other parameters."""
+
+    def __init__(self, path, expect_sha256: str | None = None) -> None:
+        try:
+            self.dll = ctypes.CDLL(str(path))
+        except OSError as exc:
+            raise CFirmwareError(f"cannot load the C firmware {path}: {exc}") from None
+        for name, (res, args) in _API.items():
+            f = getattr(self.dll, name)
+            f.restype, f.argtypes = res, args
+            setattr(self, name[4:], f)
+        self.has_shim = hasattr(self.dll, "ddt_test_layout")
+        if self.has_shim:
+            for name, (res, args) in _SHIM.items():
+                f = getattr(self.dll, name)
+                f.restype, f.argtypes = res, args
+                setattr(self, name[4:], f)
+            c_layout = tuple(self.test_layout(i) for i in range(len(_LAYOUT)))
+            if c_layout != _LAYOUT:
+                raise CFirmwareError(f"struct layouts differ between C {c_layout} and ctypes {_LAYOUT}")
+        self.sha256 = self.params_sha256().decode()
+        if expect_sha256 is not None and self.sha256 != expect_sha256:
+            raise CFirmwareError(f"{path} was built from parameters {self.sha256[:12]}..., "
+                                 f"not {expect_sha256[:12]}...: rebuild it")
+
+
+# ---- the firmware_py API over C -------------------------------------------------------------------
+
+def _meas_in(dst: MeasQ, m: MeasurementQ) -> None:
+    dst.w_r, dst.w_l, dst.i_r, dst.i_l = m.w_r, m.w_l, m.i_r, m.i_l
+
+
+def _ref_in(dst: WheelRefQ_, r: WheelRefQ) -> None:
+    dst.w_r, dst.w_l = r.w_r, r.w_l
+
+
+class CRefGen(RefGenQ):
+    """`RefGenQ` whose `step_q` runs `ddt_refgen_step`."""
+
+    __slots__ = ("lib", "s", "_c0", "_c1")
+
+    def __init__(self, lib: CLib, q) -> None:
+        super().__init__(q)
+        self.lib = lib
+        self.s = RefGenS()
+        self._c0, self._c1 = PoseQ_(), PoseQ_()
+        lib.refgen_init(byref(self.s))
+
+    def reset(self) -> None:
+        super().reset()
+        self.lib.refgen_reset(byref(self.s))
+
+    def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
+        c0, c1 = self._c0, self._c1
+        c0.x, c0.y, c0.theta = p0.x, p0.y, p0.theta
+        c1.x, c1.y, c1.theta = p1.x, p1.y, p1.theta
+        o = self.lib.refgen_step(byref(self.s), byref(c0), byref(c1)).contents
+        out = self.out_q
+        out.w_r, out.w_l = o.w_r, o.w_l
+        return out
+
+
+class _CController:
+    """Mixin: `step_q` and `reset` in C; the float `step` stays the Python controller's."""
+
+    __slots__ = ()
+
+    def _c_setup(self, lib: CLib, state, init, reset, step) -> None:
+        self.lib = lib
+        self.s = state
+        self._reset = reset
+        self._step = step
+        self._cm, self._cr = MeasQ(), WheelRefQ_()
+        init(byref(state))
+
+    def reset(self) -> None:
+        fx.reset_outputs(self.out, self.out_q)
+        fx.reset_inputs(self._m, self._r)
+        self._reset(byref(self.s))
+
+    def step_q(self, m: MeasurementQ, r: WheelRefQ):
+        cm, cr = self._cm, self._cr
+        _meas_in(cm, m)
+        _ref_in(cr, r)
+        o = self._step(byref(self.s), byref(cm), byref(cr)).contents
+        out = self.out_q
+        out.v_r, out.v_l, out.status = o.v_r, o.v_l, o.status
+        return out
+
+
+_C_SLOTS = ("lib", "s", "_reset", "_step", "_cm", "_cr")
+
+
+class CLqr(_CController, LqrControllerQ):
+    __slots__ = _C_SLOTS
+
+    def __init__(self, lib: CLib, q) -> None:
+        LqrControllerQ.__init__(self, q)
+        self._c_setup(lib, LqrS(), lib.lqr_init, lib.lqr_reset, lib.lqr_step)
+
+
+class CPid(_CController, PidControllerQ):
+    __slots__ = _C_SLOTS
+
+    def __init__(self, lib: CLib, q) -> None:
+        PidControllerQ.__init__(self, q)
+        self.right = self.left = None  # the state is in self.s (C), not in Python wheels
+        self._c_setup(lib, PidS(), lib.pid_init, lib.pid_reset, lib.pid_step)
+
+
+class CFlc(_CController, FlcControllerQ):
+    __slots__ = _C_SLOTS
+
+    def __init__(self, lib: CLib, q, path: str = "exact") -> None:
+        FlcControllerQ.__init__(self, q, path)
+        self.right = self.left = None
+        step = lib.flc_step_lut if path == "lut" else lib.flc_step_exact
+        self._c_setup(lib, FlcS(), lib.flc_init, lib.flc_reset, step)
+
+
+def _fixed_of(params: FirmwareParams) -> FixedParams:
+    if params.fixed is None:
+        raise CFirmwareError("these parameters carry no fixed-point scaling")
+    return params.fixed
+
+
+def make_controller(lib: CLib, kind: str, params: FirmwareParams, flc_path: str = "exact"):
+    """The C controller `kind` with the API of `firmware_py.make_controller(kind, params, 'fixed', flc_path)`."""
+    q = _fixed_of(params)
+    if kind == "lqr":
+        return CLqr(lib, q.lqr)
+    if kind == "pid":
+        return CPid(lib, q.pid)
+    if kind == "flc":
+        return CFlc(lib, q.flc, flc_path)
+    raise CFirmwareError(f"controller = {kind!r}: must be one of lqr, pid, flc")
+
+
+def make_refgen(lib: CLib, params: FirmwareParams) -> CRefGen:
+    return CRefGen(lib, _fixed_of(params).refgen)
+
+
+class CTracker(Tracker):
+    """`firmware_py.tracker.Tracker` with the C reference generator and controller."""
+
+    __slots__ = ()
+
+    def __init__(self, lib: CLib, params: FirmwareParams, kind: str, flc_path: str = "exact") -> None:
+        self.kind = kind
+        self.arith = "fixed"
+        self.refgen = make_refgen(lib, params)
+        self.ctl = make_controller(lib, kind, params, flc_path)
+
+
+# ---- vector replay ----------------------------------------------------------------------------------
+# A vector: {"unit": name, "state": [ints] or None, "steps": [[ints], ...]}; a result: one list of
+# ints per step. Controller steps take (m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l) and give
+# (v_r, v_l, status, *state after the step); the refgen takes (x0, y0, th0, x1, y1, th1) and
+# gives (w_r, w_l); functions take their arguments and give (value,).
+
+CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut")
+FUNCTION_UNITS = ("sin", "cos", "infer_exact", "infer_lut")
+HELPER_UNITS = ("sat32", "rshift_round", "mul_shift", "div_nearest", "wrap_bam", "lshift")
+UNITS = CONTROLLER_UNITS + ("refgen",) + FUNCTION_UNITS + HELPER_UNITS
+
+
+def _wheel_fields(unit: str) -> tuple[str, ...]:
+    if unit == "pid":
+        return ("integ", "filt", "saturated")
+    if unit.startswith("flc"):
+        return ("e_prev", "u_prev", "saturated")
+    return ()
+
+
+class PyBackend:
+    """The Python fixed-point firmware (the oracle)."""
+
+    def __init__(self, params: FirmwareParams) -> None:
+        from firmware_py import make_controller as py_make, make_refgen as py_refgen
+
+        self.fixed = _fixed_of(params)
+        self.ctl = {"lqr": py_make("lqr", params, "fixed"), "pid": py_make("pid", params, "fixed"),
+                    "flc_exact": py_make("flc", params, "fixed", "exact"),
+                    "flc_lut": py_make("flc", params, "fixed", "lut")}
+        self.refgen = py_refgen(params, "fixed")
+        q = self.fixed
+        self._wheel = {"exact": self.ctl["flc_exact"].right, "lut": self.ctl["flc_lut"].right}
+        rg = q.refgen
+        self.funcs = {
+            "sin": lambda b: sin_bam(b, rg.sin_table, rg.trig_bits),
+            "cos": lambda b: cos_bam(b, rg.sin_table, rg.trig_bits),
+            "infer_exact": self._wheel["exact"].infer_exact,
+            "infer_lut": self._wheel["lut"].infer_lut,
+            "sat32": fx.sat32, "rshift_round": fx.rshift_round, "mul_shift": fx.mul_shift,
+            "div_nearest": fx.div_nearest, "wrap_bam": fx.wrap_bam, "lshift": lambda x, s: x * (1 << s),
+        }
+
+    def run(self, vec: dict) -> list[list[int]]:
+        unit = vec["unit"]
+        if unit in self.funcs:
+            f = self.funcs[unit]
+            return [[int(f(*a))] for a in vec["steps"]]
+        if unit == "refgen":
+            rg = self.refgen
+            rg.reset()
+            p0, p1 = PoseQ(), PoseQ()
+            out = []
+            for a in vec["steps"]:
+                p0.x, p0.y, p0.theta, p1.x, p1.y, p1.theta = a
+                o = rg.step_q(p0, p1)
+                out.append([o.w_r, o.w_l])
+            return out
+        ctl = self.ctl[unit]
+        ctl.reset()
+        fields = _wheel_fields(unit)
+        if vec.get("state"):
+            st = vec["state"]
+            for i, w in enumerate((ctl.right, ctl.left)):
+                for j, f in enumerate(fields):
+                    setattr(w, f, bool(st[3 * i + j]) if f == "saturated" else st[3 * i + j])
+        m, r = MeasurementQ(), WheelRefQ()
+        out = []
+        for a in vec["steps"]:
+            m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
+            o = ctl.step_q(m, r)
+            row = [o.v_r, o.v_l, o.status]
+            if fields:
+                for w in (ctl.right, ctl.left):
+                    row.extend(int(getattr(w, f)) for f in fields)
+            out.append(row)
+        return out
+
+
+class CBackend:
+    """The C firmware through ctypes (the firmware's own API, plus the test shim for the helpers)."""
+
+    def __init__(self, lib: CLib) -> None:
+        self.lib = lib
+        self.states = {"lqr": LqrS(), "pid": PidS(), "flc_exact": FlcS(), "flc_lut": FlcS()}
+        self.steps = {"lqr": lib.lqr_step, "pid": lib.pid_step, "flc_exact": lib.flc_step_exact,
+                      "flc_lut": lib.flc_step_lut}
+        self.resets = {"lqr": lib.lqr_reset, "pid": lib.pid_reset, "flc_exact": lib.flc_reset,
+                       "flc_lut": lib.flc_reset}
+        self.inits = {"lqr": lib.lqr_init, "pid": lib.pid_init, "flc_exact": lib.flc_init, "flc_lut": lib.flc_init}
+        for unit, s in self.states.items():
+            self.inits[unit](byref(s))
+        self.rg = RefGenS()
+        lib.refgen_init(byref(self.rg))
+        self.funcs = {"sin": lib.sin_bam, "cos": lib.cos_bam, "infer_exact": lib.flc_infer_exact,
+                      "infer_lut": lib.flc_infer_lut}
+        if lib.has_shim:
+            self.funcs.update({u: getattr(lib, "test_" + u) for u in HELPER_UNITS})
+
+    def run(self, vec: dict) -> list[list[int]]:
+        unit = vec["unit"]
+        lib = self.lib
+        if unit in self.funcs:
+            f = self.funcs[unit]
+            return [[int(f(*a))] for a in vec["steps"]]
+        if unit == "refgen":
+            lib.refgen_reset(byref(self.rg))
+            p0, p1 = PoseQ_(), PoseQ_()
+            out = []
+            for a in vec["steps"]:
+                p0.x, p0.y, p0.theta, p1.x, p1.y, p1.theta = a
+                o = lib.refgen_step(byref(self.rg), byref(p0), byref(p1)).contents
+                out.append([o.w_r, o.w_l])
+            return out
+        s = self.states[unit]
+        self.resets[unit](byref(s))
+        fields = _wheel_fields(unit)
+        if vec.get("state"):
+            st = vec["state"]
+            for i, w in enumerate((s.right, s.left)):
+                for j, f in enumerate(fields):
+                    setattr(w, f, bool(st[3 * i + j]) if f == "saturated" else st[3 * i + j])
+        step = self.steps[unit]
+        m, r = MeasQ(), WheelRefQ_()
+        out = []
+        for a in vec["steps"]:
+            m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
+            o = step(byref(s), byref(m), byref(r)).contents
+            row = [o.v_r, o.v_l, o.status]
+            if fields:
+                for w in (s.right, s.left):
+                    row.extend(int(getattr(w, f)) for f in fields)
+            out.append(row)
+        return out
+
+
+def replay(backend, vectors: list[dict]) -> list[list[list[int]]]:
+    return [backend.run(v) for v in vectors]
