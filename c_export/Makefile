@@ -40,6 +40,8 @@ ARM_CFLAGS := $(WARN) $(INC) -Os -ffunction-sections -fdata-sections -fstack-usa
 # No C library and no start files: anything the firmware needed from libc would fail to link.
 ARM_LDFLAGS := -nostdlib -nostartfiles -Wl,--gc-sections -Wl,-e,_start
 SIZE_PROGS := none refgen lqr pid flc_exact flc_lut all
+# PROBE=float: the size programs do one float operation (to show that check-symbols fails then).
+SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 
 # Symbols the fixed-point build must not link: heap, stdio, and every soft-float helper
 # (AEABI single/double: __aeabi_f*, __aeabi_d*, __aeabi_[ui]2[fd], __aeabi_l2f...; GCC's __*sf*/__*df*).
@@ -70,7 +72,7 @@ $$(BUILD)/$(1)/libddtrack.a: $$(patsubst src/%.c,$$(BUILD)/$(1)/obj/%.o,$$(SRCS)
 	@rm -f $$@
 	$$(ARM_AR) rcs $$@ $$^
 $$(BUILD)/$(1)/size_%.elf: test/size_main.c $$(BUILD)/$(1)/libddtrack.a
-	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -DDDT_SIZE_$$(shell echo $$* | tr a-z A-Z) $$(ARM_LDFLAGS) \
+	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -DDDT_SIZE_$$(shell echo $$* | tr a-z A-Z) $$(SIZE_DEFS) $$(ARM_LDFLAGS) \
 		-Wl,-Map,$$(@:.elf=.map) -o $$@ $$< $$(BUILD)/$(1)/libddtrack.a -lgcc
 endef
 $(eval $(call arm_target,cm4f,$(CM4F_CPU)))
@@ -97,7 +99,7 @@ size: $(ELFS)
 
 check-symbols: $(ELFS)
 	@fail=0; for e in $(ELFS); do \
-	  bad=$$($(ARM_NM) $$e | awk '{print $$NF}' | grep -E $(FORBIDDEN)); \
+	  bad=$$($(ARM_NM) $$e | awk '{print $$NF}' | grep -E $(FORBIDDEN) | tr '\n' ' '); \
 	  if [ -n "$$bad" ]; then echo "$$e links forbidden symbols: $$bad"; fail=1; fi; \
 	done; \
 	for e in $(filter $(BUILD)/cm4f/%,$(ELFS)); do \
@@ -109,7 +111,10 @@ check-symbols: $(ELFS)
 	  if [ "$$st" != 0 ]; then echo "$$t: the firmware objects have $$st bytes of .data/.bss"; fail=1; fi; \
 	done; \
 	if [ $$fail -ne 0 ]; then exit 1; fi; \
-	echo "check-symbols: OK ($(words $(ELFS)) programs, no libc, no heap, no stdio, no soft float, no FPU instruction, no static RAM)"
+	echo "check-symbols: OK ($(words $(ELFS)) programs, no libc, no heap, no stdio, no soft float, no FPU instruction, no static RAM)"; \
+	for t in cm4f cm0; do \
+	  echo "$$t: libgcc integer helpers linked: $$($(ARM_NM) $(BUILD)/$$t/size_all.elf | awk '$$2 ~ /^[Tt]$$/ && $$3 ~ /^__/ {print $$3}' | sort | tr '\n' ' ')"; \
+	done
 
 clean:
 	rm -rf $(BUILD)

@@ -23,3 +23,18 @@ def printed_design(cfg):
     from codegen.design import design
 
     return design(cfg)
+
+
+# ---- the C firmware (tests/test_c_*.py) ---------------------------------------------------------------
+
+@pytest.fixture(scope="session")
+def c_build_root(tmp_path_factory):
+    return tmp_path_factory.mktemp("cbuild")
+
+
+@pytest.fixture(scope="session")
+def c_lib(cal_design, c_build_root):
+    """The C firmware for the calibrated design, UBSan build, loaded with ctypes."""
+    from codegen import cbuild
+
+    return cbuild.load(cal_design.firmware, "undefined", c_build_root)

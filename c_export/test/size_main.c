@@ -1,13 +1,18 @@
 /* size_main.c: a minimal bare-metal program per controller, linked with --gc-sections and
  * no C library (-nostdlib, libgcc only) to measure what each controller costs and to prove
  * what it needs. Select with -DDDT_SIZE_<WHAT>: NONE (the baseline), REFGEN, LQR, PID,
- * FLC_EXACT, FLC_LUT, ALL. Inputs and outputs are volatile so nothing is folded away. */
+ * FLC_EXACT, FLC_LUT, ALL. Inputs and outputs are volatile so nothing is folded away.
+ * DDT_SIZE_FLOAT_PROBE adds one float operation: the test that proves `make check-symbols`
+ * catches floating point (it must then fail). */
 #include "ddtrack.h"
 
 volatile ddt_meas_q_t g_meas;
 volatile ddt_wheel_ref_q_t g_ref;
 volatile ddt_pose_q_t g_pose[2];
 volatile uint32_t g_sink;
+#if defined(DDT_SIZE_FLOAT_PROBE)
+volatile float g_gain;
+#endif
 
 #if defined(DDT_SIZE_REFGEN) || defined(DDT_SIZE_ALL)
 static ddt_refgen_t refgen;
@@ -69,6 +74,9 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
         acc += (uint32_t)ddt_flc_step_lut(&flc, &m, &r)->v_r;
+#endif
+#if defined(DDT_SIZE_FLOAT_PROBE)
+        acc += (uint32_t)(g_gain * (float)m.w_l);
 #endif
         g_sink = acc + p0.theta + (uint32_t)m.w_r + (uint32_t)r.w_l + (uint32_t)p1.y; /* keeps the inputs alive */
     }
