@@ -114,12 +114,18 @@ def test_headers_compile_pedantic(tmp_path, cal_design):
 # ---- bad input: a clear error, nothing written ---------------------------------------------------------
 
 def _bad_params(tmp_path, old, new):
+    """The defaults with `old` replaced: a literal, or `key=` for the value of that key."""
     from codegen import config
 
     text = config.defaults_text()
-    assert old in text
+    if old.endswith("="):
+        text, n = re.subn(rf"^{old[:-1]} = \S+", f"{old[:-1]} = {new}", text, count=1, flags=re.M)
+    else:
+        n = text.count(old)
+        text = text.replace(old, new)
+    assert n == 1
     p = tmp_path / "bad.toml"
-    p.write_text(text.replace(old, new))
+    p.write_text(text)
     return p
 
 
@@ -131,10 +137,10 @@ def _snapshot(d):
     ("R = [[1.0, 0.0], [0.0, 1.0]]", "R = [[0.0, 0.0], [0.0, 1.0]]", "lqr.R is not positive definite"),
     ("[0.0, 0.0, 0.0, 1.0]]", "[0.0, 0.0, 0.0, -1.0]]", "lqr.Q is not positive semidefinite"),
     # 5000 rad/s does not fit the speed format (Q10.21 holds 1024)
-    ("e_max = 0.5 ", "e_max = 5000.0 ", "flc.e_max = 5000.0 does not fit its Q format Q10.21"),
+    ("e_max=", "5000.0", "flc.e_max = 5000.0 does not fit its Q format Q10.21"),
     # a universe so narrow that 3/e_max needs a left shift into the membership format
-    ("de_max = 0.5 ", "de_max = 1e-9 ", "3/flc.de_max = 3e+09 is too large for its formats"),
-    ("kp = 0.07425", "kp = 1e12", "pid.kp = 1000000000000.0"),
+    ("de_max=", "1e-9", "3/flc.de_max = 3e+09 is too large for its formats"),
+    ("kp=", "1e12", "pid.kp = 1000000000000.0"),
 ])
 @pytest.mark.parametrize("existing", [False, True])
 def test_bad_input_is_refused_and_leaves_no_output(tmp_path, capsys, old, new, message, existing):
