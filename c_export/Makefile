@@ -25,18 +25,21 @@ ARM_OBJDUMP := $(ARM_PREFIX)objdump
 SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_params_id.c
 HDRS     := $(wildcard include/*.h) $(GEN)/ddtrack_fixed_params.h $(GEN)/ddtrack_flc_tables.h $(GEN)/ddtrack_sin_table.h
 WARN     := -std=c99 -Wall -Wextra -Werror -pedantic
+# What MCU projects commonly add; the firmware is clean under it (the test shim is built with WARN only).
+FW_WARN  := $(WARN) -Wconversion -Wsign-conversion -Wshadow -Wstrict-prototypes -Wmissing-prototypes -Wundef \
+            -Wdouble-promotion -Wcast-qual
 INC      := -Iinclude -I$(GEN)
 
-HOST_CFLAGS := $(WARN) $(INC) -O2 -fPIC
+HOST_CFLAGS := $(FW_WARN) $(INC) -O2 -fPIC
 ifneq ($(strip $(SANITIZE)),)
 HOST_TEST_CFLAGS := $(WARN) $(INC) -O1 -g -fPIC -fno-omit-frame-pointer -fsanitize=$(SANITIZE) -fno-sanitize-recover=all
 else
-HOST_TEST_CFLAGS := $(HOST_CFLAGS) -g
+HOST_TEST_CFLAGS := $(WARN) $(INC) -O2 -fPIC -g
 endif
 
 CM4F_CPU := -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16
 CM0_CPU  := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft
-ARM_CFLAGS := $(WARN) $(INC) -Os -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
+ARM_CFLAGS := $(FW_WARN) $(INC) -Os -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
 # No C library and no start files: anything the firmware needed from libc would fail to link.
 ARM_LDFLAGS := -nostdlib -nostartfiles -Wl,--gc-sections -Wl,-e,_start
 SIZE_PROGS := none refgen lqr pid flc_exact flc_lut all
