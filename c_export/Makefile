@@ -6,6 +6,7 @@
 #   make cm4f cm0        build/cm4f/libddtrack.a, build/cm0/libddtrack.a (arm-none-eabi-gcc, -Os)
 #   make size            flash / RAM / stack per controller on both cores (arm-none-eabi-size)
 #   make check-symbols   no malloc/free/printf, no C library at all, no soft-float helper, no FPU instruction
+#                        (PROBE=float adds one float operation to the size programs: it must then fail)
 #   make host-test       build/host-test/libddtrack_test.so: firmware + test shim, SANITIZE=... (the tests)
 #   make clean
 #

@@ -131,12 +131,13 @@ def test_sanitizers_are_live(cal_design, c_build_root, san, kind, finding):
 # ---- hypothesis: sequences and states per controller -------------------------------------------------
 
 @st.composite
-def steps6(draw, e_scale: int):
+def steps6(draw, e_scale: int, breakpoints: list[int]):
     """One controller input: free int32s, or a reference with measurements near it."""
     if draw(st.booleans()):
         return [draw(i32) for _ in range(6)]
     ref = [draw(st.integers(-(1 << 30), 1 << 30)) for _ in range(2)]
-    err = [draw(st.one_of(st.integers(-e_scale, e_scale), st.integers(-64, 64), i32)) for _ in range(2)]
+    err = [draw(st.one_of(st.integers(-e_scale, e_scale), st.integers(-64, 64), st.sampled_from(breakpoints), i32))
+           for _ in range(2)]
     cur = [draw(i32) for _ in range(2)]
     return [max(INT32_MIN, min(INT32_MAX, ref[0] - err[0])), max(INT32_MIN, min(INT32_MAX, ref[1] - err[1])),
             cur[0], cur[1], ref[0], ref[1]]
@@ -151,8 +152,9 @@ def _state(draw, unit):
 @settings(max_examples=250, **SETTINGS)
 @given(data=st.data(), unit=st.sampled_from(CONTROLLERS))
 def test_controller_sequences(cal_design, py, cb, data, unit):
-    e_scale = 4 * cal_design.firmware.fixed.flc.e_off
-    steps = data.draw(st.lists(steps6(e_scale), min_size=1, max_size=40))
+    fq = cal_design.firmware.fixed.flc
+    bps = cvectors.around(cvectors.flc_breakpoints(fq, unit == "flc_lut", "e"), 1)
+    steps = data.draw(st.lists(steps6(4 * fq.e_off, bps), min_size=1, max_size=40))
     assert_conform([{"unit": unit, "state": _state(data.draw, unit), "steps": steps}], py, cb)
 
 
@@ -160,8 +162,14 @@ def test_controller_sequences(cal_design, py, cb, data, unit):
 @given(data=st.data(), path=st.sampled_from(["infer_exact", "infer_lut"]))
 def test_flc_inference(cal_design, py, cb, data, path):
     fq = cal_design.firmware.fixed.flc
-    near = st.one_of(st.integers(-2 * fq.e_off, 2 * fq.e_off), i32)
-    pairs = data.draw(st.lists(st.tuples(near, near), min_size=1, max_size=50))
+    lut = path == "infer_lut"
+
+    def near(axis):  # anywhere, around the universe, or within 1 LSB of a breakpoint
+        bps = cvectors.around(cvectors.flc_breakpoints(fq, lut, axis), 1)
+        off = fq.e_off if axis == "e" else fq.de_off
+        return st.one_of(st.integers(-2 * off, 2 * off), st.sampled_from(bps), i32)
+
+    pairs = data.draw(st.lists(st.tuples(near("e"), near("de")), min_size=1, max_size=50))
     assert_conform([{"unit": path, "state": None, "steps": [list(p) for p in pairs]}], py, cb)
 
 
