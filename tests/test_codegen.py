@@ -134,7 +134,7 @@ def _snapshot(d):
 
 
 @pytest.mark.parametrize("old, new, message", [
-    ("R = [[1.0, 0.0], [0.0, 1.0]]", "R = [[0.0, 0.0], [0.0, 1.0]]", "lqr.R is not positive definite"),
+    ("\nR = [[1.0, 0.0], [0.0, 1.0]]", "\nR = [[0.0, 0.0], [0.0, 1.0]]", "lqr.R is not positive definite"),
     ("[0.0, 0.0, 0.0, 1.0]]", "[0.0, 0.0, 0.0, -1.0]]", "lqr.Q is not positive semidefinite"),
     # 5000 rad/s does not fit the speed format (Q10.21 holds 1024)
     ("e_max=", "5000.0", "flc.e_max = 5000.0 does not fit its Q format Q10.21"),
