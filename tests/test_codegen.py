@@ -119,7 +119,7 @@ def _bad_params(tmp_path, old, new):
 
     text = config.defaults_text()
     if old.endswith("="):
-        text, n = re.subn(rf"^{old[:-1]} = \S+", f"{old[:-1]} = {new}", text, count=1, flags=re.M)
+        text, n = re.subn(rf"^{old[:-1]} = [^#\n]*?(?=\s*(#|$))", f"{old[:-1]} = {new}", text, count=1, flags=re.M)
     else:
         n = text.count(old)
         text = text.replace(old, new)
@@ -134,8 +134,9 @@ def _snapshot(d):
 
 
 @pytest.mark.parametrize("old, new, message", [
-    ("R = [[1.0, 0.0], [0.0, 1.0]]", "R = [[0.0, 0.0], [0.0, 1.0]]", "lqr.R is not positive definite"),
-    ("[0.0, 0.0, 0.0, 1.0]]", "[0.0, 0.0, 0.0, -1.0]]", "lqr.Q is not positive semidefinite"),
+    ("R=", "[[0.0, 0.0], [0.0, 1.0]]", "lqr.R is not positive definite"),
+    ("Q=", "[[100.0, 0.0, 0.0, 0.0], [0.0, 100.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, -1.0]]",
+     "lqr.Q is not positive semidefinite"),
     # 5000 rad/s does not fit the speed format (Q10.21 holds 1024)
     ("e_max=", "5000.0", "flc.e_max = 5000.0 does not fit its Q format Q10.21"),
     # a universe so narrow that 3/e_max needs a left shift into the membership format
