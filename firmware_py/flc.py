@@ -13,7 +13,7 @@ approximation.
 from __future__ import annotations
 
 from .params import FlcParams
-from .signals import STATUS_OK, STATUS_SATURATED, Measurement, Voltages, WheelRef
+from .wheels import WheelPair
 
 N_TERMS = 7
 
@@ -114,27 +114,10 @@ class FlcWheel:
         return u
 
 
-class FlcController:
+class FlcController(WheelPair):
     """Two independent wheel FLCs on e = w_d - w_meas."""
 
-    __slots__ = ("p", "out", "right", "left")
+    __slots__ = ()
 
     def __init__(self, p: FlcParams) -> None:
-        self.p = p
-        self.out = Voltages()
-        self.right = FlcWheel(p)
-        self.left = FlcWheel(p)
-
-    def reset(self) -> None:
-        self.right.reset()
-        self.left.reset()
-        self.out.v_r = 0.0
-        self.out.v_l = 0.0
-        self.out.status = STATUS_OK
-
-    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
-        out = self.out
-        out.v_r = self.right.step(ref.w_r - m.w_r)
-        out.v_l = self.left.step(ref.w_l - m.w_l)
-        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
-        return out
+        super().__init__(p, FlcWheel(p), FlcWheel(p))

@@ -25,9 +25,9 @@ Then V(k) = clamp(V(k-1) + out) (incremental) or clamp(out), both in volt format
 """
 from __future__ import annotations
 
-from .fixed import dequantize, div_nearest, quantize, reset_inputs, reset_outputs, rshift_round, sat32
+from .fixed import div_nearest, rshift_round, sat32
 from .params import FlcQParams
-from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
+from .wheels import WheelPairQ
 
 N_TERMS = 7
 FLC_PATHS = ("exact", "lut")
@@ -162,44 +162,11 @@ class FlcWheelQ:
         return u
 
 
-class FlcControllerQ:
-    __slots__ = ("q", "path", "out", "out_q", "right", "left", "_m", "_r")
+class FlcControllerQ(WheelPairQ):
+    __slots__ = ("path",)
 
     def __init__(self, q: FlcQParams, path: str = "exact") -> None:
         if path not in FLC_PATHS:
             raise ValueError(f"flc_path = {path!r}: must be one of {', '.join(FLC_PATHS)}")
-        self.q = q
+        super().__init__(q, FlcWheelQ(q, path == "lut"), FlcWheelQ(q, path == "lut"))
         self.path = path
-        self.out = Voltages()
-        self.out_q = VoltagesQ()
-        self.right = FlcWheelQ(q, path == "lut")
-        self.left = FlcWheelQ(q, path == "lut")
-        self._m = MeasurementQ()
-        self._r = WheelRefQ()
-
-    def reset(self) -> None:
-        self.right.reset()
-        self.left.reset()
-        reset_outputs(self.out, self.out_q)
-        reset_inputs(self._m, self._r)
-
-    def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
-        out = self.out_q
-        out.v_r = self.right.step(sat32(r.w_r - m.w_r))
-        out.v_l = self.left.step(sat32(r.w_l - m.w_l))
-        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
-        return out
-
-    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
-        q = self.q
-        mq, rq = self._m, self._r
-        mq.w_r = quantize(m.w_r, q.speed_frac)
-        mq.w_l = quantize(m.w_l, q.speed_frac)
-        rq.w_r = quantize(ref.w_r, q.speed_frac)
-        rq.w_l = quantize(ref.w_l, q.speed_frac)
-        oq = self.step_q(mq, rq)
-        out = self.out
-        out.v_r = dequantize(oq.v_r, q.volt_frac)
-        out.v_l = dequantize(oq.v_l, q.volt_frac)
-        out.status = oq.status
-        return out

@@ -15,7 +15,7 @@ from __future__ import annotations
 from math import isfinite
 
 from .params import PidParams
-from .signals import STATUS_OK, STATUS_SATURATED, Measurement, Voltages, WheelRef
+from .wheels import WheelPair
 
 
 class PidWheel:
@@ -58,27 +58,10 @@ class PidWheel:
         return u
 
 
-class PidController:
+class PidController(WheelPair):
     """Two independent wheel PIDs on e = w_d - w_meas."""
 
-    __slots__ = ("p", "out", "right", "left")
+    __slots__ = ()
 
     def __init__(self, p: PidParams) -> None:
-        self.p = p
-        self.out = Voltages()
-        self.right = PidWheel(p)
-        self.left = PidWheel(p)
-
-    def reset(self) -> None:
-        self.right.reset()
-        self.left.reset()
-        self.out.v_r = 0.0
-        self.out.v_l = 0.0
-        self.out.status = STATUS_OK
-
-    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
-        out = self.out
-        out.v_r = self.right.step(ref.w_r - m.w_r)
-        out.v_l = self.left.step(ref.w_l - m.w_l)
-        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
-        return out
+        super().__init__(p, PidWheel(p), PidWheel(p))

@@ -21,9 +21,9 @@ left-shifting a negative value is undefined behaviour there.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, mul_shift, quantize, reset_inputs, reset_outputs, rshift_round, sat32
+from .fixed import mul_shift, rshift_round, sat32
 from .params import PidQParams
-from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
+from .wheels import WheelPairQ
 
 
 class PidWheelQ:
@@ -61,41 +61,8 @@ class PidWheelQ:
         return u
 
 
-class PidControllerQ:
-    __slots__ = ("q", "out", "out_q", "right", "left", "_m", "_r")
+class PidControllerQ(WheelPairQ):
+    __slots__ = ()
 
     def __init__(self, q: PidQParams) -> None:
-        self.q = q
-        self.out = Voltages()
-        self.out_q = VoltagesQ()
-        self.right = PidWheelQ(q)
-        self.left = PidWheelQ(q)
-        self._m = MeasurementQ()
-        self._r = WheelRefQ()
-
-    def reset(self) -> None:
-        self.right.reset()
-        self.left.reset()
-        reset_outputs(self.out, self.out_q)
-        reset_inputs(self._m, self._r)
-
-    def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
-        out = self.out_q
-        out.v_r = self.right.step(sat32(r.w_r - m.w_r))
-        out.v_l = self.left.step(sat32(r.w_l - m.w_l))
-        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
-        return out
-
-    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
-        q = self.q
-        mq, rq = self._m, self._r
-        mq.w_r = quantize(m.w_r, q.speed_frac)
-        mq.w_l = quantize(m.w_l, q.speed_frac)
-        rq.w_r = quantize(ref.w_r, q.speed_frac)
-        rq.w_l = quantize(ref.w_l, q.speed_frac)
-        oq = self.step_q(mq, rq)
-        out = self.out
-        out.v_r = dequantize(oq.v_r, q.volt_frac)
-        out.v_l = dequantize(oq.v_l, q.volt_frac)
-        out.status = oq.status
-        return out
+        super().__init__(q, PidWheelQ(q), PidWheelQ(q))

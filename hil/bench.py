@@ -17,7 +17,7 @@ from pathlib import Path
 
 from codegen import config as config_mod
 from codegen.design import design
-from firmware_py import ARITHMETICS, Measurement, Pose, Voltages, make_controller
+from firmware_py import ARITHMETICS, Measurement, Pose, make_controller
 from firmware_py.tracker import Tracker
 
 from . import loop, peer, scenarios

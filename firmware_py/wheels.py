@@ -1,0 +1,77 @@
+"""Two independent per-wheel controllers on e = w_d - w_meas (PID and FLC, float and fixed).
+
+One wrapper per arithmetic, shared by every per-wheel controller: a wheel object has
+`step(e) -> u`, `reset()` and a `saturated` flag.
+"""
+from __future__ import annotations
+
+from .fixed import dequantize, quantize, reset_inputs, reset_outputs, sat32
+from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
+
+
+class WheelPair:
+    """Float: volts out."""
+
+    __slots__ = ("p", "out", "right", "left")
+
+    def __init__(self, p, right, left) -> None:
+        self.p = p
+        self.out = Voltages()
+        self.right = right
+        self.left = left
+
+    def reset(self) -> None:
+        self.right.reset()
+        self.left.reset()
+        self.out.v_r = 0.0
+        self.out.v_l = 0.0
+        self.out.status = STATUS_OK
+
+    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
+        out = self.out
+        out.v_r = self.right.step(ref.w_r - m.w_r)
+        out.v_l = self.left.step(ref.w_l - m.w_l)
+        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
+        return out
+
+
+class WheelPairQ:
+    """Fixed point: `step_q` on integers; `step` quantizes at the boundary as the ADC would."""
+
+    __slots__ = ("q", "out", "out_q", "right", "left", "_m", "_r")
+
+    def __init__(self, q, right, left) -> None:
+        self.q = q
+        self.out = Voltages()
+        self.out_q = VoltagesQ()
+        self.right = right
+        self.left = left
+        self._m = MeasurementQ()
+        self._r = WheelRefQ()
+
+    def reset(self) -> None:
+        self.right.reset()
+        self.left.reset()
+        reset_outputs(self.out, self.out_q)
+        reset_inputs(self._m, self._r)
+
+    def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
+        out = self.out_q
+        out.v_r = self.right.step(sat32(r.w_r - m.w_r))
+        out.v_l = self.left.step(sat32(r.w_l - m.w_l))
+        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
+        return out
+
+    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
+        q = self.q
+        mq, rq = self._m, self._r
+        mq.w_r = quantize(m.w_r, q.speed_frac)
+        mq.w_l = quantize(m.w_l, q.speed_frac)
+        rq.w_r = quantize(ref.w_r, q.speed_frac)
+        rq.w_l = quantize(ref.w_l, q.speed_frac)
+        oq = self.step_q(mq, rq)
+        out = self.out
+        out.v_r = dequantize(oq.v_r, q.volt_frac)
+        out.v_l = dequantize(oq.v_l, q.volt_frac)
+        out.status = oq.status
+        return out
