@@ -135,3 +135,49 @@ class E2EChannel:
             self.lost += delta - 1
             return RxClass.SOME_LOST
         return RxClass.WRONG_SEQUENCE
+
+
+class Receiver:
+    """One node's receive side: unknown-ID filter, then one `E2EChannel` per expected message.
+
+    `classify(msg)` never raises: anything that is not a classic, standard-ID
+    data frame of an expected message is UNKNOWN_ID.
+    """
+
+    def __init__(self, specs) -> None:
+        self.channels: dict[int, tuple[object, E2EChannel]] = {
+            s.frame_id: (s, E2EChannel(s.data_id, s.length, s.max_delta)) for s in specs}
+        self.unknown = 0
+
+    def classify(self, msg):
+        """(RxClass, FrameSpec or None) of a python-can Message."""
+        entry = None
+        if not (msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd):
+            entry = self.channels.get(msg.arbitration_id)
+        if entry is None:
+            self.unknown += 1
+            return RxClass.UNKNOWN_ID, None
+        spec, ch = entry
+        return ch.check(bytes(msg.data)), spec
+
+    def counts(self) -> dict[str, dict[str, int]]:
+        """Per message: frames in each class, and frames known lost."""
+        out = {}
+        for spec, ch in self.channels.values():
+            d = {c.name: ch.counts[c] for c in RxClass if c is not RxClass.UNKNOWN_ID}
+            d["lost"] = ch.lost
+            out[spec.name] = d
+        out["_unknown_id"] = {"UNKNOWN_ID": self.unknown}
+        return out
+
+    def totals(self) -> dict[str, int]:
+        tot = {c.name: 0 for c in RxClass}
+        for _, ch in self.channels.values():
+            for c in RxClass:
+                tot[c.name] += ch.counts[c]
+        tot["UNKNOWN_ID"] = self.unknown
+        return tot
+
+    def invalid_total(self) -> int:
+        t = self.totals()
+        return sum(t[c.name] for c in RxClass if c.invalid)

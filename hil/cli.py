@@ -14,6 +14,7 @@ from codegen.errors import DdtrackError
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = (
     "hil.cmd_core",
+    "hil.cmd_hil",
     "hil.tune",
 )
 

@@ -8,17 +8,19 @@ the CAN runners connect the same two objects through frames.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from codegen.design import Design
 from firmware_py import Measurement, Pose, Voltages
 from firmware_py.tracker import Tracker
 
 from . import metrics
 from .plant import Plant
 from .scenarios import Scenario
+
+if TYPE_CHECKING:  # the loop needs only .firmware and .config; importing the design tooling costs seconds
+    from codegen.design import Design
 
 # A link maps what one side sends to what the other receives (e.g. CAN signal
 # quantization); identity in a plain in-process run.

@@ -1,0 +1,431 @@
+"""Running the HIL nodes: one process each (`hil plant`, `hil controller`), both (`hil run`), replay.
+
+Every node writes, in its output folder: `ROLE.log` (candump format, every
+frame it sent (T) and received (R)), `ROLE.json` (summary: result, metrics,
+receiver classes, safety events, timing) and `ROLE_timing.txt`. `hil run`
+adds `summary.json` and `timing.txt` for the pair.
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import can
+
+from codegen import config as config_mod
+from codegen.config import CONTROLLERS, TRAJECTORIES
+from codegen.errors import DdtrackError, ParamError
+
+from . import can_codec as cc
+from . import scenarios
+from .can_design import node_design
+from .can_bus import LinkError, Port, bus_config, open_bus
+from .can_faults import FaultInjector, parse_fault
+from .can_nodes import LOCKSTEP, REALTIME, ControllerNode, LinkTiming, PlantNode, link_timing
+from .can_timing import report_text
+from .loop import run_case
+
+PARAM_SETS = ("calibrated", "printed")
+IN_VM_ENV = "DDTRACK_IN_VM"
+
+
+class Terminated(Exception):
+    """SIGTERM / SIGINT: stop cleanly, write the log and the summary."""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    trajectory: str
+    test: int
+    controller: str = "lqr"
+    arith: str = "float"
+    param_set: str = "calibrated"
+    params: str | None = None
+    start: str | None = None
+    steps: int | None = None
+
+    def as_dict(self) -> dict:
+        return {"trajectory": self.trajectory, "test": self.test, "controller": self.controller, "arith": self.arith,
+                "param_set": self.param_set, "params": self.params, "start": self.start, "steps": self.steps}
+
+
+@dataclass
+class Context:
+    spec: RunSpec
+    design: object
+    scenario: scenarios.Scenario
+    codec: cc.Codec
+    timing: LinkTiming
+
+
+def parse_start(text: str | None):
+    if text is None or text in ("path", "origin"):
+        return text
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        vals = ()
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
+        raise ParamError("--start", text, "must be 'path', 'origin' or 'x,y,theta'")
+    return vals
+
+
+def truncate(sc: scenarios.Scenario, steps: int | None) -> scenarios.Scenario:
+    """The first `steps` samples of a scenario (same poses, same noise)."""
+    if steps is None or steps >= sc.n_steps:
+        return sc
+    if steps < 1:
+        raise ParamError("--steps", steps, "must be >= 1")
+    return replace(sc, n_steps=steps, zd=sc.zd[: steps + 1], noise=sc.noise[:steps])
+
+
+def build_context(spec: RunSpec, mode: str = REALTIME, **timing) -> Context:
+    for name, value, choices in (("--controller", spec.controller, CONTROLLERS),
+                                 ("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
+        if value not in choices:
+            raise ParamError(name, value, f"must be one of {', '.join(choices)}")
+    if spec.test not in (1, 2):
+        raise ParamError("--test", spec.test, "must be 1 or 2")
+    cfg = config_mod.load(spec.params).robot_set(spec.param_set)
+    d = node_design(cfg)
+    sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)
+    codec = cc.Codec()
+    return Context(spec, d, sc, codec, link_timing(codec, d.config.control.Ts, mode, **timing))
+
+
+def make_controller_node(ctx: Context) -> ControllerNode:
+    try:
+        return ControllerNode(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith, ctx.codec, ctx.timing)
+    except NotImplementedError as exc:
+        raise ParamError("--arith", ctx.spec.arith, f"not available in this build ({exc})") from None
+
+
+# -- output ---------------------------------------------------------------------------------------------------
+
+def _clean(o):
+    """JSON without NaN/inf (null instead)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {str(k): _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    return o
+
+
+def write_json(path: Path, data: dict) -> None:
+    tmp = path.with_suffix(".json.part")
+    tmp.write_text(json.dumps(_clean(data), indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def node_summary(role: str, ctx: Context, node, port: Port | None, injector, bus_cfg: dict, *,
+                 in_thread: bool = False) -> dict:
+    s = {"role": role, "interface": bus_cfg.get("interface"), "channel": str(bus_cfg.get("channel")),
+         "mode": ctx.timing.mode, "in_vm": os.environ.get(IN_VM_ENV) == "1", "plant_in_thread": in_thread,
+         "scenario": {**ctx.spec.as_dict(), "n_steps": ctx.scenario.n_steps, "name": ctx.scenario.name},
+         "log": f"{role}.log", "node": node.summary(),
+         "port": None if port is None else {"tx": port.tx, "rx": port.rx, "tx_errors": port.tx_errors,
+                                            "tx_error_reasons": port.tx_error_reasons},
+         "faults": None if injector is None else injector.report()}
+    return s
+
+
+def write_node_outputs(out: Path, role: str, summary: dict) -> None:
+    write_json(out / f"{role}.json", summary)
+    (out / f"{role}_timing.txt").write_text(timing_text(role, summary) + "\n", encoding="utf-8")
+
+
+def timing_text(role: str, s: dict) -> str:
+    where = " (inside the VM: software emulation, see docs/hil.md for its tolerances)" if s.get("in_vm") else ""
+    return report_text(f"{role} timing, {s['mode']} over {s['interface']} {s['channel']}{where}:",
+                       s["node"]["timing"])
+
+
+# -- processes ------------------------------------------------------------------------------------------------
+
+class _Signals:
+    """SIGTERM / SIGINT raise Terminated in the main thread while active."""
+
+    def __enter__(self):
+        self.old = {}
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                self.old[sig] = signal.signal(sig, self._raise)
+        return self
+
+    @staticmethod
+    def _raise(signum, frame):
+        raise Terminated(signal.Signals(signum).name)
+
+    def __exit__(self, *exc):
+        for sig, h in self.old.items():
+            signal.signal(sig, h)
+        return False
+
+
+def _injector(ctx: Context, faults: list[str], own: tuple[str, ...], cyclic: str, bus_factory) -> FaultInjector | None:
+    specs = [parse_fault(f, ctx.codec, own) for f in faults or ()]
+    return FaultInjector(specs, ctx.codec, cyclic, bus_factory) if specs else None
+
+
+def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | None = None,
+                     clock=time.time) -> None:
+    vid = node.codec.specs[cc.VOLTAGE].frame_id
+
+    def send(frames):
+        answered = node.answered_cycle
+        for fid, data in frames:
+            t = port.send(fid, data)
+            if answered and fid == vid:
+                node.latency.add(t - node.cycle_rx_time)
+
+    send(node.start(clock()))
+    while not node.finished:
+        if stop is not None and stop.is_set():
+            raise Terminated("stop requested")
+        timeout = min(node.next_wakeup() - clock(), 0.1)
+        msg = port.recv(timeout)
+        if msg is not None:
+            send(node.on_frame(msg, clock()))
+        send(node.poll(clock()))
+
+
+def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | None = None) -> dict:
+    """`ddtrack hil controller`: the firmware on its own bus connection."""
+    node = make_controller_node(ctx)
+    injector = _injector(ctx, faults, cc.CTRL_TX, cc.VOLTAGE, lambda: open_bus(bus_cfg))
+    port = Port(open_bus(bus_cfg), out / "controller.log", str(bus_cfg.get("channel")), injector)
+    try:
+        with _Signals():
+            try:
+                drive_controller(node, port)
+            except Terminated as exc:
+                node._finish(time.time(), cc.CTRL_ABORT, f"terminated ({exc})", [])
+    finally:
+        port.close()
+        summary = node_summary("controller", ctx, node, port, injector, bus_cfg)
+        write_node_outputs(out, "controller", summary)
+    return summary
+
+
+def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | None = None,
+                  stop: threading.Event | None = None, in_thread: bool = False) -> dict:
+    """`ddtrack hil plant`: the simulator on its own bus connection."""
+    node = PlantNode(ctx.design, ctx.scenario, ctx.codec, ctx.timing)
+    node.stop = stop
+    injector = _injector(ctx, faults, cc.PLANT_TX, cc.SPEED, lambda: open_bus(bus_cfg))
+    port = Port(open_bus(bus_cfg), out / "plant.log", str(bus_cfg.get("channel")), injector)
+    try:
+        with _Signals():
+            try:
+                node.run(port)
+            except Terminated as exc:
+                node.result, node.error = "ABORT", f"terminated ({exc})"
+            except LinkError:
+                pass  # node.error says why; the summary carries it
+    finally:
+        port.close()
+        summary = node_summary("plant", ctx, node, port, injector, bus_cfg, in_thread=in_thread)
+        write_node_outputs(out, "plant", summary)
+    return summary
+
+
+def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, controller_faults=None) -> dict:
+    """Both nodes in this process on a python-can virtual bus; the plant runs in a thread."""
+    cfg = dict(bus_cfg)
+    if not cfg.get("channel") or cfg.get("channel") == "vcan0":
+        cfg["channel"] = f"ddtrack-{os.getpid()}-{time.monotonic_ns()}"
+    stop = threading.Event()
+    result: dict = {}
+
+    # Separate codecs: each node owns its saturation counters, as two processes would.
+    pctx = replace(ctx, codec=cc.Codec())
+    th = threading.Thread(target=lambda: _run_plant_thread(pctx, cfg, out, plant_faults, stop, result),
+                          name="ddtrack-plant", daemon=True)
+    th.start()
+    try:
+        controller = controller_process(ctx, cfg, out, controller_faults)
+    finally:
+        th.join(timeout=ctx.timing.peer_timeout + ctx.timing.start_timeout + 5.0)
+        if th.is_alive():
+            stop.set()
+            th.join(timeout=5.0)
+    if "plant_error" in result:
+        raise result["plant_error"]
+    return {"plant": result.get("plant"), "controller": controller}
+
+
+def _run_plant_thread(ctx, cfg, out, faults, stop, result) -> None:
+    try:
+        result["plant"] = plant_process(ctx, cfg, out, faults, stop=stop, in_thread=True)
+    except BaseException as exc:  # reported by the main thread
+        result["plant_error"] = exc
+
+
+def _node_main(role: str, spec: RunSpec, mode: str, timing_kw: dict, bus_cfg: dict, out: Path,
+               faults: list[str]) -> None:
+    """Body of a forked node process: builds its own context from the run's arguments."""
+    with open(out / f"{role}.console.txt", "w", encoding="utf-8") as console:
+        os.dup2(console.fileno(), 1)
+        os.dup2(console.fileno(), 2)
+    sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", 0), write_through=True)
+    sys.stderr = io.TextIOWrapper(os.fdopen(2, "wb", 0), write_through=True)
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    try:
+        ctx = build_context(spec, mode, **timing_kw)
+        run = plant_process if role == "plant" else controller_process
+        s = run(ctx, bus_cfg, out, faults)
+        err = exit_error(s, role)
+        if err:
+            print(f"ddtrack: error: {err}", file=sys.stderr)
+        code = 0 if err is None else 2
+    except DdtrackError as exc:
+        print(f"ddtrack: error: {exc}", file=sys.stderr)
+        code = 2
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
+
+
+def start_node(role: str, spec: RunSpec, mode: str, timing_kw: dict, bus_cfg: dict, out: Path,
+               faults: list[str] | None = None) -> multiprocessing.process.BaseProcess:
+    """Start one node as a separate process (forked: nothing is imported again, so it starts in
+    milliseconds, which matters inside the VM where importing numpy alone takes tens of seconds)."""
+    p = multiprocessing.get_context("fork").Process(
+        target=_node_main, args=(role, spec, mode, timing_kw, bus_cfg, out, list(faults or ())),
+        name=f"ddtrack-hil-{role}", daemon=False)
+    p.start()
+    return p
+
+
+def stop_process(p, timeout: float = 5.0) -> None:
+    """End a node process we started: SIGTERM (it writes its log and summary), then SIGKILL."""
+    if p.is_alive():
+        try:
+            os.kill(p.pid, signal.SIGCONT)  # a stopped process cannot handle SIGTERM
+        except ProcessLookupError:
+            pass
+        p.terminate()
+        p.join(timeout)
+    if p.is_alive():
+        p.kill()
+        p.join(timeout)
+
+
+def run_processes(ctx: Context, bus_cfg: dict, timing_kw: dict, out: Path, plant_faults, controller_faults,
+                  timeout: float) -> dict:
+    """Plant and controller as two processes (socketcan and any other interface that links processes)."""
+    procs = {}
+    try:
+        for role, faults in (("controller", controller_faults), ("plant", plant_faults)):
+            procs[role] = start_node(role, ctx.spec, ctx.timing.mode, timing_kw, bus_cfg, out, faults)
+        deadline = time.monotonic() + timeout
+        for p in procs.values():
+            p.join(max(0.1, deadline - time.monotonic()))
+    finally:
+        for p in procs.values():
+            stop_process(p)
+    res = {}
+    for role, p in procs.items():
+        path = out / f"{role}.json"
+        res[role] = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else None
+        res[f"{role}_exitcode"] = p.exitcode
+        if p.exitcode != 0:
+            res[f"{role}_console"] = (out / f"{role}.console.txt").read_text(encoding="utf-8",
+                                                                            errors="replace")[-2000:]
+    return res
+
+
+def inprocess_reference(ctx: Context):
+    """The same scenario in this process, with the CAN signal quantization as links."""
+    q = cc.Codec()
+    return run_case(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith,
+                    meas_link=q.quantize_measurement, volt_link=q.quantize_voltages)
+
+
+# -- replay -----------------------------------------------------------------------------------------------------
+
+def read_log(path: Path) -> tuple[list[can.Message], list[int]]:
+    """Frames of a candump log, and the numbers of lines that do not parse."""
+    msgs, bad = [], []
+    try:
+        text = path.read_text(encoding="ascii", errors="replace")
+    except OSError as exc:
+        raise ParamError("LOG", str(path), exc.strerror or str(exc)) from None
+    for i, line in enumerate(text.splitlines(), 1):
+        if not line.strip():
+            continue
+        try:
+            msgs.extend(can.CanutilsLogReader(io.StringIO(line + "\n")))
+        except (ValueError, IndexError):
+            bad.append(i)
+    return msgs, bad
+
+
+def replay(ctx: Context, log: Path) -> dict:
+    """Feed the plant's frames of a recorded log to a fresh controller; compare its commands to the recording."""
+    msgs, bad = read_log(log)
+    codec = ctx.codec
+    plant_ids = {codec.specs[n].frame_id for n in cc.PLANT_TX}
+    vid = codec.specs[cc.VOLTAGE].frame_id
+    feed = sorted((m for m in msgs if m.arbitration_id in plant_ids or m.arbitration_id not in codec.by_id),
+                  key=lambda m: m.timestamp)
+    # The recording's commands: once each (a plant log has them as R, a controller log as T).
+    recorded = [bytes(m.data) for m in msgs if m.arbitration_id == vid]
+    node = make_controller_node(ctx)
+    produced: list[bytes] = []
+
+    def take(frames):
+        produced.extend(data for fid, data in frames if fid == vid)
+
+    if not feed:
+        raise ParamError("LOG", str(log), "has no frames from the plant")
+    t = feed[0].timestamp
+    take(node.start(t))
+    for m in feed:
+        while not node.finished and node.next_wakeup() < m.timestamp:
+            w = node.next_wakeup()
+            take(node.poll(w))
+        if node.finished:
+            break
+        take(node.on_frame(m, m.timestamp))
+        take(node.poll(m.timestamp))
+    end = feed[-1].timestamp + ctx.timing.peer_timeout + ctx.timing.done_grace + 1.0
+    while not node.finished and node.next_wakeup() <= end:
+        take(node.poll(node.next_wakeup()))
+    first_diff = next((i for i, (a, b) in enumerate(zip(produced, recorded)) if a != b), None)
+    if first_diff is None and len(produced) != len(recorded) and recorded:
+        first_diff = min(len(produced), len(recorded))
+    return {"log": str(log), "frames": len(msgs), "plant_frames_fed": len(feed), "broken_lines": bad,
+            "commands_replayed": len(produced), "commands_recorded": len(recorded),
+            "identical": bool(recorded) and first_diff is None, "first_difference": first_diff,
+            "controller": node.summary()}
+
+
+def run_timeout(ctx: Context) -> float:
+    t = ctx.timing
+    per = t.period * 1.5 if t.mode == REALTIME else 0.01
+    return t.start_timeout + ctx.scenario.n_steps * per + 4 * t.peer_timeout + 30.0
+
+
+def exit_error(summary: dict | None, role: str) -> str | None:
+    if summary is None:
+        return f"the {role} wrote no summary"
+    node = summary["node"]
+    if node.get("result") != "DONE":
+        return f"{role}: {node.get('error') or node.get('result') or 'did not finish'}"
+    return None
+
+
+__all__ = ["Context", "DdtrackError", "LOCKSTEP", "REALTIME", "RunSpec", "build_context", "bus_config",
+           "controller_process", "plant_process", "replay", "run_processes", "run_virtual"]

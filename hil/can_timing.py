@@ -1,0 +1,121 @@
+"""Timing of the HIL link: per-message deadline monitors, latency and lateness statistics.
+
+A `PeriodMonitor` watches one received message whose expected period comes
+from the DBC (`GenMsgCycleTime`). For each interval dt between two arrivals:
+
+- jitter = |dt - P| (reported p50 / p99 / max);
+- missed deadlines = floor((dt - P/2) / P), i.e. the number of expected
+  frames whose window (expected time +- P/2) passed without one; a run of
+  them is a run of consecutive misses.
+
+A frame less than P/2 after the previous cyclic one is an extra, on-change
+frame (a status sent at once on a state change): it is counted as `extra`
+and does not move the cyclic schedule.
+
+In lockstep mode frames come as fast as the bus allows, so a monitor is made
+with `period=None`: it reports the intervals only, no jitter and no misses.
+"""
+from __future__ import annotations
+
+import math
+from array import array
+
+import numpy as np
+
+
+class Samples:
+    """A growing series of durations [s]; statistics reported in milliseconds."""
+
+    __slots__ = ("values",)
+
+    def __init__(self) -> None:
+        self.values = array("d")
+
+    def add(self, v: float) -> None:
+        self.values.append(v)
+
+    def __len__(self) -> int:
+        return len(self.values)
+
+    def stats_ms(self) -> dict[str, float | int | None]:
+        n = len(self.values)
+        if n == 0:
+            return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+        a = np.frombuffer(self.values, dtype=np.float64) * 1e3
+        return {"n": n, "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
+                "max_ms": float(a.max())}
+
+
+class PeriodMonitor:
+    __slots__ = ("name", "period", "last", "frames", "extra", "intervals", "jitter", "misses", "max_consecutive")
+
+    def __init__(self, name: str, period: float | None) -> None:
+        self.name = name
+        self.period = period
+        self.last: float | None = None
+        self.frames = 0
+        self.extra = 0
+        self.intervals = Samples()
+        self.jitter = Samples()
+        self.misses = 0
+        self.max_consecutive = 0
+
+    def on_rx(self, t: float) -> None:
+        self.frames += 1
+        last = self.last
+        if last is None:
+            self.last = t
+            return
+        dt = t - last
+        p = self.period
+        if p is not None and dt < 0.5 * p:
+            self.extra += 1
+            return
+        self.last = t
+        self.intervals.add(dt)
+        if p is None:
+            return
+        self.jitter.add(abs(dt - p))
+        missed = max(0, math.floor((dt - 0.5 * p) / p))
+        if missed:
+            self.misses += missed
+            if missed > self.max_consecutive:
+                self.max_consecutive = missed
+
+    def report(self) -> dict:
+        d = {"message": self.name, "period_ms": None if self.period is None else self.period * 1e3,
+             "frames": self.frames, "interval": self.intervals.stats_ms()}
+        if self.period is not None:
+            d.update({"jitter": self.jitter.stats_ms(), "extra_frames": self.extra, "missed_deadlines": self.misses,
+                      "max_consecutive_misses": self.max_consecutive})
+        return d
+
+
+def fmt_stats(name: str, s: dict) -> str:
+    if not s.get("n"):
+        return f"  {name:34s} (no samples)"
+    return f"  {name:34s} p50 {s['p50_ms']:8.3f}  p99 {s['p99_ms']:8.3f}  max {s['max_ms']:8.3f} ms  (n={s['n']})"
+
+
+def report_text(title: str, timing: dict) -> str:
+    """Human-readable timing report of one node (the `timing` part of its summary)."""
+    lines = [title]
+    for key, label in (("tick_lateness", "tick lateness (plant clock)"),
+                       ("round_trip", "round trip feedback -> command"),
+                       ("controller_latency", "controller latency rx -> tx"),
+                       ("cycle", "cycle time (lockstep)")):
+        if key in timing:
+            lines.append(fmt_stats(label, timing[key]))
+    for key in ("command_deadline_misses", "max_consecutive_command_misses", "overruns"):
+        if key in timing:
+            lines.append(f"  {key.replace('_', ' '):34s} {timing[key]}")
+    for mon in timing.get("messages", []):
+        head = f"  rx {mon['message']}"
+        if mon.get("period_ms") is None:
+            lines.append(fmt_stats(head + " interval", mon["interval"]))
+        else:
+            lines.append(fmt_stats(head + f" jitter (P={mon['period_ms']:g} ms)", mon["jitter"]))
+            lines.append(f"  {'':34s} missed deadlines {mon['missed_deadlines']}, "
+                         f"max consecutive {mon['max_consecutive_misses']}, frames {mon['frames']} "
+                         f"({mon['extra_frames']} on-change)")
+    return "\n".join(lines)
