@@ -138,6 +138,8 @@ class ControllerNode:
         self.rx = Receiver([codec.specs[n] for n in (cc.SPEED, cc.CURRENT, cc.PLANT_STATUS)])
         self.state = cc.CTRL_READY
         self.meas = Measurement()
+        self._fb = [0.0, 0.0, 0.0, 0.0]  # w_r, w_l, i_r, i_l of the cycle being assembled
+        self.skipped_cycles = 0
         self.cycle_tick: int | None = None
         self.have = {cc.SPEED: False, cc.CURRENT: False}
         self.last_k = -1
@@ -193,27 +195,47 @@ class ControllerNode:
         return self.poll(now)
 
     def on_frame(self, msg, now: float) -> list[tuple[int, bytes]]:
+        return self.on_frames((msg,), now)
+
+    def on_frames(self, msgs, now: float) -> list[tuple[int, bytes]]:
+        """Frames received together (all that were queued): every one is classified and counted, but only
+        the newest complete feedback cycle is acted on, as an MCU whose mailbox holds the latest frame;
+        older complete cycles in the batch are counted as skipped (the controller was late)."""
         out: list[tuple[int, bytes]] = []
         self.answered_cycle = False
-        if self.finished:
-            return out
+        pending = None
+        for msg in msgs:
+            if self.finished:
+                break
+            cyc = self._ingest(msg, now, out)
+            if cyc is not None:
+                if pending is not None:
+                    self.skipped_cycles += 1
+                pending = cyc
+        if pending is not None and not self.finished:
+            tick, t, (self.meas.w_r, self.meas.w_l, self.meas.i_r, self.meas.i_l) = pending
+            self._cycle(tick, t, now, out)
+        return out
+
+    def _ingest(self, msg, now: float, out: list):
+        """Classify one frame; returns (tick, time, measurement) when it completes a feedback cycle."""
         cls, spec = self.rx.classify(msg)
         if spec is None:
-            return out
+            return None
         name = spec.name
         if cls.invalid:
             if name in FEEDBACK:
                 self._bad(name, now, f"{cls.name} {name}", out)
-            return out
+            return None
         if cls is RxClass.REPEATED:
-            return out
+            return None
         t = msg.timestamp or now
         self.last_plant = t
         self.mon[name].on_rx(t)
         vals = self.codec.decode(name, bytes(msg.data))
         if name == cc.PLANT_STATUS:
             self._plant_status(vals, now, out)
-            return out
+            return None
         self.streak[name] = 0
         self.last_feedback = t
         if self.done_since is None:
@@ -223,14 +245,14 @@ class ControllerNode:
             self.cycle_tick = tick
             self.have[cc.SPEED] = self.have[cc.CURRENT] = False
         if name == cc.SPEED:
-            self.meas.w_r, self.meas.w_l = vals["WheelSpeedR"], vals["WheelSpeedL"]
+            self._fb[0], self._fb[1] = vals["WheelSpeedR"], vals["WheelSpeedL"]
         else:
-            self.meas.i_r, self.meas.i_l = vals["CurrentR"], vals["CurrentL"]
+            self._fb[2], self._fb[3] = vals["CurrentR"], vals["CurrentL"]
         self.have[name] = True
         if self.have[cc.SPEED] and self.have[cc.CURRENT]:
             self.have[cc.SPEED] = self.have[cc.CURRENT] = False
-            self._cycle(tick, t, now, out)
-        return out
+            return tick, t, tuple(self._fb)
+        return None
 
     def _unwrap(self, tick: int) -> int | None:
         if self.last_k < 0:
@@ -352,6 +374,7 @@ class ControllerNode:
             "role": "controller", "controller": self.controller, "arith": self.arith, "result": self.result,
             "error": self.error, "steps": self.steps, "last_k": self.last_k, "n_steps": self.n,
             "commands_sent": self.commands, "zero_commands": self.zero_commands, "stale_cycles": self.stale_cycles,
+            "skipped_cycles": self.skipped_cycles,
             "faults": sum(1 for e in self.events if e["event"] == "FAULT"),
             "watchdog_misses": dict(self.wd_misses), "events": self.events,
             "rx_classes": self.rx.counts(), "rx_totals": self.rx.totals(), "saturations": dict(self.codec.saturations),

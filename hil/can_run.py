@@ -35,6 +35,7 @@ from .can_timing import report_text
 from .loop import run_case
 
 PARAM_SETS = ("calibrated", "printed")
+MAX_BATCH = 64
 IN_VM_ENV = "DDTRACK_IN_VM"
 
 
@@ -196,7 +197,13 @@ def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | N
         timeout = min(node.next_wakeup() - clock(), 0.1)
         msg = port.recv(timeout)
         if msg is not None:
-            send(node.on_frame(msg, clock()))
+            batch = [msg]
+            while len(batch) < MAX_BATCH:  # everything already queued: act on the newest sample only
+                m = port.recv(0.0)
+                if m is None:
+                    break
+                batch.append(m)
+            send(node.on_frames(batch, clock()))
         send(node.poll(clock()))
 
 
