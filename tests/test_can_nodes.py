@@ -55,12 +55,11 @@ class FakePlant:
         return msg(cc.PLANT_STATUS, data, t)
 
 
+_CODEC = Codec()
+
+
 def msg(name, data, t):
-    return can.Message(timestamp=t, arbitration_id=Codec().specs[name].frame_id if name in _IDS else name,
-                       data=data, is_extended_id=False)
-
-
-_IDS = {n: None for n in (cc.SPEED, cc.CURRENT, cc.PLANT_STATUS, cc.VOLTAGE, cc.CTRL_STATUS)}
+    return can.Message(timestamp=t, arbitration_id=_CODEC.specs[name].frame_id, data=data, is_extended_id=False)
 
 
 def feed(n, frames, now=None):

@@ -1,0 +1,184 @@
+"""The closed loop over CAN on python-can's virtual bus (plant in a thread): equality, logs, replay, CLI."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+
+from can_helpers import RunSpec, assert_log_complete, build_context, classes, virtual_run
+from hil import can_codec as cc
+from hil import can_run, cli, vm
+from hil.can_bus import af_can_reason, bus_config
+from hil.loop import run_case
+
+
+@pytest.mark.parametrize("controller, trajectory, test, steps", [
+    ("lqr", "circle", 1, None), ("pid", "eight", 2, 800), ("flc", "s", 1, 400)])
+def test_lockstep_over_can_equals_inprocess_with_the_same_quantization(tmp_path, controller, trajectory, test,
+                                                                      steps):
+    spec = RunSpec(trajectory, test, controller, steps=steps)
+    res = virtual_run(tmp_path, spec, "lockstep")
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    assert p["result"] == "DONE" and c["result"] == "DONE"
+    assert p["timing"]["command_deadline_misses"] == 0 and c["faults"] == 0
+    ctx = build_context(spec, "lockstep")
+    ref = can_run.inprocess_reference(ctx).metrics.as_dict()
+    assert p["metrics"] == ref  # exactly, not approximately
+    assert p["steps"] == c["steps"] == ctx.scenario.n_steps
+    # The quantization is not a no-op: without it the numbers differ.
+    plain = run_case(ctx.design, ctx.scenario, controller).metrics.as_dict()
+    assert plain["EM"] != ref["EM"]
+
+
+def test_realtime_run_over_the_virtual_bus(tmp_path):
+    spec = RunSpec("circle", 1, "lqr", steps=150)
+    res = virtual_run(tmp_path, spec, "realtime")
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    assert p["result"] == "DONE" and c["result"] == "DONE" and res["plant"]["plant_in_thread"]
+    t = p["timing"]
+    assert t["tick_lateness"]["n"] == 151 and t["round_trip"]["n"] >= 140
+    assert {m["message"] for m in c["timing"]["messages"]} == {cc.SPEED, cc.CURRENT, cc.PLANT_STATUS}
+    spd = next(m for m in c["timing"]["messages"] if m["message"] == cc.SPEED)
+    assert spd["period_ms"] == 10.0 and spd["jitter"]["n"] >= 140
+    if t["command_deadline_misses"] == 0 and t["overruns"] == 0:
+        # Every command arrived within its period: real time gives the lockstep numbers.
+        ref = can_run.inprocess_reference(build_context(spec, "realtime")).metrics.as_dict()
+        assert p["metrics"] == ref
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("lockstep")
+    spec = RunSpec("circle", 2, "pid", steps=300)
+    return out, spec, virtual_run(out, spec, "lockstep")
+
+
+def test_logs_are_complete_candump_files(lockstep_run):
+    out, spec, res = lockstep_run
+    plant = assert_log_complete(out / "plant.log", res["plant"])
+    ctrl = assert_log_complete(out / "controller.log", res["controller"])
+    vid = cc.Codec().specs[cc.VOLTAGE].frame_id
+    assert sum(1 for m in ctrl if m.arbitration_id == vid and not m.is_rx) == 300
+    assert sum(1 for m in plant if m.arbitration_id == vid and m.is_rx) == 300
+    first = (out / "plant.log").read_text().splitlines()[0]
+    assert first.startswith("(") and "#" in first and first.endswith((" T", " R"))
+    for name in ("plant.json", "controller.json"):
+        json.loads((out / name).read_text())
+    assert "tick lateness" not in (out / "plant_timing.txt").read_text()  # lockstep: cycle times instead
+    assert "cycle time (lockstep)" in (out / "plant_timing.txt").read_text()
+
+
+def test_cantools_decode_reads_the_log(lockstep_run):
+    out, _, _ = lockstep_run
+    log = (out / "plant.log").read_text().splitlines()[:40]
+    r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(cc.DBC_PATH)],
+                       input="\n".join(log) + "\n", capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert "PlantWheelSpeed(" in r.stdout and "WheelSpeedR:" in r.stdout and "CtrlMotorVoltage(" in r.stdout
+    assert "PlantState: RUN" in r.stdout or "PlantState: WAIT" in r.stdout
+
+
+@pytest.mark.parametrize("log", ["plant.log", "controller.log"])
+def test_replay_reproduces_the_commands(lockstep_run, log):
+    out, spec, res = lockstep_run
+    r = can_run.replay(build_context(spec, "lockstep"), out / log)
+    assert r["commands_recorded"] == 300 and r["identical"], r["first_difference"]
+    assert r["controller"]["steps"] == 300 and r["broken_lines"] == []
+
+
+def test_replay_of_a_cut_log_reports_the_broken_line(lockstep_run, tmp_path):
+    out, spec, _ = lockstep_run
+    text = (out / "plant.log").read_text()
+    cut = tmp_path / "cut.log"
+    cut.write_text(text[: len(text) // 2] + "(12.5) vca")  # killed mid-line
+    r = can_run.replay(build_context(spec, "lockstep"), cut)
+    assert len(r["broken_lines"]) == 1 and r["commands_replayed"] > 100
+
+
+def _cli(capsys, *argv):
+    code = cli.main(list(argv))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def test_cli_run_virtual(tmp_path, capsys):
+    code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "lockstep", "--steps", "120",
+                          "--controller", "pid", "--out", str(tmp_path))
+    assert code == 0, err
+    assert "the plant runs in a thread of this process" in out
+    assert "in-process, same CAN quantization: identical" in out
+    s = json.loads((tmp_path / "summary.json").read_text())
+    assert s["identical_to_inprocess"] is True and s["plant"]["node"]["steps"] == 120
+    assert (tmp_path / "timing.txt").is_file()
+    # ... and `hil replay` finds the scenario in the summary beside the log.
+    code, out, err = _cli(capsys, "hil", "replay", str(tmp_path / "plant.log"))
+    assert code == 0 and "identical to the recording" in out, out + err
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["hil", "plant", "--interface", "virtual"], "virtual bus only connects buses inside one process"),
+    (["hil", "run", "--interface", "virtual", "--plant-fault", "bogus@3"], "kind must be one of"),
+    (["hil", "run", "--interface", "virtual", "--plant-fault", "drop:CtrlMotorVoltage@3"], "one this node sends"),
+    (["hil", "run", "--interface", "virtual", "--controller", "mpc"], "--controller = 'mpc'"),
+    (["hil", "run", "--interface", "virtual", "--test", "3"], "--test = 3"),
+    (["hil", "run", "--interface", "virtual", "--steps", "0"], "--steps = 0"),
+    (["hil", "run", "--interface", "virtual", "--lockstep-wait", "-1"], "--lockstep-wait"),
+    (["hil", "run", "--interface", "nonesuch"], "python-can configuration"),
+    (["hil", "replay", "/nonexistent.log"], "no such file"),
+])
+def test_cli_errors_are_one_line(capsys, tmp_path, argv, message):
+    code, out, err = _cli(capsys, *argv, *([] if argv[1] == "replay" else ["--out", str(tmp_path)]))
+    assert code == 2 and message in err and "Traceback" not in err, err
+
+
+def test_cli_refuses_a_period_the_dbc_does_not_have(capsys, tmp_path):
+    from codegen import config
+    text = config.defaults_text().replace("Ts = 0.01", "Ts = 0.02")
+    (tmp_path / "p.toml").write_text(text)
+    code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--params", str(tmp_path / "p.toml"),
+                          "--out", str(tmp_path))
+    assert code == 2 and "control.Ts = 0.02" in err and "GenMsgCycleTime" in err
+
+
+@pytest.mark.skipif(af_can_reason() is None, reason="this kernel has SocketCAN: the no-CAN error path cannot occur")
+def test_socketcan_without_kernel_support_says_what_to_do(capsys, tmp_path, monkeypatch):
+    for k in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    code, out, err = _cli(capsys, "hil", "controller", "--steps", "5", "--out", str(tmp_path))
+    assert code == 2 and "no SocketCAN" in err and "--interface virtual" in err and "hil vm" in err
+
+
+def test_vm_command_is_wired():
+    args = cli.build_parser().parse_args(["hil", "vm", "--timeout", "5", "--", "true"])
+    assert args.func is vm.run_from_args and vm._strip_dashdash(args.cmd) == ["true"]
+
+
+def test_bus_config_precedence(tmp_path, monkeypatch):
+    for k in ("CAN_INTERFACE", "CAN_CHANNEL", "CAN_CONFIG", "CAN_BITRATE"):
+        monkeypatch.delenv(k, raising=False)
+    monkeypatch.setenv("HOME", str(tmp_path))
+    monkeypatch.chdir(tmp_path)
+    assert (bus_config()["interface"], bus_config()["channel"]) == ("socketcan", "vcan0")
+    conf = tmp_path / "can.conf"
+    conf.write_text("[default]\ninterface = virtual\nchannel = fromfile\nbitrate = 500000\n")
+    c = bus_config(config_file=str(conf))
+    assert (c["interface"], c["channel"], c["bitrate"]) == ("virtual", "fromfile", 500000)
+    monkeypatch.setenv("CAN_CHANNEL", "fromenv")
+    assert bus_config(config_file=str(conf))["channel"] == "fromenv"
+    assert bus_config(channel="fromarg", config_file=str(conf))["channel"] == "fromarg"
+    monkeypatch.setenv("CAN_INTERFACE", "socketcan")
+    assert bus_config(config_file=str(conf))["interface"] == "socketcan"
+
+
+def test_node_modules_do_not_import_the_design_tooling():
+    # A node process must start fast (inside the VM importing python-control takes minutes).
+    code = ("import sys, hil.cmd_hil, hil.can_run, hil.can_nodes; "
+            "bad = [m for m in ('control', 'matplotlib', 'scipy') if m in sys.modules]; print(bad); "
+            "sys.exit(1 if bad else 0)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert r.returncode == 0, r.stdout + r.stderr
