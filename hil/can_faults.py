@@ -86,13 +86,13 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
             if not params["ms"] > 0:
                 raise ValueError("ms must be positive")
         if kind == "corrupt":
-            params["byte"] = int(params.get("byte", 2), 0)
+            params["byte"] = int(params.get("byte", "2"), 0)
             params["mask"] = int(params.get("mask", "0x01"), 0)
             if not (0 <= params["byte"] < 8 and 0 < params["mask"] < 256):
                 raise ValueError("byte must be 0..7 and mask 1..255")
         if kind == "babble":
             params["rate"] = float(params.get("rate", 1000.0))
-            params["seed"] = int(params.get("seed", 1), 0)
+            params["seed"] = int(params.get("seed", "1"), 0)
             ids = params.get("ids", "unused")
             if ids not in ("unused", "used"):
                 ids = int(ids, 0)

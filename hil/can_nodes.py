@@ -11,9 +11,11 @@ to send, so `ddtrack hil replay` can drive it from a log):
   the same SampleTick, both usable (E2E OK or SOME_LOST). A complete cycle
   runs one firmware step for sample k (unwrapped from SampleTick) and sends
   one CtrlMotorVoltage answering that tick.
-- Watchdog per feedback message: a frame is missing when no usable one came
-  for 1.5 watchdog periods after the last, and again every period after that
-  (period: the DBC cycle time in real time, `lockstep_wait` in lockstep).
+- Watchdog per feedback message: a frame is missing when none came for 1.5
+  watchdog periods after the last, and again every period after that
+  (period: the DBC cycle time in real time, `lockstep_wait` in lockstep). An
+  invalid frame counts once, as invalid; a repeated one (frozen counter) is
+  no new data and so, in time, missing.
 - FAULT (zero voltage, CmdStatus FAULT, CtrlState FAULT) after `fault_after`
   (3) consecutive missing or invalid (bad CRC, wrong DLC, wrong sequence)
   frames of one feedback message. In FAULT every complete cycle and every
@@ -149,6 +151,7 @@ class ControllerNode:
         self.deadline: dict[str, float | None] = {cc.SPEED: None, cc.CURRENT: None}
         self.wd_misses = {cc.SPEED: 0, cc.CURRENT: 0}
         self.last_feedback: float | None = None
+        self.last_usable: dict[str, float | None] = {cc.SPEED: None, cc.CURRENT: None}
         self.good_cycles = 0
         self.last_plant: float | None = None
         self.next_hb: float | None = None
@@ -223,13 +226,17 @@ class ControllerNode:
         if spec is None:
             return None
         name = spec.name
+        t = msg.timestamp or now
         if cls.invalid:
             if name in FEEDBACK:
                 self._bad(name, now, f"{cls.name} {name}", out)
+                # The frame came, but bad: it counts once, as invalid, not again as missing.
+                d = self.deadline[name]
+                if d is not None:
+                    self.deadline[name] = max(d, t + 1.5 * self.t.watchdog_period)
             return None
         if cls is RxClass.REPEATED:
             return None
-        t = msg.timestamp or now
         self.last_plant = t
         self.mon[name].on_rx(t)
         vals = self.codec.decode(name, bytes(msg.data))
@@ -237,7 +244,7 @@ class ControllerNode:
             self._plant_status(vals, now, out)
             return None
         self.streak[name] = 0
-        self.last_feedback = t
+        self.last_feedback = self.last_usable[name] = t
         if self.done_since is None:
             self.deadline[name] = t + 1.5 * self.t.watchdog_period
         tick = int(vals["SampleTick"])
@@ -297,8 +304,10 @@ class ControllerNode:
         if self.state == cc.CTRL_RUN and self.streak[name] >= self.t.fault_after:
             self.state = cc.CTRL_FAULT
             since = None if self.last_feedback is None else now - self.last_feedback
-            self.events.append({"t": now, "event": "FAULT", "reason": reason, "k": self.last_k,
-                                "since_last_feedback_ms": None if since is None else since * 1e3})
+            last = self.last_usable[name]
+            self.events.append({"t": now, "event": "FAULT", "reason": reason, "k": self.last_k, "message": name,
+                                "since_last_feedback_ms": None if since is None else since * 1e3,
+                                "since_last_good_frame_ms": None if last is None else (now - last) * 1e3})
             out.append(self._zero(self.last_k + 1))
             out.append(self._status())
             return True

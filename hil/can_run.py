@@ -207,7 +207,8 @@ def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | N
         send(node.poll(clock()))
 
 
-def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | None = None) -> dict:
+def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | None = None,
+                       stop: threading.Event | None = None) -> dict:
     """`ddtrack hil controller`: the firmware on its own bus connection."""
     node = make_controller_node(ctx)
     injector = _injector(ctx, faults, cc.CTRL_TX, cc.VOLTAGE, lambda: open_bus(bus_cfg))
@@ -215,7 +216,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     try:
         with _Signals():
             try:
-                drive_controller(node, port)
+                drive_controller(node, port, stop)
             except Terminated as exc:
                 node._finish(time.time(), cc.CTRL_ABORT, f"terminated ({exc})", [])
     finally:
@@ -249,34 +250,37 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
 
 def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, controller_faults=None) -> dict:
     """Both nodes in this process on a python-can virtual bus; the plant runs in a thread."""
+    for f in plant_faults or ():
+        parse_fault(f, ctx.codec, cc.PLANT_TX)
+    for f in controller_faults or ():
+        parse_fault(f, ctx.codec, cc.CTRL_TX)
     cfg = dict(bus_cfg)
     if not cfg.get("channel") or cfg.get("channel") == "vcan0":
         cfg["channel"] = f"ddtrack-{os.getpid()}-{time.monotonic_ns()}"
-    stop = threading.Event()
+    stop_plant, plant_failed = threading.Event(), threading.Event()
     result: dict = {}
-
     # Separate codecs: each node owns its saturation counters, as two processes would.
     pctx = replace(ctx, codec=cc.Codec())
-    th = threading.Thread(target=lambda: _run_plant_thread(pctx, cfg, out, plant_faults, stop, result),
-                          name="ddtrack-plant", daemon=True)
+
+    def plant() -> None:
+        try:
+            result["plant"] = plant_process(pctx, cfg, out, plant_faults, stop=stop_plant, in_thread=True)
+        except BaseException as exc:  # re-raised in the main thread
+            result["plant_error"] = exc
+            plant_failed.set()
+
+    th = threading.Thread(target=plant, name="ddtrack-plant", daemon=True)
     th.start()
     try:
-        controller = controller_process(ctx, cfg, out, controller_faults)
+        controller = controller_process(ctx, cfg, out, controller_faults, stop=plant_failed)
     finally:
-        th.join(timeout=ctx.timing.peer_timeout + ctx.timing.start_timeout + 5.0)
+        th.join(timeout=ctx.timing.peer_timeout + 5.0)
         if th.is_alive():
-            stop.set()
+            stop_plant.set()
             th.join(timeout=5.0)
     if "plant_error" in result:
         raise result["plant_error"]
     return {"plant": result.get("plant"), "controller": controller}
-
-
-def _run_plant_thread(ctx, cfg, out, faults, stop, result) -> None:
-    try:
-        result["plant"] = plant_process(ctx, cfg, out, faults, stop=stop, in_thread=True)
-    except BaseException as exc:  # reported by the main thread
-        result["plant_error"] = exc
 
 
 def _node_main(role: str, spec: RunSpec, mode: str, timing_kw: dict, bus_cfg: dict, out: Path,

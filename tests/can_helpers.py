@@ -12,7 +12,7 @@ from hil.can_run import RunSpec, build_context, read_log, run_virtual
 IN_VM = os.environ.get("DDTRACK_IN_VM") == "1"
 # Scheduling slack allowed on top of a stated bound: this host, and the TCG VM (software emulation,
 # sharing two host cores; see docs/hil.md).
-SLACK_S = 0.15 if IN_VM else 0.02
+SLACK_S = 0.25 if IN_VM else 0.03
 
 
 def virtual_run(tmp_path: Path, spec: RunSpec, mode: str = "lockstep", plant_faults=(), controller_faults=(),

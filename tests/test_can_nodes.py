@@ -143,6 +143,7 @@ def test_watchdog_fault_at_three_and_a_half_periods(ctx):
     assert n.state == cc.CTRL_FAULT
     fault = [e for e in n.events if e["event"] == "FAULT"][0]
     assert fault["since_last_feedback_ms"] == pytest.approx(35.0, abs=0.01)  # last feedback: the current frame
+    assert fault["since_last_good_frame_ms"] == pytest.approx(35.1, abs=0.01)  # last speed frame
     assert "missing PlantWheelSpeed" in fault["reason"]
     assert n.t.fault_bound == pytest.approx(0.035)
     assert any(c["CmdStatus"] == cc.CMD_FAULT for c in commands(Codec(), out))
