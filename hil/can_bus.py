@@ -8,12 +8,17 @@ socketcan on vcan0.
 A `Port` sends and receives through one bus and writes every frame it puts on
 or takes off the bus to a candump-format log (python-can's
 `CanutilsLogWriter`, the writer `can.Logger` picks for `.log`; `T` marks
-frames sent, `R` frames received). The file is line-buffered, so a node killed
-at any moment leaves a log that is complete up to its last frame.
+frames sent, `R` frames received). Lines are collected in memory and written
+with one `write()` of whole lines each time the node is about to wait for the
+bus (and at close): a node killed at any moment leaves a log without a torn
+line, complete up to its last wait, i.e. missing at most the frames of the
+burst it was handling (a write per frame costs more than the rest of a cycle
+when both nodes share one interpreter).
 """
 from __future__ import annotations
 
 import errno
+import os
 import socket
 import time
 from pathlib import Path
@@ -99,6 +104,35 @@ def open_bus(cfg: dict, *, receive_own_messages: bool = False) -> can.BusABC:
         raise LinkError(f"cannot open a {where}: {exc}") from exc
 
 
+class _LineSink:
+    """Text sink for the log writer: lines are kept until `flush()` writes them in one system call."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.parts: list[str] = []
+
+    def write(self, text: str) -> int:
+        self.parts.append(text)
+        return len(text)
+
+    def flush(self) -> None:
+        if self.parts and self.fd >= 0:
+            data = "".join(self.parts).encode("ascii", "replace")
+            self.parts.clear()
+            view = memoryview(data)
+            while view:
+                n = os.write(self.fd, view)
+                view = view[n:]
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            if self.fd >= 0:
+                os.close(self.fd)
+                self.fd = -1
+
+
 class Port:
     """One node's access to the bus: send / recv, candump log, optional fault injector on the tx side."""
 
@@ -106,8 +140,8 @@ class Port:
                  clock: Callable[[], float] = time.time) -> None:
         self.bus = bus
         self.channel = channel_name
-        self._file = open(log_path, "w", buffering=1, encoding="ascii")
-        self.log = CanutilsLogWriter(self._file, channel=channel_name)
+        self._sink = _LineSink(log_path)
+        self.log = CanutilsLogWriter(self._sink, channel=channel_name)
         self.injector = injector
         self.clock = clock
         self.tx = 0
@@ -150,6 +184,8 @@ class Port:
             nxt = self.injector.next_due()
             if nxt is not None:
                 timeout = min(timeout, nxt - self.clock())
+        if timeout > 0.0:
+            self._sink.flush()  # about to wait: the log is complete up to now
         try:
             msg = self.bus.recv(timeout=max(0.0, timeout))
         except (can.CanError, OSError):

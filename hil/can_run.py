@@ -179,6 +179,16 @@ def _injector(ctx: Context, faults: list[str], own: tuple[str, ...], cyclic: str
     return FaultInjector(specs, ctx.codec, cyclic, bus_factory) if specs else None
 
 
+def _port(bus_cfg: dict, out: Path, role: str, injector) -> Port:
+    out.mkdir(parents=True, exist_ok=True)
+    bus = open_bus(bus_cfg)
+    try:
+        return Port(bus, out / f"{role}.log", str(bus_cfg.get("channel")), injector)
+    except OSError as exc:
+        bus.shutdown()
+        raise LinkError(f"cannot write {out / (role + '.log')}: {exc.strerror}") from exc
+
+
 def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | None = None,
                      clock=time.time) -> None:
     vid = node.codec.specs[cc.VOLTAGE].frame_id
@@ -212,7 +222,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     """`ddtrack hil controller`: the firmware on its own bus connection."""
     node = make_controller_node(ctx)
     injector = _injector(ctx, faults, cc.CTRL_TX, cc.VOLTAGE, lambda: open_bus(bus_cfg))
-    port = Port(open_bus(bus_cfg), out / "controller.log", str(bus_cfg.get("channel")), injector)
+    port = _port(bus_cfg, out, "controller", injector)
     try:
         with _Signals():
             try:
@@ -232,7 +242,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     node = PlantNode(ctx.design, ctx.scenario, ctx.codec, ctx.timing)
     node.stop = stop
     injector = _injector(ctx, faults, cc.PLANT_TX, cc.SPEED, lambda: open_bus(bus_cfg))
-    port = Port(open_bus(bus_cfg), out / "plant.log", str(bus_cfg.get("channel")), injector)
+    port = _port(bus_cfg, out, "plant", injector)
     try:
         with _Signals():
             try:

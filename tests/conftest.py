@@ -1,7 +1,6 @@
 import pytest
 
 from codegen import config
-from codegen.design import design
 
 
 @pytest.fixture(scope="session")
@@ -11,9 +10,13 @@ def cfg():
 
 @pytest.fixture(scope="session")
 def cal_design(cfg):
+    from codegen.design import design  # imported when needed: python-control takes minutes to import in the VM
+
     return design(cfg.robot_set("calibrated"))
 
 
 @pytest.fixture(scope="session")
 def printed_design(cfg):
+    from codegen.design import design
+
     return design(cfg)

@@ -1,0 +1,128 @@
+"""Bench of the CAN HIL link (a measurement, not a test): lockstep throughput and real-time jitter.
+
+    python -m hil.bench_hil            # lockstep 3000 cycles, real time 60 s (6000 periods)
+    python -m hil.bench_hil --quick    # lockstep 1000 cycles, real time 10 s
+
+Lockstep: cycles per second over the virtual bus (plant in a thread) and, where
+this kernel has SocketCAN, over vcan0 with two processes; the in-process loop
+(same quantization) is measured in the same run for the ratio. Real time: the
+plant's tick lateness (wake-up after its 10 ms deadline) p50 / p99 / max,
+command deadline misses and overruns. Targets: lockstep >= 2000 cycles/s on the
+virtual bus; real time p99 lateness < 1 ms with no missed deadline in 6000
+periods. Inside the VM (`ddtrack hil vm -- python -m hil.bench_hil`) the
+figures are those of software emulation.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from codegen import config as config_mod
+
+from . import can_run
+from .can_bus import vcan_reason
+from .can_run import RunSpec, build_context
+
+TARGET_LOCKSTEP = 2000.0
+TARGET_P99_MS = 1.0
+
+
+def _params_file(tmp: Path, lap_s: float) -> str:
+    """The default parameters with a circle lap of `lap_s` seconds (a run of lap_s / Ts periods)."""
+    text = config_mod.defaults_text()
+    old = "circle_period = 30.0"
+    if old not in text:
+        raise SystemExit("bench: the default parameter file has no 'circle_period = 30.0' line")
+    path = tmp / "bench.toml"
+    path.write_text(text.replace(old, f"circle_period = {lap_s!r}"), encoding="utf-8")
+    return str(path)
+
+
+def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
+    spec = RunSpec("circle", 1, controller, steps=steps)
+    ctx = build_context(spec, "lockstep")
+    t0 = time.perf_counter()
+    ref = can_run.inprocess_reference(ctx)
+    inproc = steps / (time.perf_counter() - t0)
+    out = {"controller": controller, "steps": steps, "inprocess_cycles_per_s": inproc}
+    res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, tmp / f"ls-virtual-{controller}")
+    p = res["plant"]["node"]
+    out["virtual_cycles_per_s"] = p["cycles_per_s"]
+    out["virtual_identical"] = p["metrics"] == ref.metrics.as_dict()
+    if vcan:
+        d = tmp / f"ls-vcan-{controller}"
+        d.mkdir()
+        r = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"}, {}, d, [], [], 600.0)
+        if r.get("plant"):
+            out["vcan_cycles_per_s"] = r["plant"]["node"]["cycles_per_s"]
+            out["vcan_identical"] = r["plant"]["node"]["metrics"] == ref.metrics.as_dict()
+    return out
+
+
+def realtime(seconds: float, tmp: Path, interface: str) -> dict:
+    params = _params_file(tmp, max(seconds, 1.0))
+    spec = RunSpec("circle", 1, "lqr", params=params)
+    ctx = build_context(spec, "realtime")
+    d = tmp / f"rt-{interface}"
+    d.mkdir()
+    if interface == "virtual":
+        res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, d)
+    else:
+        res = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"}, {}, d, [], [],
+                                    seconds * 2 + 120.0)
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    t = p["timing"]
+    return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"],
+            "round_trip": t["round_trip"], "misses": t["command_deadline_misses"], "overruns": t["overruns"],
+            "controller_latency": c["timing"]["controller_latency"], "faults": c["faults"],
+            "safe_entries": p["safe_entries"]}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m hil.bench_hil", description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short runs (lockstep 1000 cycles, real time 10 s)")
+    ap.add_argument("--seconds", type=float, help="real-time run length (default 60, --quick 10)")
+    ap.add_argument("--controllers", default="lqr,pid,flc", help="lockstep controllers (default lqr,pid,flc)")
+    ap.add_argument("--no-realtime", action="store_true", help="skip the real-time runs")
+    args = ap.parse_args(argv)
+    steps = 1000 if args.quick else 3000
+    seconds = args.seconds or (10.0 if args.quick else 60.0)
+    why = vcan_reason("vcan0")
+    vcan = why is None
+    where = "inside the VM (TCG software emulation)" if os.environ.get("DDTRACK_IN_VM") == "1" else "on this host"
+    print(f"ddtrack HIL bench {where}, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}")
+    if not vcan:
+        print(f"  vcan0: not available ({why}); vcan figures: `ddtrack hil vm -- python -m hil.bench_hil`")
+    with tempfile.TemporaryDirectory(prefix="ddtrack-bench-") as tmpd:
+        tmp = Path(tmpd)
+        print(f"\nlockstep, circle Test 1, {steps} cycles (cycles/s; in-process = same loop without CAN):")
+        for ctl in args.controllers.split(","):
+            r = lockstep(ctl.strip(), steps, tmp, vcan)
+            line = (f"  {ctl:4s} in-process {r['inprocess_cycles_per_s']:7.0f}   virtual bus "
+                    f"{r['virtual_cycles_per_s']:7.0f} (x{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f}"
+                    f", {'identical' if r['virtual_identical'] else 'DIFFERENT'})")
+            if "vcan_cycles_per_s" in r:
+                line += (f"   vcan0 2 processes {r['vcan_cycles_per_s']:7.0f} "
+                         f"({'identical' if r['vcan_identical'] else 'DIFFERENT'})")
+            ok = r["virtual_cycles_per_s"] >= TARGET_LOCKSTEP
+            print(line + f"   target >= {TARGET_LOCKSTEP:.0f} on virtual: {'met' if ok else 'NOT met'}")
+        if not args.no_realtime:
+            print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr:")
+            for iface in ["virtual"] + (["socketcan"] if vcan else []):
+                r = realtime(seconds, tmp, iface)
+                la, rt = r["lateness"], r["round_trip"]
+                ok = la["p99_ms"] is not None and la["p99_ms"] < TARGET_P99_MS and r["misses"] == 0
+                print(f"  {iface:9s} tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
+                      f"{la['max_ms']:.3f} ms; round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
+                      f"{r['misses']} missed deadlines, {r['overruns']} overruns in {r['periods']} periods; "
+                      f"faults {r['faults']}, SAFE {r['safe_entries']}   target (p99 < {TARGET_P99_MS:g} ms, "
+                      f"0 misses): {'met' if ok else 'NOT met'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

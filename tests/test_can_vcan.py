@@ -1,0 +1,220 @@
+"""Over a real SocketCAN vcan0, plant and controller as two processes: equality, real time, kill, SIGSTOP.
+
+These need vcan0 (`ip link add dev vcan0 type vcan && ip link set up vcan0`). On a kernel without CAN
+they are skipped here and run inside the VM: `python -m hil.vm -- python -m pytest -m vcan
+tests/test_can_vcan.py`. Inside the VM (software emulation on shared host cores) timing slack is
+larger; see `can_helpers.SLACK_S` and docs/hil.md.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import can
+import pytest
+
+from can_helpers import IN_VM, SLACK_S, RunSpec, assert_log_complete, build_context, classes, events
+from hil import can_codec as cc
+from hil import can_run
+from hil.can_bus import open_bus, vcan_reason
+from hil.can_e2e import Receiver, RxClass
+
+CHANNEL = os.environ.get("DDTRACK_VCAN", "vcan0")
+_why = vcan_reason(CHANNEL)
+pytestmark = [pytest.mark.vcan,
+              pytest.mark.skipif(_why is not None, reason=f"needs SocketCAN {CHANNEL}: {_why or ''}; run these "
+                                                          "inside `python -m hil.vm -- python -m pytest -m vcan`")]
+BUS = {"interface": "socketcan", "channel": CHANNEL}
+# Lockstep wait inside the VM: a frame there can take 100+ ms (TCG), and a wait that short would count
+# it as lost and break the equality the test checks.
+LOCKSTEP_WAIT = 1.0 if IN_VM else 0.25
+TIMEOUT = 120.0 if IN_VM else 30.0
+
+
+def start(role, spec, out, mode="realtime", faults=(), **timing):
+    return can_run.start_node(role, spec, mode, timing, BUS, out, list(faults))
+
+
+def summary(out: Path, role: str) -> dict:
+    import json
+    return json.loads((out / f"{role}.json").read_text())
+
+
+def wait_for_commands(log: Path, n: int, timeout: float = TIMEOUT) -> None:
+    """Until the log holds n command frames (the run has reached sample ~n)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if log.is_file() and log.read_text(errors="replace").count(" 100#") >= n:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"{log}: fewer than {n} commands after {timeout:g} s")
+
+
+def join_all(procs, timeout=TIMEOUT):
+    deadline = time.monotonic() + timeout
+    for p in procs:
+        p.join(max(0.1, deadline - time.monotonic()))
+    alive = [p.name for p in procs if p.is_alive()]
+    for p in procs:
+        can_run.stop_process(p)
+    assert not alive, f"still running after {timeout:g} s: {alive}"
+
+
+def after(s, kinds, k0):
+    return next((e for e in s["node"]["events"] if e["event"] in kinds and e["k"] >= k0), None)
+
+
+def test_lockstep_over_vcan_equals_inprocess(tmp_path):
+    spec = RunSpec("circle", 2, "lqr", steps=300)
+    ctx = build_context(spec, "lockstep", lockstep_wait=LOCKSTEP_WAIT)
+    res = can_run.run_processes(ctx, BUS, {"lockstep_wait": LOCKSTEP_WAIT}, tmp_path, [], [], TIMEOUT)
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    assert res["plant_exitcode"] == 0 and res["controller_exitcode"] == 0, res
+    assert p["timing"]["command_deadline_misses"] == 0
+    assert p["metrics"] == can_run.inprocess_reference(ctx).metrics.as_dict()
+    assert res["plant"]["interface"] == "socketcan" and not res["plant"]["plant_in_thread"]
+    assert_log_complete(tmp_path / "plant.log", res["plant"])
+    assert_log_complete(tmp_path / "controller.log", res["controller"])
+    r = can_run.replay(ctx, tmp_path / "plant.log")
+    assert r["identical"] and r["commands_recorded"] == 300
+
+
+def test_realtime_over_vcan(tmp_path):
+    spec = RunSpec("circle", 1, "pid", steps=300)
+    ctx = build_context(spec, "realtime")
+    res = can_run.run_processes(ctx, BUS, {}, tmp_path, [], [], TIMEOUT)
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    assert p["result"] == "DONE" and p["steps"] == 300, res.get("plant_console")
+    assert c["result"] == "DONE", res.get("controller_console")
+    t = p["timing"]
+    assert t["tick_lateness"]["n"] == 301
+    # Stated tolerances (docs/hil.md): on a host p99 tick lateness under 1 ms is the bench's target; these
+    # bounds only catch a broken clock loop. Inside the VM (TCG) periods are often missed outright.
+    if IN_VM:
+        assert t["tick_lateness"]["p50_ms"] < 10.0
+    else:
+        assert t["tick_lateness"]["p99_ms"] < 5.0 and t["command_deadline_misses"] <= 3
+    assert_log_complete(tmp_path / "plant.log", res["plant"])
+    assert_log_complete(tmp_path / "controller.log", res["controller"])
+
+
+def test_socketcan_odd_frames_are_classified_not_fatal():
+    codec = cc.Codec()
+    tx, rxbus = open_bus(BUS), open_bus(BUS)
+    try:
+        rx = Receiver([codec.specs[cc.SPEED]])
+        good = codec.encode(cc.SPEED, {"WheelSpeedR": 1.0, "WheelSpeedL": 1.0, "SampleTick": 0}, 0)
+        sent = [can.Message(arbitration_id=0x110, data=good, is_extended_id=False),
+                can.Message(arbitration_id=0x110, data=good, is_extended_id=True),
+                can.Message(arbitration_id=0x110, is_remote_frame=True, dlc=8, is_extended_id=False),
+                can.Message(arbitration_id=0x110, data=good[:5], is_extended_id=False),
+                can.Message(arbitration_id=0x5A5, data=b"\x00", is_extended_id=False)]
+        for m in sent:
+            tx.send(m)
+        got = [rx.classify(rxbus.recv(5.0))[0] for _ in sent]
+        assert got == [RxClass.OK, RxClass.UNKNOWN_ID, RxClass.UNKNOWN_ID, RxClass.WRONG_DLC, RxClass.UNKNOWN_ID]
+    finally:
+        tx.shutdown()
+        rxbus.shutdown()
+
+
+def test_babbling_node_over_vcan(tmp_path):
+    spec = RunSpec("circle", 1, "lqr", steps=200)
+    ctx = build_context(spec, "lockstep", lockstep_wait=LOCKSTEP_WAIT)
+    res = can_run.run_processes(ctx, BUS, {"lockstep_wait": LOCKSTEP_WAIT}, tmp_path,
+                                ["babble@20+60,ids=unused,rate=300"], [], TIMEOUT)
+    p, c = res["plant"], res["controller"]
+    assert p["node"]["result"] == c["node"]["result"] == "DONE"
+    assert c["node"]["rx_totals"]["UNKNOWN_ID"] > 5 and p["node"]["rx_totals"]["UNKNOWN_ID"] > 5
+    assert c["node"]["rx_totals"]["BAD_CRC"] == 0 and c["node"]["faults"] == 0
+    if p["node"]["timing"]["command_deadline_misses"] == 0:
+        # No frame took longer than the lockstep wait (the babbler shares the plant's interpreter; in the
+        # VM it can starve it): then the babble changed nothing at all.
+        assert p["node"]["metrics"] == can_run.inprocess_reference(ctx).metrics.as_dict()
+
+
+# -- kill and SIGSTOP: the survivor reaches its safe state within the bound; logs stay complete -------------
+
+SPEC_RT = RunSpec("circle", 1, "lqr", steps=400)
+PEER = 1.0  # peer timeout in these tests [s]
+
+
+def _pair(tmp_path, **timing):
+    ctrl = start("controller", SPEC_RT, tmp_path, peer_timeout=PEER, **timing)
+    plant = start("plant", SPEC_RT, tmp_path, peer_timeout=PEER, **timing)
+    return plant, ctrl
+
+
+def test_kill_plant(tmp_path):
+    plant, ctrl = _pair(tmp_path)
+    try:
+        wait_for_commands(tmp_path / "controller.log", 100)
+        os.kill(plant.pid, signal.SIGKILL)
+        plant.join(10)
+        join_all([ctrl])
+    finally:
+        for p in (plant, ctrl):
+            can_run.stop_process(p)
+    c = summary(tmp_path, "controller")
+    t = build_context(SPEC_RT, peer_timeout=PEER).timing
+    fault = after(c, ("FAULT",), 90)
+    assert fault is not None or c["node"]["events"][-2]["event"] == "FAULT", c["node"]["events"]
+    if fault is not None:
+        assert fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, fault
+    assert c["node"]["result"] == "ABORT" and "no valid frame from the plant" in c["node"]["error"]
+    assert_log_complete(tmp_path / "controller.log", c)
+    assert_log_complete(tmp_path / "plant.log")  # killed: complete up to its last frame, no torn line
+    assert not (tmp_path / "plant.json").exists()
+
+
+def test_kill_controller(tmp_path):
+    plant, ctrl = _pair(tmp_path)
+    try:
+        wait_for_commands(tmp_path / "controller.log", 100)
+        os.kill(ctrl.pid, signal.SIGKILL)
+        ctrl.join(10)
+        join_all([plant])
+    finally:
+        for p in (plant, ctrl):
+            can_run.stop_process(p)
+    s = summary(tmp_path, "plant")
+    t = build_context(SPEC_RT, peer_timeout=PEER).timing
+    safe = after(s, ("SAFE",), 90)
+    assert safe is not None, s["node"]["events"]
+    assert t.cmd_timeout * 1e3 <= safe["since_last_command_ms"] <= (t.safe_bound + SLACK_S) * 1e3, safe
+    assert s["node"]["result"] == "ABORT" and s["node"]["safe_periods"] > 0
+    assert_log_complete(tmp_path / "plant.log", s)
+    assert_log_complete(tmp_path / "controller.log")
+
+
+@pytest.mark.parametrize("victim", ["plant", "controller"])
+def test_sigstop_and_continue(tmp_path, victim):
+    plant, ctrl = _pair(tmp_path)
+    procs = {"plant": plant, "controller": ctrl}
+    try:
+        wait_for_commands(tmp_path / "controller.log", 100)
+        os.kill(procs[victim].pid, signal.SIGSTOP)
+        time.sleep(0.4)  # longer than the safe-state bounds, shorter than the peer timeout
+        os.kill(procs[victim].pid, signal.SIGCONT)
+        join_all([plant, ctrl])
+    finally:
+        for p in procs.values():
+            can_run.stop_process(p)
+    p, c = summary(tmp_path, "plant"), summary(tmp_path, "controller")
+    t = build_context(SPEC_RT, peer_timeout=PEER).timing
+    if victim == "plant":
+        # The controller sees the feedback stop: FAULT within the bound, then recovers.
+        fault = after(c, ("FAULT",), 90)
+        assert fault is not None and fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, fault
+        assert after(c, ("RECOVER",), fault["k"]) is not None
+        assert p["node"]["overruns"] >= 1  # the plant noticed its own stall
+    else:
+        safe = after(p, ("SAFE",), 90)
+        assert safe is not None and safe["since_last_command_ms"] <= (t.safe_bound + SLACK_S) * 1e3, safe
+        assert after(p, ("RECOVER",), safe["k"]) is not None
+    assert p["node"]["result"] == "DONE" and c["node"]["result"] == "DONE"
+    assert p["node"]["steps"] == SPEC_RT.steps
+    assert_log_complete(tmp_path / "plant.log", p)
+    assert_log_complete(tmp_path / "controller.log", c)
