@@ -260,6 +260,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
 
 def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, controller_faults=None) -> dict:
     """Both nodes in this process on a python-can virtual bus; the plant runs in a thread."""
+    make_controller_node(ctx)  # a controller that cannot be built fails here, not after the plant started
     for f in plant_faults or ():
         parse_fault(f, ctx.codec, cc.PLANT_TX)
     for f in controller_faults or ():
@@ -346,6 +347,7 @@ def stop_process(p, timeout: float = 5.0) -> None:
 def run_processes(ctx: Context, bus_cfg: dict, timing_kw: dict, out: Path, plant_faults, controller_faults,
                   timeout: float) -> dict:
     """Plant and controller as two processes (socketcan and any other interface that links processes)."""
+    make_controller_node(ctx)  # fail before forking if the controller cannot be built
     procs = {}
     try:
         for role, faults in (("controller", controller_faults), ("plant", plant_faults)):

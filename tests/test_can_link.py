@@ -182,3 +182,13 @@ def test_node_modules_do_not_import_the_design_tooling():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
                        env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
     assert r.returncode == 0, r.stdout + r.stderr
+
+
+def test_fixed_point_firmware_passes_through(capsys, tmp_path):
+    code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "lockstep", "--arith", "fixed",
+                          "--steps", "100", "--out", str(tmp_path))
+    if code == 2:  # the fixed-point firmware is not in this build yet: a clear error, nothing started
+        assert "--arith = 'fixed'" in err and not (tmp_path / "plant.log").exists()
+    else:
+        assert code == 0 and "same CAN quantization: identical" in out, out + err
+        assert json.loads((tmp_path / "controller.json").read_text())["node"]["arith"] == "fixed"
