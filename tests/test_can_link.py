@@ -136,11 +136,11 @@ def test_cli_errors_are_one_line(capsys, tmp_path, argv, message):
 
 def test_cli_refuses_a_period_the_dbc_does_not_have(capsys, tmp_path):
     from codegen import config
-    text = config.defaults_text().replace("Ts = 0.01", "Ts = 0.02")
+    text = config.defaults_text().replace("Ts = 0.01", "Ts = 0.015")  # N Ts < 2: the design accepts it, the DBC does not
     (tmp_path / "p.toml").write_text(text)
     code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--params", str(tmp_path / "p.toml"),
                           "--out", str(tmp_path))
-    assert code == 2 and "control.Ts = 0.02" in err and "GenMsgCycleTime" in err
+    assert code == 2 and "control.Ts = 0.015" in err and "GenMsgCycleTime" in err
 
 
 @pytest.mark.skipif(af_can_reason() is None, reason="this kernel has SocketCAN: the no-CAN error path cannot occur")
