@@ -56,10 +56,13 @@ class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
     def __init__(self, design: Design, scenario: Scenario, controller: str, arith: str = "float",
-                 flc_path: str = "exact") -> None:
+                 flc_path: str = "exact", tracker: Tracker | None = None) -> None:
         self.scenario = scenario
-        kind, outer, estimator = split_controller(controller)
-        self.tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, flc_path, outer=outer)
+        # `tracker`: another implementation with Tracker's API (e.g. codegen.cfirmware.CTracker, the C firmware)
+        if tracker is None:
+            kind, outer, estimator = split_controller(controller)
+            tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, flc_path, outer=outer)
+        self.tracker = tracker
         self._zd_now = Pose()
         self._zd_next = Pose()
         self._zd = scenario.zd.tolist()  # plain floats: cheaper per step than indexing numpy
@@ -155,10 +158,12 @@ class CaseResult:
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
              meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
              flc_path: str = "exact", robot: RobotConfig | None = None,
-             observer: Callable[[int, ControllerSide], None] | None = None) -> CaseResult:
+             observer: Callable[[int, ControllerSide], None] | None = None,
+             tracker: Tracker | None = None) -> CaseResult:
     """One closed-loop run in this process (`robot`: plant parameters other than the design's;
-    `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate)."""
-    ctl = ControllerSide(design, scenario, controller, arith, flc_path)
+    `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate;
+    `tracker`: see ControllerSide)."""
+    ctl = ControllerSide(design, scenario, controller, arith, flc_path, tracker)
     sim = PlantSide(design, scenario, robot)
     wheel_ref = sim.record.wheel_ref
     ref = ctl.tracker.ref
