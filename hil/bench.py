@@ -128,8 +128,93 @@ def machine() -> str:
             f"Python {platform.python_version()}")
 
 
-# Later sections (C step cost, HIL) register here: name -> function(args) -> Section.
-EXTRA_SECTIONS: dict[str, object] = {}
+C_DIR = Path(__file__).resolve().parent.parent / "c_export"
+C_UNITS = ("refgen", "lqr", "pid", "flc_exact", "flc_lut")
+
+
+def _callgrind_total(binary: Path, unit: str, n: int, tmp: Path) -> int:
+    out = tmp / f"cg.{unit}.{n}"
+    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(binary), unit, str(n)],
+                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    for line in out.read_text().splitlines():
+        if line.startswith(("summary:", "totals:")):
+            return int(line.split()[1])
+    raise RuntimeError(f"no totals in {out}")
+
+
+def c_step_cost(args) -> Section:
+    sec = Section("C step cost: instructions per step on the host build (valgrind callgrind, gcc -O2)")
+    import shutil
+    import tempfile
+
+    if shutil.which("valgrind") is None or shutil.which("gcc") is None:
+        sec.add("skipped: valgrind or gcc not installed (apt-get install valgrind gcc)")
+        return sec
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        binary = tmp / "bench_steps"
+        srcs = sorted(str(p) for p in (C_DIR / "src").glob("*.c"))
+        subprocess.run(["gcc", "-std=c99", "-O2", f"-I{C_DIR / 'include'}", f"-I{C_DIR / 'generated'}", "-o",
+                        str(binary), str(C_DIR / "test" / "bench_steps.c"), *srcs], check=True)
+        sec.add("Counted as (total instructions at 2,000 steps - at 1,000 steps) / 1,000, which removes start-up; "
+                "it includes the driver loop that makes the inputs (six LCG draws, about 60 instructions).")
+        sec.add("")
+        sec.add("| unit | instructions / step |")
+        sec.add("|---|---|")
+        for unit in C_UNITS:
+            per = (_callgrind_total(binary, unit, 2000, tmp) - _callgrind_total(binary, unit, 1000, tmp)) / 1000
+            sec.add(f"| {unit} | {per:,.0f} |")
+    return sec
+
+
+def cortex_m_size(args) -> Section:
+    sec = Section("Cortex-M4F and M0 flash / RAM (`make -C c_export size`, arm-none-eabi-gcc -Os, --gc-sections)")
+    import shutil
+
+    if shutil.which("arm-none-eabi-gcc") is None:
+        sec.add("skipped: arm-none-eabi-gcc not installed (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
+        return sec
+    proc = subprocess.run(["make", "-s", "-C", str(C_DIR), "size"], capture_output=True, text=True)
+    if proc.returncode != 0:
+        sec.add(f"`make size` failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
+        return sec
+    sec.add("```")
+    for line in proc.stdout.strip().splitlines():
+        sec.add(line)
+    sec.add("```")
+    return sec
+
+
+def hil_section(args) -> Section:
+    sec = Section("HIL: lockstep cycles per second and real-time jitter (virtual bus, this host)")
+    import tempfile
+
+    from . import bench_hil
+
+    steps = 1000 if args.quick else 3000
+    seconds = 10.0 if args.quick else 60.0
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        sec.add(f"Lockstep, circle / Test 1, {steps} cycles (target >= {bench_hil.TARGET_LOCKSTEP:.0f} cycles/s):")
+        sec.add("")
+        sec.add("| controller | in-process cycles/s | virtual bus cycles/s | ratio | EM identical |")
+        sec.add("|---|---|---|---|---|")
+        for ctl in CONTROLLERS:
+            r = bench_hil.lockstep(ctl, steps, tmp, vcan=False)
+            sec.add(f"| {ctl} | {r['inprocess_cycles_per_s']:,.0f} | {r['virtual_cycles_per_s']:,.0f} | "
+                    f"{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f} | {r['virtual_identical']} |")
+        r = bench_hil.realtime(seconds, tmp, "virtual")
+        la, rt = r["lateness"], r["round_trip"]
+        sec.add("")
+        sec.add(f"Real time, {seconds:g} s ({r['periods']} periods of 10 ms), LQR: tick lateness p50 "
+                f"{la['p50_ms']:.3f} ms, p99 {la['p99_ms']:.3f} ms, max {la['max_ms']:.3f} ms; round trip p50 "
+                f"{rt['p50_ms']:.3f} ms, p99 {rt['p99_ms']:.3f} ms; {r['misses']} missed deadlines, "
+                f"{r['overruns']} overruns (target p99 < {bench_hil.TARGET_P99_MS:g} ms and no miss). "
+                "vcan figures: `ddtrack hil vm -- python -m hil.bench_hil` (software emulation, see docs/hil.md).")
+    return sec
+
+
+EXTRA_SECTIONS = {"c": c_step_cost, "size": cortex_m_size, "hil": hil_section}
 
 
 def register(sub) -> None:
@@ -145,7 +230,7 @@ def cmd_bench(args) -> int:
     t0 = time.perf_counter()
     sections = [sim_speed(repeat), alloc_per_step(), peak_rss_reproduce()]
     for fn in EXTRA_SECTIONS.values():
-        sections.append(fn(args))  # type: ignore[operator]
+        sections.append(fn(args))
     cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}")
     body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); machine: {machine()}.",
             "Timings are the best of the repeats; every ratio is between numbers of this one run.", ""]

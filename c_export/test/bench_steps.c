@@ -1,0 +1,65 @@
+/* bench_steps.c: N steps of one controller on pseudo-random admissible inputs, for
+ * instruction counts under valgrind --tool=callgrind (`ddtrack bench`). Not firmware.
+ * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut N */
+#include <stdlib.h>
+#include <string.h>
+
+#include "ddtrack.h"
+
+static uint32_t lcg = 12345u;
+
+static int32_t noise(int32_t amplitude) /* uniform in [-amplitude, amplitude) */
+{
+    lcg = lcg * 1664525u + 1013904223u;
+    return (int32_t)((int64_t)(lcg >> 8) * 2 * amplitude / (1 << 24)) - amplitude;
+}
+
+int main(int argc, char **argv)
+{
+    static ddt_refgen_t rg;
+    static ddt_lqr_t lqr;
+    static ddt_pid_t pid;
+    static ddt_flc_t flc;
+    ddt_meas_q_t m;
+    ddt_wheel_ref_q_t r;
+    ddt_pose_q_t p0, p1;
+    volatile int32_t sink = 0;
+    long n, k;
+    const char *unit;
+    if (argc != 3)
+        return 2;
+    unit = argv[1];
+    n = atol(argv[2]);
+    ddt_refgen_init(&rg);
+    ddt_lqr_init(&lqr);
+    ddt_pid_init(&pid);
+    ddt_flc_init(&flc);
+    p0.x = p0.y = 0;
+    p0.theta = 0;
+    for (k = 0; k < n; k++) {
+        /* wheel speeds near 5 rad/s with 1 rad/s of noise, currents near 0.5 A */
+        r.w_r = (int32_t)(5 << 21);
+        r.w_l = (int32_t)(4 << 21);
+        m.w_r = r.w_r + noise(1 << 21);
+        m.w_l = r.w_l + noise(1 << 21);
+        m.i_r = (1 << 21) + noise(1 << 22);
+        m.i_l = (1 << 21) + noise(1 << 22);
+        p1.x = p0.x + ((int64_t)1 << 48) + noise(1 << 20);
+        p1.y = p0.y + noise(1 << 30);
+        p1.theta = p0.theta + (uint32_t)(1 << 22);
+        if (strcmp(unit, "refgen") == 0)
+            sink += ddt_refgen_step(&rg, &p0, &p1)->w_r;
+        else if (strcmp(unit, "lqr") == 0)
+            sink += ddt_lqr_step(&lqr, &m, &r)->v_r;
+        else if (strcmp(unit, "pid") == 0)
+            sink += ddt_pid_step(&pid, &m, &r)->v_r;
+        else if (strcmp(unit, "flc_exact") == 0)
+            sink += ddt_flc_step_exact(&flc, &m, &r)->v_r;
+        else if (strcmp(unit, "flc_lut") == 0)
+            sink += ddt_flc_step_lut(&flc, &m, &r)->v_r;
+        else
+            return 2;
+        p0 = p1;
+    }
+    return sink == 12345 ? 1 : 0;
+}
