@@ -63,6 +63,7 @@ REALTIME, LOCKSTEP = "realtime", "lockstep"
 MODES = (REALTIME, LOCKSTEP)
 FEEDBACK = (cc.SPEED, cc.CURRENT)
 TICK_MASK = 0xFFFF
+MAX_DRAIN = 256  # frames a late plant reads before its next tick regardless
 
 
 @dataclass(frozen=True)
@@ -528,7 +529,8 @@ class PlantNode:
         if late:
             self.state = cc.PLANT_SAFE
             self.recover = 0
-            self.events.append({"t": now, "event": "SAFE", "k": self.k, "since_last_command_ms": elapsed * 1e3})
+            self.events.append({"t": now, "event": "SAFE", "k": self.k, "since_last_command_ms": elapsed * 1e3,
+                                "wall_since_last_command_ms": (now - self.last_cmd) * 1e3})
 
     def _peer_lost(self, now: float) -> bool:
         return self.last_peer is not None and now - self.last_peer > self.t.peer_timeout
@@ -613,13 +615,18 @@ class PlantNode:
             self._send_feedback(port)
             self._heartbeat(port, now)
             next_tick += p
+            # Receive until the next tick, and always drain what is queued (bounded): a plant running late
+            # must still read its commands, or it would never see the controller again.
+            drained = 0
             while True:
-                now = clock()
-                if now >= next_tick:
-                    break
-                msg = port.recv(next_tick - now)
+                msg = port.recv(next_tick - clock())
                 if msg is not None:
                     self.handle(msg, clock())
+                    drained += 1
+                    if drained < MAX_DRAIN or clock() < next_tick:
+                        continue
+                if clock() >= next_tick:
+                    break
 
     def _run_lockstep(self, port: Port) -> None:
         clock = self.clock

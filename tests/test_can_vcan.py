@@ -33,13 +33,32 @@ LOCKSTEP_WAIT = 1.0 if IN_VM else 0.25
 TIMEOUT = 120.0 if IN_VM else 30.0
 
 
-def start(role, spec, out, mode="realtime", faults=(), **timing):
-    return can_run.start_node(role, spec, mode, timing, BUS, out, list(faults))
+def start(role, spec, out, mode="realtime", **timing):
+    return can_run.start_node(role, spec, mode, timing, BUS, out, [])
 
 
 def summary(out: Path, role: str) -> dict:
     import json
     return json.loads((out / f"{role}.json").read_text())
+
+
+def dump(out: Path) -> str:
+    """What the nodes said, for a failure message."""
+    import json
+    lines = []
+    for f in sorted(out.glob("*")):
+        if f.suffix == ".txt" and "console" in f.name:
+            lines.append(f"--- {f.name}:\n{f.read_text(errors='replace')[-1500:]}")
+        elif f.suffix == ".log":
+            text = f.read_text(errors="replace")
+            lines.append(f"--- {f.name}: {text.count(chr(10))} lines, {text.count(' 100#')} commands, "
+                         f"last: {text.splitlines()[-1:]}")
+        elif f.suffix == ".json":
+            n = json.loads(f.read_text())["node"]
+            ev = [(e["event"], e["k"], round(e["t"] % 1000, 3)) for e in n["events"]][:30]
+            lines.append(f"--- {f.name}: {n['result']} {n.get('error')} steps {n['steps']} events {ev} "
+                         f"timing {json.dumps(n['timing'])[:600]}")
+    return "\n".join(lines)
 
 
 def wait_for_commands(log: Path, n: int, timeout: float = TIMEOUT) -> None:
@@ -49,7 +68,7 @@ def wait_for_commands(log: Path, n: int, timeout: float = TIMEOUT) -> None:
         if log.is_file() and log.read_text(errors="replace").count(" 100#") >= n:
             return
         time.sleep(0.02)
-    raise AssertionError(f"{log}: fewer than {n} commands after {timeout:g} s")
+    raise AssertionError(f"{log}: fewer than {n} commands after {timeout:g} s\n{dump(log.parent)}")
 
 
 def join_all(procs, timeout=TIMEOUT):
@@ -136,15 +155,28 @@ def test_babbling_node_over_vcan(tmp_path):
 
 
 # -- kill and SIGSTOP: the survivor reaches its safe state within the bound; logs stay complete -------------
+#
+# On a host these run in real time. Inside the VM (TCG on shared cores) a 10 ms period cannot be held, so
+# there they run in lockstep: the same safety logic, with the bounds counted in lockstep waits.
 
+MODE_KILL = "lockstep" if IN_VM else "realtime"
+KILL_TIMING = ({"lockstep_wait": 0.3, "peer_timeout": 4.0} if IN_VM else {"peer_timeout": 1.0})
 SPEC_RT = RunSpec("circle", 1, "lqr", steps=400)
-PEER = 1.0  # peer timeout in these tests [s]
 
 
-def _pair(tmp_path, **timing):
-    ctrl = start("controller", SPEC_RT, tmp_path, peer_timeout=PEER, **timing)
-    plant = start("plant", SPEC_RT, tmp_path, peer_timeout=PEER, **timing)
+def _timing():
+    return build_context(SPEC_RT, MODE_KILL, **KILL_TIMING).timing
+
+
+def _pair(tmp_path):
+    ctrl = start("controller", SPEC_RT, tmp_path, MODE_KILL, **KILL_TIMING)
+    plant = start("plant", SPEC_RT, tmp_path, MODE_KILL, **KILL_TIMING)
     return plant, ctrl
+
+
+def _safe_wall_bound(t) -> float:
+    """Longest wall time from the last command to the plant's SAFE event (before scheduling slack) [s]."""
+    return t.safe_bound if t.mode == "realtime" else (t.cmd_timeout / t.period + 1) * t.lockstep_wait
 
 
 def test_kill_plant(tmp_path):
@@ -158,14 +190,14 @@ def test_kill_plant(tmp_path):
         for p in (plant, ctrl):
             can_run.stop_process(p)
     c = summary(tmp_path, "controller")
-    t = build_context(SPEC_RT, peer_timeout=PEER).timing
+    t = _timing()
     fault = after(c, ("FAULT",), 90)
-    assert fault is not None or c["node"]["events"][-2]["event"] == "FAULT", c["node"]["events"]
+    assert fault is not None or c["node"]["events"][-2]["event"] == "FAULT", dump(tmp_path)
     if fault is not None:
-        assert fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, fault
+        assert fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, dump(tmp_path)
     assert c["node"]["result"] == "ABORT" and "no valid frame from the plant" in c["node"]["error"]
     assert_log_complete(tmp_path / "controller.log", c)
-    assert_log_complete(tmp_path / "plant.log")  # killed: complete up to its last frame, no torn line
+    assert_log_complete(tmp_path / "plant.log")  # killed: complete up to its last wait, no torn line
     assert not (tmp_path / "plant.json").exists()
 
 
@@ -180,41 +212,48 @@ def test_kill_controller(tmp_path):
         for p in (plant, ctrl):
             can_run.stop_process(p)
     s = summary(tmp_path, "plant")
-    t = build_context(SPEC_RT, peer_timeout=PEER).timing
+    t = _timing()
     safe = after(s, ("SAFE",), 90)
-    assert safe is not None, s["node"]["events"]
-    assert t.cmd_timeout * 1e3 <= safe["since_last_command_ms"] <= (t.safe_bound + SLACK_S) * 1e3, safe
-    assert s["node"]["result"] == "ABORT" and s["node"]["safe_periods"] > 0
+    assert safe is not None, dump(tmp_path)
+    assert t.cmd_timeout * 1e3 <= safe["since_last_command_ms"], dump(tmp_path)
+    assert safe["wall_since_last_command_ms"] <= (_safe_wall_bound(t) + SLACK_S) * 1e3, dump(tmp_path)
+    assert s["node"]["result"] == "ABORT" and s["node"]["safe_periods"] > 0, dump(tmp_path)
     assert_log_complete(tmp_path / "plant.log", s)
     assert_log_complete(tmp_path / "controller.log")
 
 
 @pytest.mark.parametrize("victim", ["plant", "controller"])
 def test_sigstop_and_continue(tmp_path, victim):
+    t = _timing()
+    # Stopped longer than the victim's peer needs to reach its safe state, shorter than the peer timeout.
+    need = t.fault_bound if victim == "plant" else _safe_wall_bound(t)
+    stop_s = min(need + 0.3, 0.5 * (need + t.peer_timeout))
     plant, ctrl = _pair(tmp_path)
     procs = {"plant": plant, "controller": ctrl}
     try:
         wait_for_commands(tmp_path / "controller.log", 100)
         os.kill(procs[victim].pid, signal.SIGSTOP)
-        time.sleep(0.4)  # longer than the safe-state bounds, shorter than the peer timeout
+        time.sleep(stop_s)
         os.kill(procs[victim].pid, signal.SIGCONT)
         join_all([plant, ctrl])
     finally:
         for p in procs.values():
             can_run.stop_process(p)
     p, c = summary(tmp_path, "plant"), summary(tmp_path, "controller")
-    t = build_context(SPEC_RT, peer_timeout=PEER).timing
     if victim == "plant":
         # The controller sees the feedback stop: FAULT within the bound, then recovers.
         fault = after(c, ("FAULT",), 90)
-        assert fault is not None and fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, fault
-        assert after(c, ("RECOVER",), fault["k"]) is not None
-        assert p["node"]["overruns"] >= 1  # the plant noticed its own stall
+        assert fault is not None, dump(tmp_path)
+        assert fault["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, dump(tmp_path)
+        assert after(c, ("RECOVER",), fault["k"]) is not None, dump(tmp_path)
+        if t.mode == "realtime":
+            assert p["node"]["timing"]["overruns"] >= 1, dump(tmp_path)  # the plant noticed its own stall
     else:
         safe = after(p, ("SAFE",), 90)
-        assert safe is not None and safe["since_last_command_ms"] <= (t.safe_bound + SLACK_S) * 1e3, safe
-        assert after(p, ("RECOVER",), safe["k"]) is not None
-    assert p["node"]["result"] == "DONE" and c["node"]["result"] == "DONE"
+        assert safe is not None, dump(tmp_path)
+        assert safe["wall_since_last_command_ms"] <= (_safe_wall_bound(t) + SLACK_S) * 1e3, dump(tmp_path)
+        assert after(p, ("RECOVER",), safe["k"]) is not None, dump(tmp_path)
+    assert p["node"]["result"] == "DONE" and c["node"]["result"] == "DONE", dump(tmp_path)
     assert p["node"]["steps"] == SPEC_RT.steps
     assert_log_complete(tmp_path / "plant.log", p)
     assert_log_complete(tmp_path / "controller.log", c)
