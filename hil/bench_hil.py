@@ -2,12 +2,16 @@
 
     python -m hil.bench_hil            # lockstep 3000 cycles, real time 60 s (6000 periods)
     python -m hil.bench_hil --quick    # lockstep 1000 cycles, real time 10 s
+    python -m hil.bench_hil --rt-priority 0   # real time under the default scheduler only
 
 Lockstep: cycles per second over the virtual bus (plant in a thread) and, where
 this kernel has SocketCAN, over vcan0 with two processes; the in-process loop
 (same quantization) is measured in the same run for the ratio. Real time: the
 plant's tick lateness (wake-up after its 10 ms deadline) p50 / p99 / max,
-command deadline misses and overruns. Targets: lockstep >= 2000 cycles/s on the
+command deadline misses and overruns, under the default scheduler and under
+SCHED_FIFO, each beside the lateness of a bare sleep loop measured in the
+same run (the machine's floor: on a shared host other processes' load shows
+there first). Targets: lockstep >= 2000 cycles/s on the
 virtual bus; real time p99 lateness < 1 ms with no missed deadline in 6000
 periods. Inside the VM (`ddtrack hil vm -- python -m hil.bench_hil`) the
 figures are those of software emulation.
@@ -63,17 +67,45 @@ def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
     return out
 
 
-def realtime(seconds: float, tmp: Path, interface: str) -> dict:
+def sleep_floor(seconds: float, rt_priority: int | None = None) -> dict:
+    """Lateness of a bare 10 ms sleep loop: what this machine's scheduler gives any process, same run."""
+    from .can_timing import Samples
+
+    def body(out):
+        if rt_priority is not None:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+            except OSError:
+                pass
+        s = Samples()
+        nxt = time.monotonic()
+        for _ in range(int(seconds / 0.01)):
+            nxt += 0.01
+            d = nxt - time.monotonic()
+            if d > 0:
+                time.sleep(d)
+            s.add(max(0.0, time.monotonic() - nxt))
+        out.append(s.stats_ms())
+
+    import threading
+    out: list = []
+    th = threading.Thread(target=body, args=(out,))  # a thread, so the priority stays with it
+    th.start()
+    th.join()
+    return out[0]
+
+
+def realtime(seconds: float, tmp: Path, interface: str, rt_priority: int | None = None) -> dict:
     params = _params_file(tmp, max(seconds, 1.0))
     spec = RunSpec("circle", 1, "lqr", params=params)
-    ctx = build_context(spec, "realtime")
-    d = tmp / f"rt-{interface}"
+    ctx = build_context(spec, "realtime", rt_priority=rt_priority)
+    d = tmp / f"rt-{interface}{'' if rt_priority is None else '-fifo'}"
     d.mkdir()
     if interface == "virtual":
         res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, d)
     else:
-        res = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"}, {}, d, [], [],
-                                    seconds * 2 + 120.0)
+        res = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"},
+                                    {"rt_priority": rt_priority}, d, [], [], seconds * 2 + 120.0)
     p, c = res["plant"]["node"], res["controller"]["node"]
     t = p["timing"]
     return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"],
@@ -88,6 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, help="real-time run length (default 60, --quick 10)")
     ap.add_argument("--controllers", default="lqr,pid,flc", help="lockstep controllers (default lqr,pid,flc)")
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time runs")
+    ap.add_argument("--rt-priority", type=int, default=50, metavar="N",
+                    help="also run real time under SCHED_FIFO priority N (default 50; 0: do not)")
     args = ap.parse_args(argv)
     steps = 1000 if args.quick else 3000
     seconds = args.seconds or (10.0 if args.quick else 60.0)
@@ -111,16 +145,22 @@ def main(argv: list[str] | None = None) -> int:
             ok = r["virtual_cycles_per_s"] >= TARGET_LOCKSTEP
             print(line + f"   target >= {TARGET_LOCKSTEP:.0f} on virtual: {'met' if ok else 'NOT met'}")
         if not args.no_realtime:
-            print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr:")
-            for iface in ["virtual"] + (["socketcan"] if vcan else []):
-                r = realtime(seconds, tmp, iface)
-                la, rt = r["lateness"], r["round_trip"]
-                ok = la["p99_ms"] is not None and la["p99_ms"] < TARGET_P99_MS and r["misses"] == 0
-                print(f"  {iface:9s} tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
-                      f"{la['max_ms']:.3f} ms; round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
-                      f"{r['misses']} missed deadlines, {r['overruns']} overruns in {r['periods']} periods; "
-                      f"faults {r['faults']}, SAFE {r['safe_entries']}   target (p99 < {TARGET_P99_MS:g} ms, "
-                      f"0 misses): {'met' if ok else 'NOT met'}")
+            prios = [None] + ([args.rt_priority] if args.rt_priority else [])
+            print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr; 'floor' = a bare 10 ms "
+                  f"sleep loop, same run (what the scheduler gives any process):")
+            for prio in prios:
+                sched = "default scheduler" if prio is None else f"SCHED_FIFO {prio}"
+                fl = sleep_floor(min(seconds, 10.0), prio)
+                print(f"  {sched}: floor lateness p50 {fl['p50_ms']:.3f} p99 {fl['p99_ms']:.3f} max {fl['max_ms']:.3f} ms")
+                for iface in ["virtual"] + (["socketcan"] if vcan else []):
+                    r = realtime(seconds, tmp, iface, prio)
+                    la, rt = r["lateness"], r["round_trip"]
+                    ok = la["p99_ms"] is not None and la["p99_ms"] < TARGET_P99_MS and r["misses"] == 0
+                    print(f"    {iface:9s} tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
+                          f"{la['max_ms']:.3f} ms; round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
+                          f"{r['misses']} missed deadlines, {r['overruns']} overruns in {r['periods']} periods; "
+                          f"faults {r['faults']}, SAFE {r['safe_entries']}   target (p99 < {TARGET_P99_MS:g} ms, "
+                          f"0 misses): {'met' if ok else 'NOT met'}")
     return 0
 
 

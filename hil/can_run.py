@@ -7,6 +7,7 @@ adds `summary.json` and `timing.txt` for the pair.
 """
 from __future__ import annotations
 
+import gc
 import io
 import json
 import math
@@ -66,6 +67,7 @@ class Context:
     scenario: scenarios.Scenario
     codec: cc.Codec
     timing: LinkTiming
+    rt_priority: int | None = None  # SCHED_FIFO priority of the node threads (None: the default scheduler)
 
 
 def parse_start(text: str | None):
@@ -89,7 +91,7 @@ def truncate(sc: scenarios.Scenario, steps: int | None) -> scenarios.Scenario:
     return replace(sc, n_steps=steps, zd=sc.zd[: steps + 1], noise=sc.noise[:steps])
 
 
-def build_context(spec: RunSpec, mode: str = REALTIME, **timing) -> Context:
+def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None = None, **timing) -> Context:
     for name, value, choices in (("--controller", spec.controller, CONTROLLERS),
                                  ("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
         if value not in choices:
@@ -100,7 +102,33 @@ def build_context(spec: RunSpec, mode: str = REALTIME, **timing) -> Context:
     d = node_design(cfg)
     sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)
     codec = cc.Codec()
-    return Context(spec, d, sc, codec, link_timing(codec, d.config.control.Ts, mode, **timing))
+    if rt_priority is not None and not 1 <= rt_priority <= 99:
+        raise ParamError("--rt-priority", rt_priority, "must be 1..99 (SCHED_FIFO)")
+    return Context(spec, d, sc, codec, link_timing(codec, d.config.control.Ts, mode, **timing), rt_priority)
+
+
+def scheduling(ctx: Context) -> str:
+    """Put the calling thread under SCHED_FIFO if the run asks for it; what it got, for the summary."""
+    if ctx.rt_priority is None:
+        return "default"
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(ctx.rt_priority))
+    except (OSError, AttributeError) as exc:
+        return f"SCHED_FIFO {ctx.rt_priority} refused ({exc}); default"
+    return f"SCHED_FIFO {ctx.rt_priority}"
+
+
+class frozen_gc:
+    """Objects that exist before the run are moved out of the cyclic collector's way (no long pauses)."""
+
+    def __enter__(self):
+        gc.collect()
+        gc.freeze()
+        return self
+
+    def __exit__(self, *exc):
+        gc.unfreeze()
+        return False
 
 
 def make_controller_node(ctx: Context) -> ControllerNode:
@@ -223,6 +251,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     node = make_controller_node(ctx)
     injector = _injector(ctx, faults, cc.CTRL_TX, cc.VOLTAGE, lambda: open_bus(bus_cfg))
     port = _port(bus_cfg, out, "controller", injector)
+    sched = scheduling(ctx)
     try:
         with _Signals():
             try:
@@ -232,6 +261,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     finally:
         port.close()
         summary = node_summary("controller", ctx, node, port, injector, bus_cfg)
+        summary["scheduling"] = sched
         write_node_outputs(out, "controller", summary)
     return summary
 
@@ -243,6 +273,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     node.stop = stop
     injector = _injector(ctx, faults, cc.PLANT_TX, cc.SPEED, lambda: open_bus(bus_cfg))
     port = _port(bus_cfg, out, "plant", injector)
+    sched = scheduling(ctx)
     try:
         with _Signals():
             try:
@@ -254,6 +285,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     finally:
         port.close()
         summary = node_summary("plant", ctx, node, port, injector, bus_cfg, in_thread=in_thread)
+        summary["scheduling"] = sched
         write_node_outputs(out, "plant", summary)
     return summary
 
@@ -280,15 +312,16 @@ def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, contr
             result["plant_error"] = exc
             plant_failed.set()
 
-    th = threading.Thread(target=plant, name="ddtrack-plant", daemon=True)
-    th.start()
-    try:
-        controller = controller_process(ctx, cfg, out, controller_faults, stop=plant_failed)
-    finally:
-        th.join(timeout=ctx.timing.peer_timeout + 5.0)
-        if th.is_alive():
-            stop_plant.set()
-            th.join(timeout=5.0)
+    with frozen_gc():
+        th = threading.Thread(target=plant, name="ddtrack-plant", daemon=True)
+        th.start()
+        try:
+            controller = controller_process(ctx, cfg, out, controller_faults, stop=plant_failed)
+        finally:
+            th.join(timeout=ctx.timing.peer_timeout + 5.0)
+            if th.is_alive():
+                stop_plant.set()
+                th.join(timeout=5.0)
     if "plant_error" in result:
         raise result["plant_error"]
     return {"plant": result.get("plant"), "controller": controller}
@@ -303,6 +336,8 @@ def _node_main(role: str, spec: RunSpec, mode: str, timing_kw: dict, bus_cfg: di
     sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", 0), write_through=True)
     sys.stderr = io.TextIOWrapper(os.fdopen(2, "wb", 0), write_through=True)
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+    gc.collect()
+    gc.freeze()  # this process only runs the node: nothing made before it needs collecting
     try:
         ctx = build_context(spec, mode, **timing_kw)
         run = plant_process if role == "plant" else controller_process

@@ -49,6 +49,8 @@ def _timing_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g.add_argument("--peer-timeout", type=float, metavar="S",
                    help="abort after S s without a valid frame from the peer (default 2, lockstep max(2, 8 x wait))")
     g.add_argument("--start-timeout", type=float, metavar="S", help="wait S s for the peer to start (default 60)")
+    g.add_argument("--rt-priority", type=int, metavar="N", help="run the node threads under SCHED_FIFO priority N "
+                                                                 "(1..99; needs root or CAP_SYS_NICE)")
 
 
 def register(sub) -> None:
@@ -111,7 +113,7 @@ def _timing_kw(args) -> dict:
 
 
 def _context(args):
-    return can_run.build_context(_spec(args), args.mode, **_timing_kw(args))
+    return can_run.build_context(_spec(args), args.mode, rt_priority=args.rt_priority, **_timing_kw(args))
 
 
 def _bus(args) -> dict:
@@ -151,7 +153,8 @@ def cmd_plant(args) -> int:
     ctx = _context(args)
     cfg = _bus(args)
     _single_process_bus(cfg, "plant")
-    s = can_run.plant_process(ctx, cfg, _out(args), args.fault)
+    with can_run.frozen_gc():
+        s = can_run.plant_process(ctx, cfg, _out(args), args.fault)
     print(_node_line("plant", s))
     print(can_run.timing_text("plant", s))
     err = can_run.exit_error(s, "plant")
@@ -164,7 +167,8 @@ def cmd_controller(args) -> int:
     ctx = _context(args)
     cfg = _bus(args)
     _single_process_bus(cfg, "controller")
-    s = can_run.controller_process(ctx, cfg, _out(args), args.fault)
+    with can_run.frozen_gc():
+        s = can_run.controller_process(ctx, cfg, _out(args), args.fault)
     print(_node_line("controller", s))
     print(can_run.timing_text("controller", s))
     err = can_run.exit_error(s, "controller")
@@ -187,8 +191,8 @@ def cmd_run(args) -> int:
         res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
     else:
         where = "two processes"
-        res = can_run.run_processes(ctx, cfg, _timing_kw(args), out, args.plant_fault, args.controller_fault,
-                                    can_run.run_timeout(ctx))
+        res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
+                                    args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
     p, c = res.get("plant"), res.get("controller")
     chan = f"{cfg.get('interface')} {(p or c or {}).get('channel', cfg.get('channel'))}"
     print(f"ddtrack hil run: {spec.controller} ({spec.arith}) on {sc.name}, {spec.param_set} set, "
