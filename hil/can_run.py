@@ -382,7 +382,8 @@ def stop_process(p, timeout: float = 5.0) -> None:
 def run_processes(ctx: Context, bus_cfg: dict, timing_kw: dict, out: Path, plant_faults, controller_faults,
                   timeout: float) -> dict:
     """Plant and controller as two processes (socketcan and any other interface that links processes)."""
-    make_controller_node(ctx)  # fail before forking if the controller cannot be built
+    make_controller_node(ctx)  # fail before forking if the controller cannot be built ...
+    open_bus(bus_cfg).shutdown()  # ... or the bus cannot be opened
     procs = {}
     try:
         for role, faults in (("controller", controller_faults), ("plant", plant_faults)):
