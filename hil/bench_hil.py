@@ -46,9 +46,13 @@ def _params_file(tmp: Path, lap_s: float) -> str:
     return str(path)
 
 
+IN_VM = os.environ.get("DDTRACK_IN_VM") == "1"
+
+
 def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
     spec = RunSpec("circle", 1, controller, steps=steps)
-    ctx = build_context(spec, "lockstep")
+    # In the VM a frame can take longer than the default wait; waiting longer keeps the run lossless.
+    ctx = build_context(spec, "lockstep", lockstep_wait=2.0 if IN_VM else None)
     t0 = time.perf_counter()
     ref = can_run.inprocess_reference(ctx)
     inproc = steps / (time.perf_counter() - t0)
@@ -60,7 +64,8 @@ def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
     if vcan:
         d = tmp / f"ls-vcan-{controller}"
         d.mkdir()
-        r = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"}, {}, d, [], [], 600.0)
+        r = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"},
+                                  {"lockstep_wait": ctx.timing.lockstep_wait}, d, [], [], 600.0)
         if r.get("plant"):
             out["vcan_cycles_per_s"] = r["plant"]["node"]["cycles_per_s"]
             out["vcan_identical"] = r["plant"]["node"]["metrics"] == ref.metrics.as_dict()
@@ -127,7 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     seconds = args.seconds or (10.0 if args.quick else 60.0)
     why = vcan_reason("vcan0")
     vcan = why is None
-    where = "inside the VM (TCG software emulation)" if os.environ.get("DDTRACK_IN_VM") == "1" else "on this host"
+    where = "inside the VM (TCG software emulation)" if IN_VM else "on this host"
     print(f"ddtrack HIL bench {where}, {os.cpu_count()} CPUs, Python {sys.version.split()[0]}")
     if not vcan:
         print(f"  vcan0: not available ({why}); vcan figures: `ddtrack hil vm -- python -m hil.bench_hil`")

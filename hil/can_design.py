@@ -3,10 +3,10 @@
 A node needs only `config` (the plant) and `firmware` (the controller) of a
 `codegen.design.Design`. Designing imports python-control (seconds on the
 host, minutes inside the TCG VM), so the firmware parameters are cached on
-disk, keyed by the full parameter set and the source of the code that
-derives them (`codegen/design.py`, `codegen/config.py`,
-`firmware_py/params.py`): a changed parameter or a changed design rule gives
-a new key, never a stale result. Cache folder: `$DDTRACK_DESIGN_CACHE`, else
+disk, keyed by the parameter set (less the scenario section, which the
+design does not read) and the source of the code that derives them
+(`codegen/design.py`, `codegen/config.py`, `firmware_py/params.py`): a changed
+parameter or a changed design rule gives a new key, never a stale result. Cache folder: `$DDTRACK_DESIGN_CACHE`, else
 `~/.cache/ddtrack/designs`; a folder that cannot be written just means no
 cache.
 """
@@ -16,7 +16,7 @@ import hashlib
 import importlib.util
 import os
 import pickle
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from codegen.config import Config
@@ -36,11 +36,26 @@ def cache_dir() -> Path:
     return Path(os.environ.get(CACHE_ENV) or Path.home() / ".cache" / "ddtrack" / "designs")
 
 
-def design_key(cfg: Config) -> str:
-    h = hashlib.sha256(repr(cfg).encode())
+def _sources() -> list[bytes]:
+    out = []
     for mod in _SOURCES:
         spec = importlib.util.find_spec(mod)
-        h.update(Path(spec.origin).read_bytes() if spec and spec.origin else mod.encode())
+        out.append(Path(spec.origin).read_bytes() if spec and spec.origin else mod.encode())
+    return out
+
+
+def design_input(cfg: Config) -> Config:
+    """The part of the parameters the design reads: all of it, less the scenario section while the design
+    code does not mention it (a longer bench run must not miss the cache)."""
+    if b"scenario" in _sources()[0]:
+        return cfg
+    return replace(cfg, scenario=None)
+
+
+def design_key(cfg: Config) -> str:
+    h = hashlib.sha256(repr(design_input(cfg)).encode())
+    for src in _sources():
+        h.update(src)
     return h.hexdigest()[:32]
 
 
@@ -50,7 +65,7 @@ def node_design(cfg: Config, use_cache: bool = True) -> NodeDesign:
         try:
             with open(path, "rb") as fh:
                 stored_cfg, fw = pickle.load(fh)
-            if stored_cfg == cfg and isinstance(fw, FirmwareParams):
+            if stored_cfg == design_input(cfg) and isinstance(fw, FirmwareParams):
                 return NodeDesign(cfg, fw)
         except (OSError, pickle.UnpicklingError, EOFError, ValueError, TypeError, AttributeError, ImportError):
             pass
@@ -62,7 +77,7 @@ def node_design(cfg: Config, use_cache: bool = True) -> NodeDesign:
             path.parent.mkdir(parents=True, exist_ok=True)
             tmp = path.with_suffix(f".{os.getpid()}.part")
             with open(tmp, "wb") as fh:
-                pickle.dump((cfg, fw), fh)
+                pickle.dump((design_input(cfg), fw), fh)
             os.replace(tmp, path)
         except OSError:
             pass

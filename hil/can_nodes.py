@@ -318,14 +318,14 @@ class ControllerNode:
         self.plant_state = int(vals["PlantState"])
         sid = int(vals["ScenarioId"])
         if sid != self.sid:
-            self._finish(now, cc.CTRL_ABORT, f"the plant runs another scenario (id {sid:#06x}, ours "
+            self.finish(now, cc.CTRL_ABORT, f"the plant runs another scenario (id {sid:#06x}, ours "
                                              f"{self.sid:#06x}): check --params / --trajectory / --test", out)
         elif self.plant_state == cc.PLANT_DONE and self.steps > 0:
-            self._finish(now, cc.CTRL_DONE, "plant done", out)
+            self.finish(now, cc.CTRL_DONE, "plant done", out)
         elif self.plant_state == cc.PLANT_ABORT and self.steps > 0:
-            self._finish(now, cc.CTRL_ABORT, "the plant aborted the run", out)
+            self.finish(now, cc.CTRL_ABORT, "the plant aborted the run", out)
 
-    def _finish(self, now: float, state: int, why: str, out: list) -> None:
+    def finish(self, now: float, state: int, why: str, out: list) -> None:
         self.state = state
         self.finished = True
         self.result = cc.CTRL_STATES[state]
@@ -358,13 +358,13 @@ class ControllerNode:
             self.next_hb = now + hb if self.next_hb is None or now - self.next_hb >= hb else self.next_hb + hb
         if self.state in (cc.CTRL_RUN, cc.CTRL_FAULT) and self.last_plant is not None \
                 and now - self.last_plant > self.t.peer_timeout:
-            self._finish(now, cc.CTRL_ABORT, f"no valid frame from the plant for {self.t.peer_timeout:g} s "
+            self.finish(now, cc.CTRL_ABORT, f"no valid frame from the plant for {self.t.peer_timeout:g} s "
                                              f"(last step {self.last_k})", out)
         elif self.done_since is not None and now - self.done_since > self.t.done_grace:
-            self._finish(now, cc.CTRL_DONE, "last step done; the plant's DONE status was not received", out)
+            self.finish(now, cc.CTRL_DONE, "last step done; the plant's DONE status was not received", out)
         elif self.state == cc.CTRL_READY and self.started_at is not None \
                 and now - self.started_at > self.t.start_timeout:
-            self._finish(now, cc.CTRL_ABORT, f"no plant feedback within {self.t.start_timeout:g} s", out)
+            self.finish(now, cc.CTRL_ABORT, f"no plant feedback within {self.t.start_timeout:g} s", out)
         return out
 
     def next_wakeup(self) -> float:

@@ -257,7 +257,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
             try:
                 drive_controller(node, port, stop)
             except Terminated as exc:
-                node._finish(time.time(), cc.CTRL_ABORT, f"terminated ({exc})", [])
+                node.finish(time.time(), cc.CTRL_ABORT, f"terminated ({exc})", [])
     finally:
         port.close()
         summary = node_summary("controller", ctx, node, port, injector, bus_cfg)

@@ -192,3 +192,23 @@ def test_fixed_point_firmware_passes_through(capsys, tmp_path):
     else:
         assert code == 0 and "same CAN quantization: identical" in out, out + err
         assert json.loads((tmp_path / "controller.json").read_text())["node"]["arith"] == "fixed"
+
+
+def test_design_cache_is_exact_and_keyed(tmp_path, monkeypatch, cfg):
+    from dataclasses import replace
+
+    from codegen.design import design
+    from hil import can_design
+    monkeypatch.setenv(can_design.CACHE_ENV, str(tmp_path))
+    c = cfg.robot_set("calibrated")
+    fresh = can_design.node_design(c)  # computed, then stored
+    assert len(list(tmp_path.glob("*.pickle"))) == 1
+    cached = can_design.node_design(c)
+    assert cached.firmware == fresh.firmware == design(c).firmware and cached.config is c
+    longer = replace(c, scenario=replace(c.scenario, circle_period=60.0))
+    assert can_design.design_key(longer) == can_design.design_key(c)  # the design does not read the scenario
+    other = replace(c, pid=replace(c.pid, kp=0.08))
+    assert can_design.design_key(other) != can_design.design_key(c)
+    assert can_design.node_design(other).firmware == design(other).firmware
+    (tmp_path / f"{can_design.design_key(c)}.pickle").write_bytes(b"garbage")  # a broken entry is recomputed
+    assert can_design.node_design(c).firmware == fresh.firmware
