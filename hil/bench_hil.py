@@ -125,8 +125,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, help="real-time run length (default 60, --quick 10)")
     ap.add_argument("--controllers", default="lqr,pid,flc", help="lockstep controllers (default lqr,pid,flc)")
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time runs")
-    ap.add_argument("--rt-priority", type=int, default=50, metavar="N",
-                    help="also run real time under SCHED_FIFO priority N (default 50; 0: do not)")
+    ap.add_argument("--rt-priority", type=int, default=0 if IN_VM else 50, metavar="N",
+                    help="also run real time under SCHED_FIFO priority N (default 50, in the VM 0: do not)")
     args = ap.parse_args(argv)
     steps = 1000 if args.quick else 3000
     seconds = args.seconds or (10.0 if args.quick else 60.0)

@@ -64,6 +64,7 @@ MODES = (REALTIME, LOCKSTEP)
 FEEDBACK = (cc.SPEED, cc.CURRENT)
 TICK_MASK = 0xFFFF
 MAX_DRAIN = 256  # frames a late plant reads before its next tick regardless
+MIN_YIELD = 0.0005  # [s] a node that has to run late still sleeps this long once per cycle
 
 
 @dataclass(frozen=True)
@@ -615,6 +616,10 @@ class PlantNode:
             self._send_feedback(port)
             self._heartbeat(port, now)
             next_tick += p
+            if clock() >= next_tick:
+                # Late already: give the CPU away once (under SCHED_FIFO a plant that never blocks would
+                # starve everything else, its controller included).
+                time.sleep(MIN_YIELD)
             # Receive until the next tick, and always drain what is queued (bounded): a plant running late
             # must still read its commands, or it would never see the controller again.
             drained = 0

@@ -31,7 +31,7 @@ from . import scenarios
 from .can_design import node_design
 from .can_bus import LinkError, Port, bus_config, open_bus
 from .can_faults import FaultInjector, parse_fault
-from .can_nodes import LOCKSTEP, REALTIME, ControllerNode, LinkTiming, PlantNode, link_timing
+from .can_nodes import LOCKSTEP, MIN_YIELD, REALTIME, ControllerNode, LinkTiming, PlantNode, link_timing
 from .can_timing import report_text
 from .loop import run_case
 
@@ -242,6 +242,8 @@ def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | N
                     break
                 batch.append(m)
             send(node.on_frames(batch, clock()))
+            if len(batch) == MAX_BATCH:
+                time.sleep(MIN_YIELD)  # flooded: never monopolise the CPU (SCHED_FIFO)
         send(node.poll(clock()))
 
 
