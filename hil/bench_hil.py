@@ -9,9 +9,9 @@ this kernel has SocketCAN, over vcan0 with two processes; the in-process loop
 (same quantization) is measured in the same run for the ratio. Real time: the
 plant's tick lateness (wake-up after its 10 ms deadline) p50 / p99 / max,
 command deadline misses and overruns, under the default scheduler and under
-SCHED_FIFO, each beside the lateness of a bare sleep loop measured in the
-same run (the machine's floor: on a shared host other processes' load shows
-there first). Targets: lockstep >= 2000 cycles/s on the
+SCHED_FIFO, each beside the lateness of a bare sleep loop run in another
+process over the same seconds (the machine's floor: on a shared host other
+processes' load shows there first). Targets: lockstep >= 2000 cycles/s on the
 virtual bus; real time p99 lateness < 1 ms with no missed deadline in 6000
 periods. Inside the VM (`ddtrack hil vm -- python -m hil.bench_hil`) the
 figures are those of software emulation.
@@ -72,40 +72,56 @@ def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
     return out
 
 
-def sleep_floor(seconds: float, rt_priority: int | None = None) -> dict:
-    """Lateness of a bare 10 ms sleep loop: what this machine's scheduler gives any process, same run."""
+def _floor_main(seconds: float, rt_priority: int | None, conn) -> None:
     from .can_timing import Samples
 
-    def body(out):
-        if rt_priority is not None:
-            try:
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
-            except OSError:
-                pass
-        s = Samples()
-        nxt = time.monotonic()
-        for _ in range(int(seconds / 0.01)):
-            nxt += 0.01
-            d = nxt - time.monotonic()
-            if d > 0:
-                time.sleep(d)
-            s.add(max(0.0, time.monotonic() - nxt))
-        out.append(s.stats_ms())
+    if rt_priority is not None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
+        except OSError:
+            pass
+    s = Samples()
+    nxt = time.monotonic()
+    for _ in range(int(seconds / 0.01)):
+        nxt += 0.01
+        d = nxt - time.monotonic()
+        if d > 0:
+            time.sleep(d)
+        s.add(max(0.0, time.monotonic() - nxt))
+    conn.send(s.stats_ms())
+    conn.close()
 
-    import threading
-    out: list = []
-    th = threading.Thread(target=body, args=(out,))  # a thread, so the priority stays with it
-    th.start()
-    th.join()
-    return out[0]
+
+def start_floor(seconds: float, rt_priority: int | None = None):
+    """A bare 10 ms sleep loop in its own process, running beside the HIL run: what this machine's
+    scheduler gives any process over the same seconds. `.result()` waits for its statistics."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    rx, tx = ctx.Pipe(duplex=False)
+    p = ctx.Process(target=_floor_main, args=(seconds, rt_priority, tx), daemon=True)
+    p.start()
+
+    class Floor:
+        @staticmethod
+        def result() -> dict:
+            st = rx.recv() if rx.poll(seconds + 30.0) else {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+            p.join(5.0)
+            if p.is_alive():
+                p.kill()
+            return st
+
+    return Floor
 
 
 def realtime(seconds: float, tmp: Path, interface: str, rt_priority: int | None = None) -> dict:
+    """One real-time run of `seconds`, with the sleep-loop floor measured beside it (key 'floor')."""
     params = _params_file(tmp, max(seconds, 1.0))
     spec = RunSpec("circle", 1, "lqr", params=params)
     ctx = build_context(spec, "realtime", rt_priority=rt_priority)
     d = tmp / f"rt-{interface}{'' if rt_priority is None else '-fifo'}"
     d.mkdir()
+    floor = start_floor(seconds, rt_priority)
     if interface == "virtual":
         res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, d)
     else:
@@ -113,7 +129,7 @@ def realtime(seconds: float, tmp: Path, interface: str, rt_priority: int | None 
                                     {"rt_priority": rt_priority}, d, [], [], seconds * 2 + 120.0)
     p, c = res["plant"]["node"], res["controller"]["node"]
     t = p["timing"]
-    return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"],
+    return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"], "floor": floor.result(),
             "round_trip": t["round_trip"], "misses": t["command_deadline_misses"], "overruns": t["overruns"],
             "controller_latency": c["timing"]["controller_latency"], "faults": c["faults"],
             "safe_entries": p["safe_entries"]}
@@ -152,19 +168,18 @@ def main(argv: list[str] | None = None) -> int:
         if not args.no_realtime:
             prios = [None] + ([args.rt_priority] if args.rt_priority else [])
             print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr; 'floor' = a bare 10 ms "
-                  f"sleep loop, same run (what the scheduler gives any process):")
+                  f"sleep loop in another process during the same seconds (what the scheduler gives any process):")
             for prio in prios:
                 sched = "default scheduler" if prio is None else f"SCHED_FIFO {prio}"
-                fl = sleep_floor(min(seconds, 10.0), prio)
-                print(f"  {sched}: floor lateness p50 {fl['p50_ms']:.3f} p99 {fl['p99_ms']:.3f} max {fl['max_ms']:.3f} ms")
                 for iface in ["virtual"] + (["socketcan"] if vcan else []):
                     r = realtime(seconds, tmp, iface, prio)
-                    la, rt = r["lateness"], r["round_trip"]
+                    la, rt, fl = r["lateness"], r["round_trip"], r["floor"]
                     ok = la["p99_ms"] is not None and la["p99_ms"] < TARGET_P99_MS and r["misses"] == 0
-                    print(f"    {iface:9s} tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
-                          f"{la['max_ms']:.3f} ms; round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
+                    print(f"  {sched}, {iface}: tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
+                          f"{la['max_ms']:.3f} ms (floor p50 {fl['p50_ms']:.3f} p99 {fl['p99_ms']:.3f} max "
+                          f"{fl['max_ms']:.3f}); round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
                           f"{r['misses']} missed deadlines, {r['overruns']} overruns in {r['periods']} periods; "
-                          f"faults {r['faults']}, SAFE {r['safe_entries']}   target (p99 < {TARGET_P99_MS:g} ms, "
+                          f"faults {r['faults']}, SAFE {r['safe_entries']}; target (p99 < {TARGET_P99_MS:g} ms, "
                           f"0 misses): {'met' if ok else 'NOT met'}")
     return 0
 
