@@ -149,32 +149,27 @@ def _node_line(role: str, s: dict) -> str:
 
 # -- commands ---------------------------------------------------------------------------------------------------
 
-def cmd_plant(args) -> int:
+def _one_node(args, role: str, process) -> int:
+    """Run one node (`plant` or `controller`) in this process and report it."""
     ctx = _context(args)
     cfg = _bus(args)
-    _single_process_bus(cfg, "plant")
+    _single_process_bus(cfg, role)
     with can_run.frozen_gc():
-        s = can_run.plant_process(ctx, cfg, _out(args), args.fault)
-    print(_node_line("plant", s))
-    print(can_run.timing_text("plant", s))
-    err = can_run.exit_error(s, "plant")
+        s = process(ctx, cfg, _out(args), args.fault)
+    print(_node_line(role, s))
+    print(can_run.timing_text(role, s))
+    err = can_run.exit_error(s, role)
     if err:
         raise LinkError(err)
     return 0
+
+
+def cmd_plant(args) -> int:
+    return _one_node(args, "plant", can_run.plant_process)
 
 
 def cmd_controller(args) -> int:
-    ctx = _context(args)
-    cfg = _bus(args)
-    _single_process_bus(cfg, "controller")
-    with can_run.frozen_gc():
-        s = can_run.controller_process(ctx, cfg, _out(args), args.fault)
-    print(_node_line("controller", s))
-    print(can_run.timing_text("controller", s))
-    err = can_run.exit_error(s, "controller")
-    if err:
-        raise LinkError(err)
-    return 0
+    return _one_node(args, "controller", can_run.controller_process)
 
 
 def cmd_run(args) -> int:
