@@ -4,14 +4,16 @@
     python -m hil.bench_hil --quick    # lockstep 1000 cycles, real time 10 s
     python -m hil.bench_hil --rt-priority 0   # real time under the default scheduler only
 
-Lockstep: cycles per second over the virtual bus (plant in a thread) and, where
+Lockstep: cycles per second over the virtual bus (plant in a thread; both
+threads on one CPU, as `hil run` does, and on two for comparison) and, where
 this kernel has SocketCAN, over vcan0 with two processes; the in-process loop
 (same quantization) is measured in the same run for the ratio. Real time: the
 plant's tick lateness (wake-up after its 10 ms deadline) p50 / p99 / max,
 command deadline misses and overruns, under the default scheduler and under
 SCHED_FIFO, each beside the lateness of a bare sleep loop run in another
 process over the same seconds (the machine's floor: on a shared host other
-processes' load shows there first). Targets: lockstep >= 2000 cycles/s on the
+processes' load shows there first), after a busy loop has measured how long the
+CPU is taken away from a process that never blocks (the CPU-availability line). Targets: lockstep >= 2000 cycles/s on the
 virtual bus; real time p99 lateness < 1 ms with no missed deadline in 6000
 periods. Inside the VM (`ddtrack hil vm -- python -m hil.bench_hil`) the
 figures are those of software emulation.
@@ -33,6 +35,7 @@ from .can_run import RunSpec, build_context
 
 TARGET_LOCKSTEP = 2000.0
 TARGET_P99_MS = 1.0
+STALL_SECONDS = 10.0
 
 
 def _params_file(tmp: Path, lap_s: float) -> str:
@@ -57,10 +60,12 @@ def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
     ref = can_run.inprocess_reference(ctx)
     inproc = steps / (time.perf_counter() - t0)
     out = {"controller": controller, "steps": steps, "inprocess_cycles_per_s": inproc}
-    res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, tmp / f"ls-virtual-{controller}")
-    p = res["plant"]["node"]
-    out["virtual_cycles_per_s"] = p["cycles_per_s"]
-    out["virtual_identical"] = p["metrics"] == ref.metrics.as_dict()
+    for key, pin in (("virtual", True), ("virtual_2cpu", False)):
+        res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, tmp / f"ls-{key}-{controller}",
+                                  pin_cpu=pin)
+        p = res["plant"]["node"]
+        out[f"{key}_cycles_per_s"] = p["cycles_per_s"]
+        out[f"{key}_identical"] = p["metrics"] == ref.metrics.as_dict()
     if vcan:
         d = tmp / f"ls-vcan-{controller}"
         d.mkdir()
@@ -70,6 +75,26 @@ def lockstep(controller: str, steps: int, tmp: Path, vcan: bool) -> dict:
             out["vcan_cycles_per_s"] = r["plant"]["node"]["cycles_per_s"]
             out["vcan_identical"] = r["plant"]["node"]["metrics"] == ref.metrics.as_dict()
     return out
+
+
+def cpu_stalls(seconds: float, threshold_s: float = 0.001) -> dict:
+    """A busy loop reading the clock for `seconds`: the gaps longer than `threshold_s` are time
+    this process did not run although it never blocked. With the other CPU idle, that is time
+    the virtual CPU itself was not running (the hypervisor), which no scheduling class or
+    priority inside this machine can prevent."""
+    gaps = []
+    clock = time.perf_counter
+    t = clock()
+    end = t + seconds
+    while t < end:
+        now = clock()
+        if now - t > threshold_s:
+            gaps.append(now - t)
+        t = now
+    gaps.sort()
+    return {"seconds": seconds, "threshold_ms": threshold_s * 1e3, "stalls": len(gaps),
+            "stalled_ms": sum(gaps) * 1e3, "max_ms": gaps[-1] * 1e3 if gaps else 0.0,
+            "over_10ms": sum(1 for g in gaps if g > 0.01)}
 
 
 def _floor_main(seconds: float, rt_priority: int | None, conn) -> None:
@@ -157,15 +182,22 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nlockstep, circle Test 1, {steps} cycles (cycles/s; in-process = same loop without CAN):")
         for ctl in args.controllers.split(","):
             r = lockstep(ctl.strip(), steps, tmp, vcan)
-            line = (f"  {ctl:4s} in-process {r['inprocess_cycles_per_s']:7.0f}   virtual bus "
+            line = (f"  {ctl:4s} in-process {r['inprocess_cycles_per_s']:7.0f}   virtual bus, one CPU "
                     f"{r['virtual_cycles_per_s']:7.0f} (x{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f}"
-                    f", {'identical' if r['virtual_identical'] else 'DIFFERENT'})")
+                    f", {'identical' if r['virtual_identical'] else 'DIFFERENT'}), two CPUs "
+                    f"{r['virtual_2cpu_cycles_per_s']:7.0f} ({'identical' if r['virtual_2cpu_identical'] else 'DIFFERENT'})")
             if "vcan_cycles_per_s" in r:
                 line += (f"   vcan0 2 processes {r['vcan_cycles_per_s']:7.0f} "
                          f"({'identical' if r['vcan_identical'] else 'DIFFERENT'})")
             ok = r["virtual_cycles_per_s"] >= TARGET_LOCKSTEP
             print(line + f"   target >= {TARGET_LOCKSTEP:.0f} on virtual: {'met' if ok else 'NOT met'}")
         if not args.no_realtime:
+            st = cpu_stalls(STALL_SECONDS)
+            print(f"\nCPU availability: a busy loop over {st['seconds']:g} s did not run for {st['stalls']} stretches "
+                  f"> {st['threshold_ms']:g} ms ({st['over_10ms']} > 10 ms, longest {st['max_ms']:.1f} ms, "
+                  f"{st['stalled_ms'] / (st['seconds'] * 10):.2f} % of the time). A loop that never blocks is "
+                  f"stalled only when its CPU is taken from it (other processes or, on a virtual machine, the "
+                  f"hypervisor); a stall longer than 1 ms in 6000 periods already misses the real-time target.")
             prios = [None] + ([args.rt_priority] if args.rt_priority else [])
             print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr; 'floor' = a bare 10 ms "
                   f"sleep loop in another process during the same seconds (what the scheduler gives any process):")

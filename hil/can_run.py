@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -292,8 +293,48 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     return summary
 
 
-def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, controller_faults=None) -> dict:
-    """Both nodes in this process on a python-can virtual bus; the plant runs in a thread."""
+def _this_cpu() -> int | None:
+    """The CPU this thread last ran on (field 39 of /proc/thread-self/stat), None if unknown."""
+    try:
+        with open("/proc/thread-self/stat", "rb") as f:
+            return int(f.read().rsplit(b")", 1)[1].split()[36])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+@contextmanager
+def one_cpu(enabled: bool = True):
+    """Run this thread, and the threads it starts, on one CPU; yields that CPU or None.
+
+    Under the GIL the plant thread and the controller never run at once, so a second CPU
+    buys nothing, while each lockstep handoff becomes a cross-CPU wake-up, which on a
+    virtual machine costs ~90 us instead of ~10 us on one CPU (measured here:
+    `python -m hil.bench_hil` prints both). Linux affinity is per thread: restored on exit."""
+    if not enabled or not hasattr(os, "sched_setaffinity"):
+        yield None
+        return
+    try:
+        old = os.sched_getaffinity(0)
+        cpu = _this_cpu()
+        cpu = cpu if cpu in old else min(old)
+        os.sched_setaffinity(0, {cpu})
+    except OSError:
+        yield None
+        return
+    try:
+        yield cpu
+    finally:
+        try:
+            os.sched_setaffinity(0, old)
+        except OSError:
+            pass
+
+
+def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, controller_faults=None,
+                pin_cpu: bool = True) -> dict:
+    """Both nodes in this process on a python-can virtual bus; the plant runs in a thread.
+
+    With `pin_cpu` both threads run on one CPU (`one_cpu`); the result's 'cpu' says which."""
     make_controller_node(ctx)  # a controller that cannot be built fails here, not after the plant started
     for f in plant_faults or ():
         parse_fault(f, ctx.codec, cc.PLANT_TX)
@@ -314,7 +355,7 @@ def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, contr
             result["plant_error"] = exc
             plant_failed.set()
 
-    with frozen_gc():
+    with frozen_gc(), one_cpu(pin_cpu) as cpu:
         th = threading.Thread(target=plant, name="ddtrack-plant", daemon=True)
         th.start()
         try:
@@ -326,7 +367,7 @@ def run_virtual(ctx: Context, bus_cfg: dict, out: Path, plant_faults=None, contr
                 th.join(timeout=5.0)
     if "plant_error" in result:
         raise result["plant_error"]
-    return {"plant": result.get("plant"), "controller": controller}
+    return {"plant": result.get("plant"), "controller": controller, "cpu": cpu}
 
 
 def _node_main(role: str, spec: RunSpec, mode: str, timing_kw: dict, bus_cfg: dict, out: Path,

@@ -182,8 +182,9 @@ def cmd_run(args) -> int:
         can_run.parse_fault(f, ctx.codec, cc.CTRL_TX)
     sc, spec = ctx.scenario, ctx.spec
     if cfg.get("interface") == "virtual":
-        where = "virtual bus; the plant runs in a thread of this process"
         res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
+        where = "virtual bus; the plant runs in a thread of this process" + (
+            "" if res.get("cpu") is None else f", both threads on CPU {res['cpu']}")
     else:
         where = "two processes"
         res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,

@@ -212,3 +212,23 @@ def test_design_cache_is_exact_and_keyed(tmp_path, monkeypatch, cfg):
     assert can_design.node_design(other).firmware == design(other).firmware
     (tmp_path / f"{can_design.design_key(c)}.pickle").write_bytes(b"garbage")  # a broken entry is recomputed
     assert can_design.node_design(c).firmware == fresh.firmware
+
+
+def test_one_cpu_pins_this_thread_and_its_children_then_restores():
+    import os
+    import threading
+
+    from hil.can_run import one_cpu
+
+    before = os.sched_getaffinity(0)
+    seen = {}
+    with one_cpu() as cpu:
+        assert cpu in before
+        assert os.sched_getaffinity(0) == {cpu}
+        th = threading.Thread(target=lambda: seen.setdefault("child", os.sched_getaffinity(0)))
+        th.start()
+        th.join()
+    assert seen["child"] == {cpu}
+    assert os.sched_getaffinity(0) == before
+    with one_cpu(enabled=False) as cpu:
+        assert cpu is None and os.sched_getaffinity(0) == before
