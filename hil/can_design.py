@@ -5,7 +5,7 @@ A node needs only `config` (the plant) and `firmware` (the controller) of a
 host, minutes inside the TCG VM), so the firmware parameters are cached on
 disk, keyed by the parameter set (less the scenario section, which the
 design does not read) and the source of the code that derives them
-(`codegen/design.py`, `codegen/config.py`, `firmware_py/params.py`): a changed
+(`codegen/design.py`, `design_beyond.py`, `scaling.py`, `config.py`, `firmware_py/params.py`): a changed
 parameter or a changed design rule gives a new key, never a stale result. Cache folder: `$DDTRACK_DESIGN_CACHE`, else
 `~/.cache/ddtrack/designs`; a folder that cannot be written just means no
 cache.
@@ -23,7 +23,7 @@ from codegen.config import Config
 from firmware_py.params import FirmwareParams
 
 CACHE_ENV = "DDTRACK_DESIGN_CACHE"
-_SOURCES = ("codegen.design", "codegen.config", "firmware_py.params")
+_SOURCES = ("codegen.design", "codegen.config", "firmware_py.params", "codegen.design_beyond", "codegen.scaling")
 
 
 @dataclass(frozen=True)

@@ -24,8 +24,9 @@ from pathlib import Path
 import can
 
 from codegen import config as config_mod
-from codegen.config import CONTROLLERS, TRAJECTORIES
+from codegen.config import TRAJECTORIES
 from codegen.errors import DdtrackError, ParamError
+from firmware_py.params import ESTIMATOR_EXTERNAL
 
 from . import can_codec as cc
 from . import scenarios
@@ -34,7 +35,7 @@ from .can_bus import LinkError, Port, bus_config, open_bus
 from .can_faults import FaultInjector, parse_fault
 from .can_nodes import LOCKSTEP, MIN_YIELD, REALTIME, ControllerNode, LinkTiming, PlantNode, link_timing
 from .can_timing import report_text
-from .loop import run_case
+from .loop import firmware_for, run_case, split_controller
 
 PARAM_SETS = ("calibrated", "printed")
 MAX_BATCH = 64
@@ -93,14 +94,21 @@ def truncate(sc: scenarios.Scenario, steps: int | None) -> scenarios.Scenario:
 
 
 def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None = None, **timing) -> Context:
-    for name, value, choices in (("--controller", spec.controller, CONTROLLERS),
-                                 ("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
+    for name, value, choices in (("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
         if value not in choices:
             raise ParamError(name, value, f"must be one of {', '.join(choices)}")
+    try:
+        kind, outer, estimator = split_controller(spec.controller)
+    except ParamError as exc:
+        raise ParamError("--controller", spec.controller, exc.reason) from None
     if spec.test not in (1, 2):
         raise ParamError("--test", spec.test, "must be 1 or 2")
     cfg = config_mod.load(spec.params).robot_set(spec.param_set)
     d = node_design(cfg)
+    if outer and firmware_for(d.firmware, estimator).outer.estimator == ESTIMATOR_EXTERNAL:
+        raise ParamError("--controller", spec.controller,
+                         "the external pose fix has no frame on the CAN link (hil/ddtrack.dbc); over CAN the outer "
+                         "loop runs on odometry: use '+pose+odo' (or '+pose' with estimator = \"odometry\")")
     sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)
     codec = cc.Codec()
     if rt_priority is not None and not 1 <= rt_priority <= 99:

@@ -22,7 +22,7 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     d = (lambda v: v) if defaults else (lambda v: None)
     g.add_argument("--params", metavar="FILE", help="parameter file (TOML); see `ddtrack params`")
     g.add_argument("--set", dest="param_set", default=d("calibrated"), help="'calibrated' (default) or 'printed'")
-    g.add_argument("--controller", default=d("lqr"), help=f"one of {', '.join(CONTROLLERS)} (default lqr)")
+    g.add_argument("--controller", default=d("lqr"), help=f"one of {', '.join(CONTROLLERS)} or lqi, each optionally +pose or +pose+odo (outer pose loop on odometry) (default lqr)")
     g.add_argument("--arith", choices=ARITHMETICS, default=d("float"), help="firmware arithmetic (default float)")
     g.add_argument("--trajectory", default=d("circle"), help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
     g.add_argument("--test", default=d("1"), help="1 (no load torque, default) or 2 (the paper's load torques)")

@@ -16,7 +16,8 @@ from hil.loop import run_case
 
 
 @pytest.mark.parametrize("controller, trajectory, test, steps", [
-    ("lqr", "circle", 1, None), ("pid", "eight", 2, 800), ("flc", "s", 1, 400)])
+    ("lqr", "circle", 1, None), ("pid", "eight", 2, 800), ("flc", "s", 1, 400),
+    ("lqi", "eight", 2, 500), ("pid+pose+odo", "s", 2, 600), ("lqi+pose", "circle", 1, 600)])
 def test_lockstep_over_can_equals_inprocess_with_the_same_quantization(tmp_path, controller, trajectory, test,
                                                                       steps):
     spec = RunSpec(trajectory, test, controller, steps=steps)
@@ -123,6 +124,7 @@ def test_cli_run_virtual(tmp_path, capsys):
     (["hil", "run", "--interface", "virtual", "--plant-fault", "bogus@3"], "kind must be one of"),
     (["hil", "run", "--interface", "virtual", "--plant-fault", "drop:CtrlMotorVoltage@3"], "one this node sends"),
     (["hil", "run", "--interface", "virtual", "--controller", "mpc"], "--controller = 'mpc'"),
+    (["hil", "run", "--interface", "virtual", "--controller", "lqr+pose+ext"], "no frame on the CAN link"),
     (["hil", "run", "--interface", "virtual", "--test", "3"], "--test = 3"),
     (["hil", "run", "--interface", "virtual", "--steps", "0"], "--steps = 0"),
     (["hil", "run", "--interface", "virtual", "--lockstep-wait", "-1"], "--lockstep-wait"),
