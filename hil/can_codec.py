@@ -6,6 +6,9 @@ fires on good input. NaN has no range to saturate to: it is sent as 0 and
 counted the same way. The E2E header (CRC, alive counter) is written by
 `can_e2e.protect` after encoding.
 
+The external pose fix (PlantPosition, PlantHeading) travels only for an outer
+loop on the external estimate (`pose_frames`).
+
 `quantize_measurement` / `quantize_voltages` send a value through exactly the
 encode/decode the CAN run uses; the in-process loop uses them as its links
 (`run_case(meas_link=..., volt_link=...)`) so both runs see the same numbers.
@@ -13,6 +16,7 @@ encode/decode the CAN run uses; the in-process loop uses them as its links
 from __future__ import annotations
 
 import hashlib
+from math import pi
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
@@ -25,15 +29,19 @@ from firmware_py import Measurement, Voltages
 from . import can_e2e
 
 DBC_PATH = Path(__file__).with_name("ddtrack.dbc")
+TWO_PI = 2.0 * pi
 
 # Message names (the DBC's) used in code.
 VOLTAGE = "CtrlMotorVoltage"
 SPEED = "PlantWheelSpeed"
 CURRENT = "PlantMotorCurrent"
+POSITION = "PlantPosition"  # the external pose fix, sent only for an outer loop on the external estimate
+HEADING = "PlantHeading"
 PLANT_STATUS = "PlantStatus"
 CTRL_STATUS = "CtrlStatus"
 
-PLANT_TX = (SPEED, CURRENT, PLANT_STATUS)
+PLANT_TX = (SPEED, CURRENT, POSITION, HEADING, PLANT_STATUS)
+POSE = (POSITION, HEADING)
 CTRL_TX = (VOLTAGE, CTRL_STATUS)
 E2E_SIGNALS = ("CRC", "AliveCounter")
 
@@ -94,6 +102,7 @@ class Codec:
             if tuple(str(choices.get(i)) for i in range(len(labels))) != labels:
                 raise CodecError(f"{dbc_path}: {msg}.{sig} value table differs from {labels}")
         self.saturations: dict[str, int] = {}
+        self._heading_max = next(r.maximum for r in self.specs[HEADING].ranges if r.name == "Heading")
 
     def _spec(self, m) -> FrameSpec:
         attrs = m.dbc.attributes if m.dbc is not None else {}
@@ -163,17 +172,39 @@ class Codec:
         current = self.encode(CURRENT, {"CurrentR": meas.i_r, "CurrentL": meas.i_l, "SampleTick": t}, counter)
         return speed, current
 
+    def pose_frames(self, meas: Measurement, tick: int, counter: int) -> tuple[bytes, bytes]:
+        """The external fix (meas.x, y, theta) as PlantPosition and PlantHeading frames. The heading
+        is an angle: values above the signal's top (pi - lsb/2 .. pi) are sent as -pi, the same angle."""
+        t = tick & 0xFFFF
+        th = meas.theta
+        if th > self._heading_max:
+            th -= TWO_PI
+        pos = self.encode(POSITION, {"PositionX": meas.x, "PositionY": meas.y, "SampleTick": t}, counter)
+        head = self.encode(HEADING, {"Heading": th, "SampleTick": t}, counter)
+        return pos, head
+
     def voltage_frame(self, v_r: float, v_l: float, status: int, tick: int, counter: int) -> bytes:
         return self.encode(VOLTAGE, {"VoltageR": v_r, "VoltageL": v_l, "CmdStatus": status,
                                      "SampleTick": tick & 0xFFFF}, counter)
 
-    def quantize_measurement(self, meas: Measurement) -> None:
-        """In place: the measurement as the controller decodes it from the two feedback frames."""
+    def quantize_measurement(self, meas: Measurement, pose: bool = False) -> None:
+        """In place: the measurement as the controller decodes it from the feedback frames; with `pose`
+        the fix too (if the measurement has one), else the link carries no fix: has_pose is false."""
         speed, current = self.measurement_frames(meas, 0, 0)
         s = self.decode(SPEED, speed)
         c = self.decode(CURRENT, current)
         meas.w_r, meas.w_l = s["WheelSpeedR"], s["WheelSpeedL"]
         meas.i_r, meas.i_l = c["CurrentR"], c["CurrentL"]
+        if pose and meas.has_pose:
+            pos, head = self.pose_frames(meas, 0, 0)
+            self.set_pose(meas, self.decode(POSITION, pos), self.decode(HEADING, head))
+        else:
+            meas.has_pose = False
+
+    @staticmethod
+    def set_pose(meas: Measurement, pos: Mapping[str, float], head: Mapping[str, float]) -> None:
+        meas.x, meas.y, meas.theta = pos["PositionX"], pos["PositionY"], head["Heading"]
+        meas.has_pose = True
 
     def quantize_voltages(self, out: Voltages) -> None:
         """In place: the voltages as the plant decodes them from the command frame."""

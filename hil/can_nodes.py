@@ -11,6 +11,11 @@ to send, so `ddtrack hil replay` can drive it from a log):
   the same SampleTick, both usable (E2E OK or SOME_LOST). A complete cycle
   runs one firmware step for sample k (unwrapped from SampleTick) and sends
   one CtrlMotorVoltage answering that tick.
+- With an outer loop on the external estimate, the plant also sends the pose
+  fix (PlantPosition, PlantHeading) before the wheel speeds of each sample. It
+  is optional: a cycle uses it only if both frames of its tick came usable
+  before the cycle completed; otherwise that step dead-reckons (counted as
+  `pose_missing`). A lost fix is not a reason for FAULT.
 - Watchdog per feedback message: a frame is missing when none came for 1.5
   watchdog periods after the last, and again every period after that
   (period: the DBC cycle time in real time, `lockstep_wait` in lockstep). An
@@ -51,6 +56,7 @@ from dataclasses import asdict, dataclass, replace
 
 from codegen.errors import ParamError
 from firmware_py import Measurement
+from firmware_py.params import ESTIMATOR_EXTERNAL
 from firmware_py.signals import STATUS_FAULT, STATUS_SATURATED
 
 from . import can_codec as cc
@@ -120,6 +126,12 @@ def link_timing(codec: cc.Codec, ts: float, mode: str = REALTIME, **overrides) -
     return t
 
 
+def uses_pose_fix(tracker) -> bool:
+    """The firmware runs its outer loop on the external estimate, so the link must carry the fix."""
+    est = getattr(tracker, "estimator", None)
+    return est is not None and est.p.estimator == ESTIMATOR_EXTERNAL
+
+
 def _sat8(n: int) -> int:
     return n if n < 255 else 255
 
@@ -139,7 +151,13 @@ class ControllerNode:
         self.controller, self.arith = controller, arith
         self.n = scenario.n_steps
         self.sid = cc.scenario_id(scenario)
-        self.rx = Receiver([codec.specs[n] for n in (cc.SPEED, cc.CURRENT, cc.PLANT_STATUS)])
+        self.expect_pose = uses_pose_fix(self.side.tracker)
+        rx_names = (cc.SPEED, cc.CURRENT, *(cc.POSE if self.expect_pose else ()), cc.PLANT_STATUS)
+        self.rx = Receiver([codec.specs[n] for n in rx_names])
+        self._pose_tick = {cc.POSITION: None, cc.HEADING: None}  # SampleTick of the last usable fix frames
+        self._pose_vals: dict[str, dict] = {}
+        self.pose_used = 0
+        self.pose_missing = 0
         self.state = cc.CTRL_READY
         self.meas = Measurement()
         self._fb = [0.0, 0.0, 0.0, 0.0]  # w_r, w_l, i_r, i_l of the cycle being assembled
@@ -171,7 +189,7 @@ class ControllerNode:
         self.answered_cycle = False
         rt = timing.mode == REALTIME
         self.mon = {n: PeriodMonitor(n, codec.specs[n].cycle_time if (rt or n == cc.PLANT_STATUS) else None)
-                    for n in (cc.SPEED, cc.CURRENT, cc.PLANT_STATUS)}
+                    for n in rx_names}
         self.latency = Samples()
 
     # -- frames out -----------------------------------------------------------------------------------------
@@ -219,8 +237,20 @@ class ControllerNode:
                 pending = cyc
         if pending is not None and not self.finished:
             tick, t, (self.meas.w_r, self.meas.w_l, self.meas.i_r, self.meas.i_l) = pending
+            if self.expect_pose:
+                self._take_pose(tick)
             self._cycle(tick, t, now, out)
         return out
+
+    def _take_pose(self, tick: int) -> None:
+        """The fix of this cycle's tick into the measurement, if both of its frames came."""
+        pt = self._pose_tick
+        if pt[cc.POSITION] == tick and pt[cc.HEADING] == tick:
+            self.codec.set_pose(self.meas, self._pose_vals[cc.POSITION], self._pose_vals[cc.HEADING])
+            self.pose_used += 1
+        else:
+            self.meas.has_pose = False
+            self.pose_missing += 1
 
     def _ingest(self, msg, now: float, out: list):
         """Classify one frame; returns (tick, time, measurement) when it completes a feedback cycle."""
@@ -244,6 +274,10 @@ class ControllerNode:
         vals = self.codec.decode(name, bytes(msg.data))
         if name == cc.PLANT_STATUS:
             self._plant_status(vals, now, out)
+            return None
+        if name in self._pose_tick:
+            self._pose_tick[name] = int(vals["SampleTick"])
+            self._pose_vals[name] = vals
             return None
         self.streak[name] = 0
         self.last_feedback = self.last_usable[name] = t
@@ -386,6 +420,7 @@ class ControllerNode:
             "error": self.error, "steps": self.steps, "last_k": self.last_k, "n_steps": self.n,
             "commands_sent": self.commands, "zero_commands": self.zero_commands, "stale_cycles": self.stale_cycles,
             "skipped_cycles": self.skipped_cycles,
+            "pose_fix": {"expected": self.expect_pose, "used": self.pose_used, "missing": self.pose_missing},
             "faults": sum(1 for e in self.events if e["event"] == "FAULT"),
             "watchdog_misses": dict(self.wd_misses), "events": self.events,
             "rx_classes": self.rx.counts(), "rx_totals": self.rx.totals(), "saturations": dict(self.codec.saturations),
@@ -399,8 +434,9 @@ class PlantNode:
     """The plant simulator process: `PlantSide` behind the CAN receive state machine."""
 
     def __init__(self, design, scenario, codec: cc.Codec, timing: LinkTiming,
-                 clock=time.monotonic) -> None:
+                 clock=time.monotonic, pose_fix: bool = False) -> None:
         self.side = PlantSide(design, scenario)
+        self.pose_fix = pose_fix  # also send the external pose fix each sample
         self.codec = codec
         self.t = timing
         self.clock = clock
@@ -414,7 +450,7 @@ class PlantNode:
         self.last_cmd_k = 0  # period in which it arrived (lockstep)
         self.last_peer: float | None = None
         self.recover = 0
-        self.counter = {cc.SPEED: 0, cc.CURRENT: 0, cc.PLANT_STATUS: 0}
+        self.counter = {cc.SPEED: 0, cc.CURRENT: 0, cc.POSITION: 0, cc.HEADING: 0, cc.PLANT_STATUS: 0}
         self.sent_time = 0.0
         self.next_hb: float | None = None
         self.ctrl_state: int | None = None
@@ -460,6 +496,12 @@ class PlantNode:
 
     def _send_feedback(self, port: Port) -> None:
         meas = self.side.measure()
+        if self.pose_fix:  # before the wheel speeds: the controller's cycle completes on those
+            c = self.counter[cc.POSITION]
+            self.counter[cc.POSITION] = self.counter[cc.HEADING] = (c + 1) % 15
+            pos, head = self.codec.pose_frames(meas, self.k, c)
+            port.send(self.codec.specs[cc.POSITION].frame_id, pos)
+            port.send(self.codec.specs[cc.HEADING].frame_id, head)
         c = self.counter[cc.SPEED]
         self.counter[cc.SPEED] = self.counter[cc.CURRENT] = (c + 1) % 15
         speed, current = self.codec.measurement_frames(meas, self.k, c)

@@ -70,6 +70,7 @@ class Context:
     codec: cc.Codec
     timing: LinkTiming
     rt_priority: int | None = None  # SCHED_FIFO priority of the node threads (None: the default scheduler)
+    pose_fix: bool = False  # the controller's outer loop uses the external fix: the plant sends it
 
 
 def parse_start(text: str | None):
@@ -105,15 +106,13 @@ def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None =
         raise ParamError("--test", spec.test, "must be 1 or 2")
     cfg = config_mod.load(spec.params).robot_set(spec.param_set)
     d = node_design(cfg)
-    if outer and firmware_for(d.firmware, estimator).outer.estimator == ESTIMATOR_EXTERNAL:
-        raise ParamError("--controller", spec.controller,
-                         "the external pose fix has no frame on the CAN link (hil/ddtrack.dbc); over CAN the outer "
-                         "loop runs on odometry: use '+pose+odo' (or '+pose' with estimator = \"odometry\")")
+    pose_fix = outer and firmware_for(d.firmware, estimator).outer.estimator == ESTIMATOR_EXTERNAL
     sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)
     codec = cc.Codec()
     if rt_priority is not None and not 1 <= rt_priority <= 99:
         raise ParamError("--rt-priority", rt_priority, "must be 1..99 (SCHED_FIFO)")
-    return Context(spec, d, sc, codec, link_timing(codec, d.config.control.Ts, mode, **timing), rt_priority)
+    return Context(spec, d, sc, codec, link_timing(codec, d.config.control.Ts, mode, **timing), rt_priority,
+                   pose_fix)
 
 
 def scheduling(ctx: Context) -> str:
@@ -280,7 +279,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
 def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | None = None,
                   stop: threading.Event | None = None, in_thread: bool = False) -> dict:
     """`ddtrack hil plant`: the simulator on its own bus connection."""
-    node = PlantNode(ctx.design, ctx.scenario, ctx.codec, ctx.timing)
+    node = PlantNode(ctx.design, ctx.scenario, ctx.codec, ctx.timing, pose_fix=ctx.pose_fix)
     node.stop = stop
     injector = _injector(ctx, faults, cc.PLANT_TX, cc.SPEED, lambda: open_bus(bus_cfg))
     port = _port(bus_cfg, out, "plant", injector)
@@ -460,7 +459,7 @@ def inprocess_reference(ctx: Context):
     """The same scenario in this process, with the CAN signal quantization as links."""
     q = cc.Codec()
     return run_case(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith,
-                    meas_link=q.quantize_measurement, volt_link=q.quantize_voltages)
+                    meas_link=lambda m: q.quantize_measurement(m, ctx.pose_fix), volt_link=q.quantize_voltages)
 
 
 # -- replay -----------------------------------------------------------------------------------------------------

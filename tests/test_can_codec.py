@@ -24,12 +24,14 @@ def codec():
 def test_dbc_loads_strictly_and_describes_the_link(codec):
     db = cantools.database.load_file(str(cc.DBC_PATH), strict=True)
     names = {m.name for m in db.messages}
-    assert names == {cc.VOLTAGE, cc.SPEED, cc.CURRENT, cc.PLANT_STATUS, cc.CTRL_STATUS}
+    assert names == {cc.VOLTAGE, cc.SPEED, cc.CURRENT, cc.POSITION, cc.HEADING, cc.PLANT_STATUS, cc.CTRL_STATUS}
+    assert set(cc.PLANT_TX) | set(cc.CTRL_TX) == names
     ids = [s.data_id for s in codec.specs.values()]
     assert len(set(ids)) == len(ids) and all(0 < i <= 0xFFFF for i in ids)
     for s in codec.specs.values():
         assert s.length == 8 and s.max_delta == 3
     assert codec.specs[cc.SPEED].cycle_time == codec.specs[cc.CURRENT].cycle_time == 0.01
+    assert codec.specs[cc.POSITION].cycle_time == codec.specs[cc.HEADING].cycle_time == 0.01
     assert codec.specs[cc.VOLTAGE].cycle_time == 0.01
     assert codec.specs[cc.PLANT_STATUS].cycle_time == codec.specs[cc.CTRL_STATUS].cycle_time == 0.1
     senders = {m.name: m.senders for m in db.messages}

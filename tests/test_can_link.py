@@ -17,7 +17,8 @@ from hil.loop import run_case
 
 @pytest.mark.parametrize("controller, trajectory, test, steps", [
     ("lqr", "circle", 1, None), ("pid", "eight", 2, 800), ("flc", "s", 1, 400),
-    ("lqi", "eight", 2, 500), ("pid+pose+odo", "s", 2, 600), ("lqi+pose", "circle", 1, 600)])
+    ("lqi", "eight", 2, 500), ("pid+pose+odo", "s", 2, 600), ("lqi+pose", "circle", 1, 600),
+    ("lqi+pose+ext", "eight", 2, 600), ("flc+pose+ext", "circle", 1, None)])
 def test_lockstep_over_can_equals_inprocess_with_the_same_quantization(tmp_path, controller, trajectory, test,
                                                                       steps):
     spec = RunSpec(trajectory, test, controller, steps=steps)
@@ -29,6 +30,9 @@ def test_lockstep_over_can_equals_inprocess_with_the_same_quantization(tmp_path,
     ref = can_run.inprocess_reference(ctx).metrics.as_dict()
     assert p["metrics"] == ref  # exactly, not approximately
     assert p["steps"] == c["steps"] == ctx.scenario.n_steps
+    ext = controller.endswith("+ext")  # only then the plant sends the pose fix, and every step uses it
+    assert c["pose_fix"] == {"expected": ext, "used": c["steps"] if ext else 0, "missing": 0}
+    assert c["rx_classes"].get(cc.POSITION, {}).get("OK", 0) == (c["steps"] if ext else 0)
     # The quantization is not a no-op: without it the numbers differ.
     plain = run_case(ctx.design, ctx.scenario, controller).metrics.as_dict()
     assert plain["EM"] != ref["EM"]
@@ -124,7 +128,7 @@ def test_cli_run_virtual(tmp_path, capsys):
     (["hil", "run", "--interface", "virtual", "--plant-fault", "bogus@3"], "kind must be one of"),
     (["hil", "run", "--interface", "virtual", "--plant-fault", "drop:CtrlMotorVoltage@3"], "one this node sends"),
     (["hil", "run", "--interface", "virtual", "--controller", "mpc"], "--controller = 'mpc'"),
-    (["hil", "run", "--interface", "virtual", "--controller", "lqr+pose+ext"], "no frame on the CAN link"),
+    (["hil", "run", "--interface", "virtual", "--controller", "lqr+pose+gps"], "--controller = 'lqr+pose+gps'"),
     (["hil", "run", "--interface", "virtual", "--test", "3"], "--test = 3"),
     (["hil", "run", "--interface", "virtual", "--steps", "0"], "--steps = 0"),
     (["hil", "run", "--interface", "virtual", "--lockstep-wait", "-1"], "--lockstep-wait"),
@@ -234,3 +238,34 @@ def test_one_cpu_pins_this_thread_and_its_children_then_restores():
     assert os.sched_getaffinity(0) == before
     with one_cpu(enabled=False) as cpu:
         assert cpu is None and os.sched_getaffinity(0) == before
+
+
+def test_a_lost_pose_fix_means_dead_reckoning_not_fault(tmp_path):
+    spec = RunSpec("eight", 1, "lqr+pose+ext", steps=300)
+    res = virtual_run(tmp_path, spec, "lockstep", plant_faults=["drop:PlantHeading@100+20"])
+    p, c = res["plant"]["node"], res["controller"]["node"]
+    assert p["result"] == "DONE" and c["result"] == "DONE" and c["faults"] == 0
+    # 20 fixes dropped, and the first one after them refused by E2E (its counter jumped by 21 mod 15 = 6 >
+    # the max delta 3: WRONG_SEQUENCE, the receiver resynchronises on it).
+    assert c["rx_classes"][cc.HEADING]["WRONG_SEQUENCE"] == 1
+    assert c["pose_fix"] == {"expected": True, "used": 279, "missing": 21}
+    ref = can_run.inprocess_reference(build_context(spec, "lockstep")).metrics.as_dict()
+    assert p["metrics"] != ref  # those 20 steps ran on odometry alone
+
+
+def test_pose_frames_round_trip_and_wrap_the_heading():
+    import math
+
+    from firmware_py import Measurement
+
+    q = cc.Codec()
+    m = Measurement()
+    m.x, m.y, m.theta, m.has_pose = 1.00012, -2.5, math.pi, True
+    q.quantize_measurement(m, pose=True)
+    assert (m.x, m.y, m.has_pose) == (1.0, -2.5, True)
+    assert m.theta == -math.pi and q.saturations == {}  # pi is sent as -pi, the same angle: no saturation
+    m.x, m.has_pose = 9.0, True
+    q.quantize_measurement(m, pose=True)
+    assert m.x == 8.19175 and q.saturations == {f"{cc.POSITION}.PositionX": 1}
+    q.quantize_measurement(m, pose=False)
+    assert m.has_pose is False

@@ -614,6 +614,318 @@ bool ddtrack_can_plant_motor_current_sample_tick_is_in_phys_range(double value)
     return ((value >= 0.0) && (value <= 65535.0));
 }
 
+int ddtrack_can_plant_position_pack(
+    uint8_t *dst_p,
+    const struct ddtrack_can_plant_position_t *src_p,
+    size_t size)
+{
+    uint16_t position_x;
+    uint16_t position_y;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->alive_counter, 0u, 0x0fu);
+    position_x = (uint16_t)src_p->position_x;
+    dst_p[2] |= pack_left_shift_u16(position_x, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(position_x, 8u, 0xffu);
+    position_y = (uint16_t)src_p->position_y;
+    dst_p[4] |= pack_left_shift_u16(position_y, 0u, 0xffu);
+    dst_p[5] |= pack_right_shift_u16(position_y, 8u, 0xffu);
+    dst_p[6] |= pack_left_shift_u16(src_p->sample_tick, 0u, 0xffu);
+    dst_p[7] |= pack_right_shift_u16(src_p->sample_tick, 8u, 0xffu);
+
+    return (8);
+}
+
+int ddtrack_can_plant_position_unpack(
+    struct ddtrack_can_plant_position_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t position_x;
+    uint16_t position_y;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->alive_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    position_x = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    position_x |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->position_x = (int16_t)position_x;
+    position_y = unpack_right_shift_u16(src_p[4], 0u, 0xffu);
+    position_y |= unpack_left_shift_u16(src_p[5], 8u, 0xffu);
+    dst_p->position_y = (int16_t)position_y;
+    dst_p->sample_tick = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
+    dst_p->sample_tick |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
+
+    return (0);
+}
+
+int ddtrack_can_plant_position_init(struct ddtrack_can_plant_position_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct ddtrack_can_plant_position_t));
+
+    return 0;
+}
+
+uint8_t ddtrack_can_plant_position_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_position_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_position_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_position_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t ddtrack_can_plant_position_alive_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_position_alive_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_position_alive_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool ddtrack_can_plant_position_alive_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+int16_t ddtrack_can_plant_position_position_x_encode(double value)
+{
+    return (int16_t)(round(value / 0.00025));
+}
+
+double ddtrack_can_plant_position_position_x_decode(int16_t value)
+{
+    return ((double)value * 0.00025);
+}
+
+bool ddtrack_can_plant_position_position_x_is_in_range(int16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_position_position_x_is_in_phys_range(double value)
+{
+    return ((value >= -8.192) && (value <= 8.19175));
+}
+
+int16_t ddtrack_can_plant_position_position_y_encode(double value)
+{
+    return (int16_t)(round(value / 0.00025));
+}
+
+double ddtrack_can_plant_position_position_y_decode(int16_t value)
+{
+    return ((double)value * 0.00025);
+}
+
+bool ddtrack_can_plant_position_position_y_is_in_range(int16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_position_position_y_is_in_phys_range(double value)
+{
+    return ((value >= -8.192) && (value <= 8.19175));
+}
+
+uint16_t ddtrack_can_plant_position_sample_tick_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_position_sample_tick_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_position_sample_tick_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_position_sample_tick_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
+}
+
+int ddtrack_can_plant_heading_pack(
+    uint8_t *dst_p,
+    const struct ddtrack_can_plant_heading_t *src_p,
+    size_t size)
+{
+    uint16_t heading;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    memset(&dst_p[0], 0, 8);
+
+    dst_p[0] |= pack_left_shift_u8(src_p->crc, 0u, 0xffu);
+    dst_p[1] |= pack_left_shift_u8(src_p->alive_counter, 0u, 0x0fu);
+    heading = (uint16_t)src_p->heading;
+    dst_p[2] |= pack_left_shift_u16(heading, 0u, 0xffu);
+    dst_p[3] |= pack_right_shift_u16(heading, 8u, 0xffu);
+    dst_p[6] |= pack_left_shift_u16(src_p->sample_tick, 0u, 0xffu);
+    dst_p[7] |= pack_right_shift_u16(src_p->sample_tick, 8u, 0xffu);
+
+    return (8);
+}
+
+int ddtrack_can_plant_heading_unpack(
+    struct ddtrack_can_plant_heading_t *dst_p,
+    const uint8_t *src_p,
+    size_t size)
+{
+    uint16_t heading;
+
+    if (size < 8u) {
+        return (-EINVAL);
+    }
+
+    dst_p->crc = unpack_right_shift_u8(src_p[0], 0u, 0xffu);
+    dst_p->alive_counter = unpack_right_shift_u8(src_p[1], 0u, 0x0fu);
+    heading = unpack_right_shift_u16(src_p[2], 0u, 0xffu);
+    heading |= unpack_left_shift_u16(src_p[3], 8u, 0xffu);
+    dst_p->heading = (int16_t)heading;
+    dst_p->sample_tick = unpack_right_shift_u16(src_p[6], 0u, 0xffu);
+    dst_p->sample_tick |= unpack_left_shift_u16(src_p[7], 8u, 0xffu);
+
+    return (0);
+}
+
+int ddtrack_can_plant_heading_init(struct ddtrack_can_plant_heading_t *msg_p)
+{
+    if (msg_p == NULL) return -1;
+
+    memset(msg_p, 0, sizeof(struct ddtrack_can_plant_heading_t));
+
+    return 0;
+}
+
+uint8_t ddtrack_can_plant_heading_crc_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_heading_crc_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_heading_crc_is_in_range(uint8_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_heading_crc_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 255.0));
+}
+
+uint8_t ddtrack_can_plant_heading_alive_counter_encode(double value)
+{
+    return (uint8_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_heading_alive_counter_decode(uint8_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_heading_alive_counter_is_in_range(uint8_t value)
+{
+    return (value <= 14u);
+}
+
+bool ddtrack_can_plant_heading_alive_counter_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 14.0));
+}
+
+int16_t ddtrack_can_plant_heading_heading_encode(double value)
+{
+    return (int16_t)(round(value / 9.587379924285257e-05));
+}
+
+double ddtrack_can_plant_heading_heading_decode(int16_t value)
+{
+    return ((double)value * 9.587379924285257e-05);
+}
+
+bool ddtrack_can_plant_heading_heading_is_in_range(int16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_heading_heading_is_in_phys_range(double value)
+{
+    return ((value >= -3.141592653589793) && (value <= 3.14149677979055));
+}
+
+uint16_t ddtrack_can_plant_heading_sample_tick_encode(double value)
+{
+    return (uint16_t)(cantools_unsigned_from_double(round(value)));
+}
+
+double ddtrack_can_plant_heading_sample_tick_decode(uint16_t value)
+{
+    return ((double)value);
+}
+
+bool ddtrack_can_plant_heading_sample_tick_is_in_range(uint16_t value)
+{
+    (void)value;
+
+    return (true);
+}
+
+bool ddtrack_can_plant_heading_sample_tick_is_in_phys_range(double value)
+{
+    return ((value >= 0.0) && (value <= 65535.0));
+}
+
 int ddtrack_can_plant_status_pack(
     uint8_t *dst_p,
     const struct ddtrack_can_plant_status_t *src_p,

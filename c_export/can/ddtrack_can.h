@@ -48,6 +48,8 @@ extern "C" {
 #define DDTRACK_CAN_CTRL_MOTOR_VOLTAGE_FRAME_ID (0x100u)
 #define DDTRACK_CAN_PLANT_WHEEL_SPEED_FRAME_ID (0x110u)
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_FRAME_ID (0x111u)
+#define DDTRACK_CAN_PLANT_POSITION_FRAME_ID (0x112u)
+#define DDTRACK_CAN_PLANT_HEADING_FRAME_ID (0x113u)
 #define DDTRACK_CAN_PLANT_STATUS_FRAME_ID (0x710u)
 #define DDTRACK_CAN_CTRL_STATUS_FRAME_ID (0x720u)
 
@@ -55,6 +57,8 @@ extern "C" {
 #define DDTRACK_CAN_CTRL_MOTOR_VOLTAGE_LENGTH (8u)
 #define DDTRACK_CAN_PLANT_WHEEL_SPEED_LENGTH (8u)
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_LENGTH (8u)
+#define DDTRACK_CAN_PLANT_POSITION_LENGTH (8u)
+#define DDTRACK_CAN_PLANT_HEADING_LENGTH (8u)
 #define DDTRACK_CAN_PLANT_STATUS_LENGTH (8u)
 #define DDTRACK_CAN_CTRL_STATUS_LENGTH (8u)
 
@@ -62,6 +66,8 @@ extern "C" {
 #define DDTRACK_CAN_CTRL_MOTOR_VOLTAGE_IS_EXTENDED (0)
 #define DDTRACK_CAN_PLANT_WHEEL_SPEED_IS_EXTENDED (0)
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_IS_EXTENDED (0)
+#define DDTRACK_CAN_PLANT_POSITION_IS_EXTENDED (0)
+#define DDTRACK_CAN_PLANT_HEADING_IS_EXTENDED (0)
 #define DDTRACK_CAN_PLANT_STATUS_IS_EXTENDED (0)
 #define DDTRACK_CAN_CTRL_STATUS_IS_EXTENDED (0)
 
@@ -69,6 +75,8 @@ extern "C" {
 #define DDTRACK_CAN_CTRL_MOTOR_VOLTAGE_CYCLE_TIME_MS (10u)
 #define DDTRACK_CAN_PLANT_WHEEL_SPEED_CYCLE_TIME_MS (10u)
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_CYCLE_TIME_MS (10u)
+#define DDTRACK_CAN_PLANT_POSITION_CYCLE_TIME_MS (10u)
+#define DDTRACK_CAN_PLANT_HEADING_CYCLE_TIME_MS (10u)
 #define DDTRACK_CAN_PLANT_STATUS_CYCLE_TIME_MS (100u)
 #define DDTRACK_CAN_CTRL_STATUS_CYCLE_TIME_MS (100u)
 
@@ -93,6 +101,8 @@ extern "C" {
 #define DDTRACK_CAN_CTRL_MOTOR_VOLTAGE_NAME "CtrlMotorVoltage"
 #define DDTRACK_CAN_PLANT_WHEEL_SPEED_NAME "PlantWheelSpeed"
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_NAME "PlantMotorCurrent"
+#define DDTRACK_CAN_PLANT_POSITION_NAME "PlantPosition"
+#define DDTRACK_CAN_PLANT_HEADING_NAME "PlantHeading"
 #define DDTRACK_CAN_PLANT_STATUS_NAME "PlantStatus"
 #define DDTRACK_CAN_CTRL_STATUS_NAME "CtrlStatus"
 
@@ -113,6 +123,15 @@ extern "C" {
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_CURRENT_R_NAME "CurrentR"
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_CURRENT_L_NAME "CurrentL"
 #define DDTRACK_CAN_PLANT_MOTOR_CURRENT_SAMPLE_TICK_NAME "SampleTick"
+#define DDTRACK_CAN_PLANT_POSITION_CRC_NAME "CRC"
+#define DDTRACK_CAN_PLANT_POSITION_ALIVE_COUNTER_NAME "AliveCounter"
+#define DDTRACK_CAN_PLANT_POSITION_POSITION_X_NAME "PositionX"
+#define DDTRACK_CAN_PLANT_POSITION_POSITION_Y_NAME "PositionY"
+#define DDTRACK_CAN_PLANT_POSITION_SAMPLE_TICK_NAME "SampleTick"
+#define DDTRACK_CAN_PLANT_HEADING_CRC_NAME "CRC"
+#define DDTRACK_CAN_PLANT_HEADING_ALIVE_COUNTER_NAME "AliveCounter"
+#define DDTRACK_CAN_PLANT_HEADING_HEADING_NAME "Heading"
+#define DDTRACK_CAN_PLANT_HEADING_SAMPLE_TICK_NAME "SampleTick"
 #define DDTRACK_CAN_PLANT_STATUS_CRC_NAME "CRC"
 #define DDTRACK_CAN_PLANT_STATUS_ALIVE_COUNTER_NAME "AliveCounter"
 #define DDTRACK_CAN_PLANT_STATUS_PLANT_STATE_NAME "PlantState"
@@ -267,6 +286,95 @@ struct ddtrack_can_plant_motor_current_t {
 
     /**
      * Plant sample index k modulo 65536; equal to the PlantWheelSpeed frame of the same sample.
+     *
+     * Range: 0..65535 (0..65535 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t sample_tick;
+};
+
+/**
+ * Signals in message PlantPosition.
+ *
+ * External pose fix of sample SampleTick (localization: true pose + noise), position part. Sent only when the controller runs the outer loop on the external estimate; sent before the wheel-speed frame of the same sample. Optional for the controller: a missing fix means dead reckoning for that sample, never a fault.
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct ddtrack_can_plant_position_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t alive_counter;
+
+    /**
+     * x of the fix, world frame; the arena is +-8.19 m (saturated beyond, counted).
+     *
+     * Range: -32768..32767 (-8.192..8.19175 m)
+     * Scale: 0.00025
+     * Offset: 0
+     */
+    int16_t position_x;
+
+    /**
+     * Range: -32768..32767 (-8.192..8.19175 m)
+     * Scale: 0.00025
+     * Offset: 0
+     */
+    int16_t position_y;
+
+    /**
+     * Plant sample index k modulo 65536; the fix is used only with the wheel-speed and current frames of the same sample.
+     *
+     * Range: 0..65535 (0..65535 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint16_t sample_tick;
+};
+
+/**
+ * Signals in message PlantHeading.
+ *
+ * External pose fix of sample SampleTick, heading part (see PlantPosition).
+ *
+ * All signal values are as on the CAN bus.
+ */
+struct ddtrack_can_plant_heading_t {
+    /**
+     * Range: 0..255 (0..255 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t crc;
+
+    /**
+     * Range: 0..14 (0..14 -)
+     * Scale: 1
+     * Offset: 0
+     */
+    uint8_t alive_counter;
+
+    /**
+     * Heading of the fix in [-pi, pi): the sender maps (pi - lsb/2, pi] to -pi (an angle, not a saturation).
+     *
+     * Range: -32768..32767 (-3.14159..3.1415 rad)
+     * Scale: 9.587379924285257e-05
+     * Offset: 0
+     */
+    int16_t heading;
+
+    /**
+     * Plant sample index k modulo 65536; equal to the PlantPosition frame of the same sample.
      *
      * Range: 0..65535 (0..65535 -)
      * Scale: 1
@@ -1157,6 +1265,440 @@ bool ddtrack_can_plant_motor_current_sample_tick_is_in_range(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_motor_current_sample_tick_is_in_phys_range(double value);
+
+/**
+ * Pack message PlantPosition.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int ddtrack_can_plant_position_pack(
+    uint8_t *dst_p,
+    const struct ddtrack_can_plant_position_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message PlantPosition.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int ddtrack_can_plant_position_unpack(
+    struct ddtrack_can_plant_position_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from PlantPosition.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int ddtrack_can_plant_position_init(struct ddtrack_can_plant_position_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t ddtrack_can_plant_position_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_position_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t ddtrack_can_plant_position_alive_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_position_alive_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_alive_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_alive_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t ddtrack_can_plant_position_position_x_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_position_position_x_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_position_x_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_position_x_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t ddtrack_can_plant_position_position_y_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_position_position_y_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_position_y_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_position_y_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t ddtrack_can_plant_position_sample_tick_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_position_sample_tick_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_sample_tick_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_position_sample_tick_is_in_phys_range(double value);
+
+/**
+ * Pack message PlantHeading.
+ *
+ * @param[out] dst_p Buffer to pack the message into.
+ * @param[in] src_p Data to pack.
+ * @param[in] size Size of dst_p.
+ *
+ * @return Size of packed data, or negative error code.
+ */
+int ddtrack_can_plant_heading_pack(
+    uint8_t *dst_p,
+    const struct ddtrack_can_plant_heading_t *src_p,
+    size_t size);
+
+/**
+ * Unpack message PlantHeading.
+ *
+ * @param[out] dst_p Object to unpack the message into.
+ * @param[in] src_p Message to unpack.
+ * @param[in] size Size of src_p.
+ *
+ * @return zero(0) or negative error code.
+ */
+int ddtrack_can_plant_heading_unpack(
+    struct ddtrack_can_plant_heading_t *dst_p,
+    const uint8_t *src_p,
+    size_t size);
+
+/**
+ * Init message fields to default values from PlantHeading.
+ *
+ * @param[in] msg_p Message to init.
+ *
+ * @return zero(0) on success or (-1) in case of nullptr argument.
+ */
+int ddtrack_can_plant_heading_init(struct ddtrack_can_plant_heading_t *msg_p);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t ddtrack_can_plant_heading_crc_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_heading_crc_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_crc_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_crc_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint8_t ddtrack_can_plant_heading_alive_counter_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_heading_alive_counter_decode(uint8_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_alive_counter_is_in_range(uint8_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_alive_counter_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+int16_t ddtrack_can_plant_heading_heading_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_heading_heading_decode(int16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_heading_is_in_range(int16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_heading_is_in_phys_range(double value);
+
+/**
+ * Encode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to encode.
+ *
+ * @return Encoded signal.
+ */
+uint16_t ddtrack_can_plant_heading_sample_tick_encode(double value);
+
+/**
+ * Decode given signal by applying scaling and offset.
+ *
+ * @param[in] value Signal to decode.
+ *
+ * @return Decoded signal.
+ */
+double ddtrack_can_plant_heading_sample_tick_decode(uint16_t value);
+
+/**
+ * Check that given signal is in allowed range.
+ *
+ * @param[in] value Signal to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_sample_tick_is_in_range(uint16_t value);
+
+/**
+ * Check that given physical value is in allowed range before encoding.
+ *
+ * Use this BEFORE calling _encode() to avoid silent integer overflow:
+ *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
+ *   is_in_phys_range(-1.0) correctly returns false.
+ *
+ * @param[in] value Physical signal value to check.
+ *
+ * @return true if in range, false otherwise.
+ */
+bool ddtrack_can_plant_heading_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantStatus.
