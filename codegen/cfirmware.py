@@ -18,6 +18,7 @@ from ctypes import POINTER, Structure, byref, c_bool, c_char_p, c_int, c_int32, 
 
 from firmware_py import fixed as fx
 from firmware_py.flc_fixed import FlcControllerQ
+from firmware_py.lqi_fixed import LqiControllerQ
 from firmware_py.lqr_fixed import LqrControllerQ
 from firmware_py.params import FirmwareParams, FixedParams
 from firmware_py.pid_fixed import PidControllerQ
@@ -74,11 +75,16 @@ class FlcS(Structure):
     _fields_ = [("right", FlcWheelS), ("left", FlcWheelS), ("out", VoltQ)]
 
 
+class LqiS(Structure):
+    _fields_ = [("s_r", c_int32), ("s_l", c_int32), ("out", VoltQ)]
+
+
 # The order of ddt_test_layout() in c_export/test/ddt_test_shim.c.
 _LAYOUT = (ctypes.sizeof(MeasQ), ctypes.sizeof(WheelRefQ_), ctypes.sizeof(PoseQ_), PoseQ_.theta.offset,
            ctypes.sizeof(VoltQ), VoltQ.status.offset, ctypes.sizeof(RefGenS), ctypes.sizeof(LqrS),
            ctypes.sizeof(PidWheelS), ctypes.sizeof(PidS), PidS.left.offset, PidS.out.offset,
-           ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset)
+           ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset,
+           ctypes.sizeof(LqiS), LqiS.s_l.offset, LqiS.out.offset)
 
 _API = {
     "ddt_params_sha256": (c_char_p, []),
@@ -99,6 +105,9 @@ _API = {
     "ddt_flc_step_lut": (POINTER(VoltQ), [POINTER(FlcS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
     "ddt_flc_infer_exact": (c_int32, [c_int32, c_int32]),
     "ddt_flc_infer_lut": (c_int32, [c_int32, c_int32]),
+    "ddt_lqi_init": (None, [POINTER(LqiS)]),
+    "ddt_lqi_reset": (None, [POINTER(LqiS)]),
+    "ddt_lqi_step": (POINTER(VoltQ), [POINTER(LqiS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
 }
 _SHIM = {
     "ddt_test_sat32": (c_int32, [c_int64]),
@@ -215,6 +224,25 @@ class CLqr(_CController, LqrControllerQ):
         self._c_setup(lib, LqrS(), lib.lqr_init, lib.lqr_reset, lib.lqr_step)
 
 
+class CLqi(_CController, LqiControllerQ):
+    """The integral states live in self.s (C); `s_r` / `s_l` read them."""
+
+    __slots__ = _C_SLOTS
+
+    def __init__(self, lib: CLib, q) -> None:
+        LqiControllerQ.__init__(self, q)
+        self._c_setup(lib, LqiS(), lib.lqi_init, lib.lqi_reset, lib.lqi_step)
+
+    def reset(self) -> None:
+        _CController.reset(self)
+        LqiControllerQ.reset(self)
+
+    def step_q(self, m: MeasurementQ, r: WheelRefQ):
+        out = _CController.step_q(self, m, r)
+        self.s_r, self.s_l = self.s.s_r, self.s.s_l
+        return out
+
+
 class CPid(_CController, PidControllerQ):
     __slots__ = _C_SLOTS
 
@@ -249,7 +277,11 @@ def make_controller(lib: CLib, kind: str, params: FirmwareParams, flc_path: str 
         return CPid(lib, q.pid)
     if kind == "flc":
         return CFlc(lib, q.flc, flc_path)
-    raise CFirmwareError(f"controller = {kind!r}: must be one of lqr, pid, flc")
+    if kind == "lqi":
+        if q.lqi is None:
+            raise CFirmwareError("controller = 'lqi': these parameters carry no fixed-point LQI scaling")
+        return CLqi(lib, q.lqi)
+    raise CFirmwareError(f"controller = {kind!r}: must be one of lqr, pid, flc, lqi")
 
 
 def make_refgen(lib: CLib, params: FirmwareParams) -> CRefGen:
@@ -274,9 +306,10 @@ class CTracker(Tracker):
 # A vector: {"unit": name, "state": [ints] or None, "steps": [[ints], ...]}; a result: one list of
 # ints per step. Controller steps take (m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l) and give
 # (v_r, v_l, status, *state after the step); the refgen takes (x0, y0, th0, x1, y1, th1) and
-# gives (w_r, w_l); functions take their arguments and give (value,).
+# gives (w_r, w_l); functions take their arguments and give (value,). The LQI's state is
+# [s_r, s_l] (start state and after each step).
 
-CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut")
+CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut", "lqi")
 FUNCTION_UNITS = ("sin", "cos", "infer_exact", "infer_lut")
 HELPER_UNITS = ("sat32", "rshift_round", "mul_shift", "div_nearest", "wrap_bam", "lshift")
 UNITS = CONTROLLER_UNITS + ("refgen",) + FUNCTION_UNITS + HELPER_UNITS
@@ -299,7 +332,7 @@ class PyBackend:
         self.fixed = _fixed_of(params)
         self.ctl = {"lqr": py_make("lqr", params, "fixed"), "pid": py_make("pid", params, "fixed"),
                     "flc_exact": py_make("flc", params, "fixed", "exact"),
-                    "flc_lut": py_make("flc", params, "fixed", "lut")}
+                    "flc_lut": py_make("flc", params, "fixed", "lut"), "lqi": py_make("lqi", params, "fixed")}
         self.refgen = py_refgen(params, "fixed")
         q = self.fixed
         self._wheel = {"exact": self.ctl["flc_exact"].right, "lut": self.ctl["flc_lut"].right}
@@ -330,6 +363,8 @@ class PyBackend:
             return out
         ctl = self.ctl[unit]
         ctl.reset()
+        if unit == "lqi":
+            return _run_lqi(ctl, vec, ctl.step_q, MeasurementQ(), WheelRefQ())
         fields = _wheel_fields(unit)
         if vec.get("state"):
             st = vec["state"]
@@ -354,12 +389,13 @@ class CBackend:
 
     def __init__(self, lib: CLib) -> None:
         self.lib = lib
-        self.states = {"lqr": LqrS(), "pid": PidS(), "flc_exact": FlcS(), "flc_lut": FlcS()}
+        self.states = {"lqr": LqrS(), "pid": PidS(), "flc_exact": FlcS(), "flc_lut": FlcS(), "lqi": LqiS()}
         self.steps = {"lqr": lib.lqr_step, "pid": lib.pid_step, "flc_exact": lib.flc_step_exact,
-                      "flc_lut": lib.flc_step_lut}
+                      "flc_lut": lib.flc_step_lut, "lqi": lib.lqi_step}
         self.resets = {"lqr": lib.lqr_reset, "pid": lib.pid_reset, "flc_exact": lib.flc_reset,
-                       "flc_lut": lib.flc_reset}
-        self.inits = {"lqr": lib.lqr_init, "pid": lib.pid_init, "flc_exact": lib.flc_init, "flc_lut": lib.flc_init}
+                       "flc_lut": lib.flc_reset, "lqi": lib.lqi_reset}
+        self.inits = {"lqr": lib.lqr_init, "pid": lib.pid_init, "flc_exact": lib.flc_init, "flc_lut": lib.flc_init,
+                      "lqi": lib.lqi_init}
         for unit, s in self.states.items():
             self.inits[unit](byref(s))
         self.rg = RefGenS()
@@ -386,6 +422,9 @@ class CBackend:
             return out
         s = self.states[unit]
         self.resets[unit](byref(s))
+        if unit == "lqi":
+            step = self.steps[unit]
+            return _run_lqi(s, vec, lambda m, r: step(byref(s), byref(m), byref(r)).contents, MeasQ(), WheelRefQ_())
         fields = _wheel_fields(unit)
         if vec.get("state"):
             st = vec["state"]
@@ -404,6 +443,18 @@ class CBackend:
                     row.extend(int(getattr(w, f)) for f in fields)
             out.append(row)
         return out
+
+
+def _run_lqi(state, vec: dict, step, m, r) -> list[list[int]]:
+    """Both backends: `state` has s_r, s_l (the Python controller or the C record)."""
+    if vec.get("state"):
+        state.s_r, state.s_l = vec["state"]
+    out = []
+    for a in vec["steps"]:
+        m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
+        o = step(m, r)
+        out.append([o.v_r, o.v_l, o.status, state.s_r, state.s_l])
+    return out
 
 
 def replay(backend, vectors: list[dict]) -> list[list[list[int]]]:

@@ -190,6 +190,12 @@ def _check_formats(fx: FixedParams) -> None:
             raise CodegenError(f"{type(mod).__name__}.volt_frac = {mod.volt_frac}: the volt format is Q.{f_v}")
     if fx.lqr.current_frac != fx.format("current").frac:
         raise CodegenError("LqrQParams.current_frac differs from the current format")
+    if fx.lqi is not None:
+        if fx.lqi.speed_frac != f_w or fx.lqi.volt_frac != f_v:
+            raise CodegenError(f"LqiQParams formats Q.{fx.lqi.speed_frac} / Q.{fx.lqi.volt_frac}: the speed and volt "
+                               f"formats are Q.{f_w} / Q.{f_v}")
+        if fx.lqi.current_frac != fx.format("current").frac:
+            raise CodegenError("LqiQParams.current_frac differs from the current format")
 
 
 def _fixed_or_error(params: FirmwareParams) -> FixedParams:
@@ -273,6 +279,8 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.coef("DDT_PID_U_MAX", pq.u_max, f_v, pp.u_max, "upper output limit [V]")
     o.coef("DDT_PID_INTEG_MAX", pq.integ_max, pq.integ_frac, None, "design bound on |I| (not used by the step)")
 
+    _lqi_section(o, params, fx, f_w, f_i, f_v)
+
     o.text("\n/* FLC: position on the term axis pos = clamp(rnd((x + OFF) * SCALE >> SHIFT)), 1.0 = DDT_FLC_ONE */\n")
     fp = params.flc
     o.count("DDT_FLC_MU_FRAC", fq.mu_frac, "memberships and rule strengths", hi=30)
@@ -306,6 +314,34 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
     o.text(f"\n#endif /* {g} */\n")
     return "".join(o.lines)
+
+
+def _lqi_section(o: _Fixed, params: FirmwareParams, fx: FixedParams, f_w: int, f_i: int, f_v: int) -> None:
+    lq, lp = fx.lqi, params.lqi
+    if lq is None or lp is None:
+        raise CodegenError("these parameters carry no LQI design (float and fixed-point): ddt_lqi.c needs one "
+                           "(build them with codegen.design.design)")
+    o.text("\n/* LQI: acc = c_ff w_d + K [X_d - X; s] in int64 (frac ACC_FRAC), u = clamp(rnd(acc >> ACC_SHIFT));\n"
+           " * s = clamp(s + rnd(TS e_w >> TS_SHIFT), +-S_MAX) unless held by the anti-windup */\n")
+    o.count("DDT_LQI_INTEG_FRAC", lq.integ_frac, "integral states s_r, s_l [rad]", hi=63)
+    o.coef("DDT_LQI_I_PER_W", lq.i_per_w, lq.i_per_w_shift + f_i - f_w, lp.i_per_w, "B/km [A s/rad]")
+    o.count("DDT_LQI_I_PER_W_SHIFT", lq.i_per_w_shift)
+    o.count("DDT_LQI_ACC_FRAC", lq.acc_frac, "", hi=63)
+    o.count("DDT_LQI_ACC_SHIFT", lq.acc_shift)
+    if lq.acc_shift != lq.acc_frac - f_v:
+        raise CodegenError(f"LqiQParams.acc_shift = {lq.acc_shift}: must be acc_frac - volt frac = {lq.acc_frac - f_v}")
+    o.coef("DDT_LQI_C_FF", lq.c_ff, lq.acc_frac - f_w, lp.u_per_w, "kb + Ra B/km [V s/rad]")
+    if len(lq.k) != 12 or len(lp.k) != 12:
+        raise CodegenError(f"LQI gain has {len(lq.k)} entries, must be 2x6")
+    units = ("V s/rad", "V s/rad", "V/A", "V/A", "V/rad", "V/rad")
+    for i, (kq, kf) in enumerate(zip(lq.k, lp.k)):
+        col = i % 6
+        frac = lq.acc_frac - (f_w if col < 2 else (f_i if col < 4 else lq.integ_frac))
+        o.coef(f"DDT_LQI_K{i // 6}{col}", kq, frac, kf, f"K[{i // 6}][{col}] [{units[col]}]")
+    o.coef("DDT_LQI_U_MAX", lq.u_max, f_v, lp.u_max, "output limit [V]")
+    o.coef("DDT_LQI_TS", lq.ts, lq.ts_shift + lq.integ_frac - f_w, lp.ts, "Ts [s]")
+    o.count("DDT_LQI_TS_SHIFT", lq.ts_shift, "e_w (speed) * TS -> integral format")
+    o.coef("DDT_LQI_S_MAX", lq.s_max, lq.integ_frac, lp.s_max, "integral-state limit [rad]")
 
 
 # ---- tables ---------------------------------------------------------------------------------------

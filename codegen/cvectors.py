@@ -184,6 +184,84 @@ def lqr_boundaries(params: FirmwareParams, rnd: random.Random, tries: int = 4000
     return out
 
 
+def lqi_step_at(q, rnd: random.Random, wheel: int, target: int, s: tuple[int, int], e_own: int,
+                spread: int = 1 << 29, tries: int = 4000) -> list[int] | None:
+    """An LQI step (with start state s) whose unclamped output `wheel` is exactly `target` and
+    whose own speed error is e_own; solved on this wheel's current error (None if not found)."""
+    k = q.k
+    row = k[6 * wheel:6 * wheel + 6]
+    col = max((2, 3), key=lambda c: abs(row[c]))
+    if row[col] == 0:
+        return None
+    for _ in range(tries):
+        ref = [rnd.randint(-spread, spread) for _ in range(2)]
+        meas = [rnd.randint(-spread, spread) for _ in range(2)]
+        meas[wheel] = ref[wheel] - e_own
+        if not all(INT32_MIN <= x <= INT32_MAX for x in meas):
+            continue
+        i_other = rnd.randint(-(1 << 28), 1 << 28)
+        e0, e1 = ref[0] - meas[0], ref[1] - meas[1]
+        if not (INT32_MIN <= e0 <= INT32_MAX and INT32_MIN <= e1 <= INT32_MAX):
+            continue
+        idr = mul_shift(q.i_per_w, ref[0], q.i_per_w_shift)
+        idl = mul_shift(q.i_per_w, ref[1], q.i_per_w_shift)
+        e_other = (idl - i_other) if col == 2 else (idr - i_other)
+        base = q.c_ff * ref[wheel] + row[0] * e0 + row[1] * e1 + row[5 - col] * e_other + row[4] * s[0] + row[5] * s[1]
+        x = _solve(target, q.acc_shift, base, row[col])
+        if x is None:
+            continue
+        i_r, i_l = (idr - x, i_other) if col == 2 else (i_other, idl - x)
+        if not (INT32_MIN <= i_r <= INT32_MAX and INT32_MIN <= i_l <= INT32_MAX):
+            continue
+        if not (INT32_MIN <= idr - i_r <= INT32_MAX and INT32_MIN <= idl - i_l <= INT32_MAX):
+            continue
+        return [meas[0], meas[1], i_r, i_l, ref[0], ref[1]]
+    return None
+
+
+def lqi_vectors(params: FirmwareParams, rnd: random.Random) -> list[dict]:
+    """LQI edge cases, each a (start state, two steps) vector, for both wheels:
+
+    - outputs at +-u_max + {-1, 0, 1} with the wheel's own speed error positive, negative and
+      zero: the anti-windup sign test sat * K_s * ds > 0 on both sides of every boundary;
+    - integral states at s_max - {0, 1, 2, 3} (and the negative side) with increments that
+      reach, hit and cross the limit while the output is not clamped: the s_max clamp;
+    - start states beyond s_max and at the int32 extremes (the update saturates them back);
+    - rounding ties of rnd(Ts e)."""
+    q = params.fixed.lqi
+    lim, smax = q.u_max, q.s_max
+    vecs = []
+    for wheel in (0, 1):
+        for target in (lim - 1, lim, lim + 1, -lim - 1, -lim, -lim + 1):
+            for e_own in (-(1 << 24), -1, 0, 1, 1 << 24):
+                st = tuple(rnd.randint(-smax, smax) for _ in range(2))
+                step = lqi_step_at(q, rnd, wheel, target, st, e_own)
+                if step is not None:
+                    vecs.append({"unit": "lqi", "state": list(st), "steps": [step, step]})
+    # e for which rnd(ts e >> ts_shift) = d, per small d (the smallest |e| that gives it)
+    def e_for(d: int) -> int:
+        return crossings(lambda e: rshift_round(q.ts * e, q.ts_shift), -(1 << 20), 1 << 20, [d])[0]
+
+    for wheel in (0, 1):
+        for sign in (1, -1):
+            for gap in (0, 1, 2, 3):
+                for d in (gap - 1, gap, gap + 1, 5 * gap + 7):
+                    if d <= 0:
+                        continue
+                    e = e_for(d) if sign > 0 else -e_for(d)  # crossings gives the first e with ds >= d
+                    st = [0, 0]
+                    st[wheel] = sign * (smax - gap)
+                    step = lqi_step_at(q, rnd, wheel, 0, tuple(st), e)  # output mid-range: not clamped
+                    if step is not None:
+                        vecs.append({"unit": "lqi", "state": st, "steps": [step, step]})
+    for st in ([smax + 1, -smax - 1], [INT32_MAX, INT32_MIN], [INT32_MIN, INT32_MAX], [smax, -smax]):
+        steps = [[rnd.choice(EXTREMES32) for _ in range(6)] for _ in range(4)] + [[0, 0, 0, 0, 0, 0]]
+        vecs.append({"unit": "lqi", "state": st, "steps": steps})
+    for e in tie_inputs(q.ts, q.ts_shift, 0, 6) + tie_inputs(q.ts, q.ts_shift, 1 << 27, 6):
+        vecs.append({"unit": "lqi", "state": [0, 0], "steps": [[0, 0, 0, 0, e, -e]]})
+    return vecs
+
+
 def pid_boundaries(params: FirmwareParams, rnd: random.Random, tries: int = 4000) -> list[tuple[list[int], list[int]]]:
     """(state, step) pairs whose unclamped PID output is at a limit + {-1, 0, 1}, right wheel."""
     q = params.fixed.pid
@@ -245,9 +323,12 @@ def controller_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
                         vecs.append({"unit": unit, "state": [e_prev, u_prev, 0, e_prev, u_prev, 1],
                                      "steps": [[0, 0, 0, 0, e, e], [0, 0, 0, 0, e, -e]]})
     # Extremes for every controller.
-    for unit in ("lqr", "pid", "flc_exact", "flc_lut"):
+    units = ("lqr", "pid", "flc_exact", "flc_lut") + (("lqi",) if q.lqi is not None else ())
+    for unit in units:
         steps = [[rnd.choice(EXTREMES32) for _ in range(6)] for _ in range(200)]
         vecs.append({"unit": unit, "state": None, "steps": steps})
+    if q.lqi is not None:
+        vecs += lqi_vectors(params, rnd)
     return vecs
 
 
@@ -325,7 +406,7 @@ def random_sequences(params: FirmwareParams, seed: int = 0, n_seq: int = 6, leng
     w_lim = 1 << 30  # about the admissible speed range in the speed format
     e_scale = 4 * q.flc.e_off
     vecs = []
-    for unit in ("lqr", "pid", "flc_exact", "flc_lut"):
+    for unit in ("lqr", "pid", "flc_exact", "flc_lut") + (("lqi",) if q.lqi is not None else ()):
         for k in range(n_seq):
             style = ("free", "walk", "track")[k % 3]
             steps = []

@@ -23,8 +23,8 @@ import numpy as np
 
 from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
 from firmware_py.flc import FlcWheel, output_grid
-from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqrQParams, PidQParams, QFormat,
-                                RefGenQParams)
+from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqiQParams, LqrQParams, PidQParams,
+                                QFormat, RefGenQParams)
 
 from .errors import DesignError
 
@@ -107,6 +107,7 @@ class ScalingReport:
     trig_error: float
     flc_d_min: float
     notes: tuple[str, ...] = field(default=())
+    lqi: "LqiScaling | None" = None  # the quantized LQI gain and its loop (None: no LQI design)
 
 
 # ---- formats and coefficients -----------------------------------------------------------------
@@ -259,6 +260,101 @@ def design_lqr(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
         worst_row = max(worst_row, d)
     bound = Bound(worst_row + FLOAT_SLACK, 0.0, "V", "per output and step; memoryless")
     return params, bound, [Headroom("lqr accumulator", worst)], k, k_q, rho, rho_q
+
+
+# ---- LQI ---------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class LqiScaling:
+    """The quantized LQI gain and the augmented loop it gives."""
+
+    k: np.ndarray  # float gain, 2x6
+    k_q: np.ndarray  # the gain the fixed LQI applies (dequantized)
+    ts_q: float  # the integration step the fixed LQI applies
+    rho: float  # spectral radius of Aa - Ba K (augmented model, Ts)
+    rho_q: float  # ... of Aa_q - Ba K_q (augmented with ts_q)
+    s_max: float  # integral limit [rad], float design value
+    s_lsb: float  # LSB of the integral format [rad]
+    speed_lsb_step: float  # Ts x one speed LSB [rad]: the smallest nonzero float increment on quantized inputs
+
+
+def design_lqi(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: int, ad, bd):
+    """LQI: the LQR row plus K_s s in one int64 accumulator; the integral states in their own format.
+
+    The integral format is the finest int32 format holding s_max. Its increment rnd(ts e) and the
+    sum s + ds stay int64 (headroom proved for any int32 error and state), then clamp to s_max."""
+    from .design_beyond import augment
+
+    p = fw.lqi
+    k = np.array(p.k, dtype=float).reshape(2, 6)
+    if not (math.isfinite(p.s_max) and p.s_max > 0.0):
+        raise DesignError(f"fixed-point scaling: LQI integral limit s_max = {p.s_max!r} must be finite and > 0")
+    f_s = frac_for(p.s_max)
+    ipw_q, ipw_shift, f_ipw = product("B/km", p.i_per_w, f_w, f_i)
+    ts_q, ts_shift, f_ts = product("control.Ts (LQI integral)", p.ts, f_w, f_s)
+    col_frac = (f_w, f_w, f_i, f_i, f_s, f_s)
+    f_acc = min(coef_frac(p.u_per_w, *k[:, :2].ravel()) + f_w, coef_frac(*k[:, 2:4].ravel()) + f_i,
+                coef_frac(*k[:, 4:].ravel()) + f_s)
+    while True:
+        c_ff = q(p.u_per_w, f_acc - f_w)
+        kq = [q(k[r, c], f_acc - col_frac[c]) for r in range(2) for c in range(6)]
+        shift = f_acc - f_v
+        worst = max((abs(c_ff) + sum(abs(x) for x in kq[6 * r: 6 * r + 6])) * (1 << 31) for r in range(2))
+        worst += (1 << (shift - 1)) if shift > 0 else 0
+        if worst <= INT64_MAX:
+            break
+        f_acc -= 1
+    if shift < 0:
+        raise DesignError(f"fixed-point scaling: the LQI gain (max |K| = {np.abs(k).max():.6g}) and feedforward "
+                          f"({p.u_per_w:.6g} V s/rad) need an accumulator fraction {f_acc} below the volt "
+                          f"format's {f_v}: too large for the fixed-point formats")
+    k_q = np.array([kq[i] * 2.0 ** -(f_acc - col_frac[i % 6]) for i in range(12)]).reshape(2, 6)
+    ts_r = ts_q * 2.0 ** -f_ts
+    aa, ba = augment(ad, bd, p.ts)
+    aa_q, _ = augment(ad, bd, ts_r)
+    rho = float(max(abs(np.linalg.eigvals(aa - ba @ k))))
+    rho_q = float(max(abs(np.linalg.eigvals(aa_q - ba @ k_q))))
+    if not rho_q < 1.0:
+        raise DesignError(f"quantized LQI gain gives an unstable loop (spectral radius {rho_q:.6f})")
+    s_max_q = q(p.s_max, f_s, "LQI s_max")
+    params = LqiQParams(speed_frac=f_w, current_frac=f_i, volt_frac=f_v, integ_frac=f_s, i_per_w=ipw_q,
+                        i_per_w_shift=ipw_shift, c_ff=c_ff, k=tuple(kq), acc_frac=f_acc, acc_shift=shift,
+                        u_max=q(p.u_max, f_v, "control.u_max"), ts=ts_q, ts_shift=ts_shift, s_max=s_max_q)
+    # Bound: admissible |w| <= speed, |I| <= current. The output of step n reads the integral
+    # states after n - 1 updates; each update adds at most d_s to their error (the clamp is
+    # 1-Lipschitz, plus the two limits' difference), unless float and fixed take different
+    # anti-windup decisions because an output lies within the bound of u_max (excluded, as for the PID).
+    dw, di_, dv = _half(f_w), _half(f_i), _half(f_v)
+    e_w, e_i = 2.0 * rg.speed, p.i_per_w * rg.speed + rg.current
+    d_id = abs(ipw_q) * 2.0 ** -f_ipw * dw + _err(p.i_per_w, ipw_q, f_ipw) * rg.speed + di_
+    d_ei = d_id + di_
+    d_s = abs(ts_r) * 2.0 * dw + abs(p.ts - ts_r) * e_w + _half(f_s) + _err(p.s_max, s_max_q, f_s)
+    f_cw = f_acc - f_w
+    rows, per_rows = [], []
+    for r in range(2):
+        d = abs(c_ff) * 2.0 ** -f_cw * dw + _err(p.u_per_w, c_ff, f_cw) * rg.speed + dv
+        d += _err(p.u_max, params.u_max, f_v)
+        for c in range(6):
+            kqr, dk = abs(k_q[r, c]), abs(k[r, c] - k_q[r, c])
+            if c < 2:
+                d += kqr * 2.0 * dw + dk * e_w
+            elif c < 4:
+                d += kqr * d_ei + dk * e_i
+            else:
+                d += dk * p.s_max
+        rows.append(d)
+        per_rows.append((abs(k_q[r, 4]) + abs(k_q[r, 5])) * d_s)
+    per_step = max(per_rows) + FLOAT_SLACK
+    bound = Bound(max(rows) + FLOAT_SLACK - max(per_rows), per_step, "V",
+                  "per output; the integral states' rounding grows linearly. Excludes steps whose float output "
+                  "lies within the bound of a limit: there the anti-windup decision may differ")
+    ts_e = abs(ts_q) * (1 << 31) + ((1 << (ts_shift - 1)) if ts_shift > 0 else 0)
+    headroom = [Headroom("lqi accumulator", worst), Headroom("lqi Ts e (+ rounding)", ts_e),
+                Headroom("lqi integral update s + ds", (1 << 31) + (ts_e >> ts_shift))]
+    formats = [QFormat("lqi integral", f_s), QFormat("lqi accumulator", f_acc, 64)]
+    facts = LqiScaling(k=k, k_q=k_q, ts_q=ts_r, rho=rho, rho_q=rho_q, s_max=p.s_max, s_lsb=2.0 ** -f_s,
+                       speed_lsb_step=p.ts * 2.0 ** -f_w)
+    return params, bound, headroom, formats, facts
 
 
 # ---- PID ---------------------------------------------------------------------------------------
@@ -531,14 +627,20 @@ def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: Signa
     lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
     pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)
     flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, lut_sub)
+    lqi_p = lqi_b = lqi_facts = None
+    lqi_h, lqi_f = [], []
+    if fw.lqi is not None:
+        lqi_p, lqi_b, lqi_h, lqi_f, lqi_facts = design_lqi(fw, rg, f_w, f_i, f_v, ad, bd)
     formats = (QFormat("speed", f_w), QFormat("current", f_i), QFormat("volt", f_v), *rg_f, *pid_f, *flc_f,
-               QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64))
-    headroom = tuple(rg_h + lqr_h + pid_h + flc_h)
+               QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64), *lqi_f)
+    headroom = tuple(rg_h + lqr_h + pid_h + flc_h + lqi_h)
     bad = [h.name for h in headroom if not h.holds]
     if bad:
         raise DesignError(f"fixed-point scaling: no int64 headroom for {', '.join(bad)}")
-    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p)
+    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p, lqi=lqi_p)
+    bounds = {"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b}
+    if lqi_b is not None:
+        bounds["lqi"] = lqi_b
     report = ScalingReport(ranges=rg, formats=formats, headroom=headroom, k=k, k_q=k_q, rho=rho, rho_q=rho_q,
-                           pid_gains_q=pid_gains, bounds={"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b},
-                           trig_error=trig_err, flc_d_min=d_min)
+                           pid_gains_q=pid_gains, bounds=bounds, trig_error=trig_err, flc_d_min=d_min, lqi=lqi_facts)
     return fx, report

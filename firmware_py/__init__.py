@@ -9,6 +9,7 @@ from __future__ import annotations
 from .flc import FlcController
 from .flc_fixed import FLC_PATHS, FlcControllerQ
 from .lqi import LqiController
+from .lqi_fixed import LqiControllerQ
 from .lqr_fixed import LqrControllerQ
 from .pid_fixed import PidControllerQ
 from .refgen_fixed import RefGenQ
@@ -44,9 +45,11 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
     if arith == "fixed":
         if kind not in CONTROLLER_KINDS:
             raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
-        if kind == "lqi":
-            raise NotImplementedError("controller = 'lqi': the fixed-point LQI is not built yet (float only)")
         fx = _fixed(params)
+        if kind == "lqi":
+            if fx.lqi is None:
+                raise ValueError("controller = 'lqi': these fixed-point parameters carry no LQI scaling")
+            return LqiControllerQ(fx.lqi)
         if kind == "lqr":
             return LqrControllerQ(fx.lqr)
         if kind == "pid":

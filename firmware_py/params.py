@@ -187,6 +187,27 @@ class LqrQParams:
 
 
 @dataclass(frozen=True, slots=True)
+class LqiQParams:
+    """LQR row plus K s on the integral states in one int64 accumulator; s(k+1) = clamp(s + rnd(Ts e), +-s_max)."""
+
+    speed_frac: int
+    current_frac: int
+    volt_frac: int
+    integ_frac: int  # the integral states s_r, s_l [rad]
+    i_per_w: int
+    i_per_w_shift: int  # w (speed) * i_per_w -> current
+    c_ff: int  # u_per_w, frac acc_frac - speed_frac
+    k: tuple[int, ...]  # 2x6 row-major; columns 0,1 frac acc_frac - speed_frac, 2,3 acc_frac - current_frac,
+    #                     4,5 acc_frac - integ_frac
+    acc_frac: int
+    acc_shift: int  # accumulator -> volt
+    u_max: int  # volt
+    ts: int  # control period Ts
+    ts_shift: int  # e (speed) * ts -> integ
+    s_max: int  # integral-state limit (integ format)
+
+
+@dataclass(frozen=True, slots=True)
 class PidQParams:
     """PID with explicit integrator (integ format) and derivative-filter state (filt format)."""
 
@@ -247,6 +268,7 @@ class FixedParams:
     lqr: LqrQParams
     pid: PidQParams
     flc: FlcQParams
+    lqi: LqiQParams | None = None  # None: parameters without an LQI design
 
     def format(self, name: str) -> QFormat:
         for f in self.formats:

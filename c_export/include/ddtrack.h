@@ -3,6 +3,7 @@
 #define DDTRACK_H
 
 #include "ddt_flc.h"
+#include "ddt_lqi.h"
 #include "ddt_lqr.h"
 #include "ddt_pid.h"
 #include "ddt_refgen.h"

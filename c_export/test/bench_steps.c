@@ -1,6 +1,6 @@
 /* bench_steps.c: N steps of one controller on pseudo-random admissible inputs, for
  * instruction counts under valgrind --tool=callgrind (`ddtrack bench`). Not firmware.
- * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut N */
+ * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut|lqi N */
 #include <stdlib.h>
 #include <string.h>
 
@@ -20,6 +20,7 @@ int main(int argc, char **argv)
     static ddt_lqr_t lqr;
     static ddt_pid_t pid;
     static ddt_flc_t flc;
+    static ddt_lqi_t lqi;
     ddt_meas_q_t m;
     ddt_wheel_ref_q_t r;
     ddt_pose_q_t p0, p1;
@@ -34,6 +35,7 @@ int main(int argc, char **argv)
     ddt_lqr_init(&lqr);
     ddt_pid_init(&pid);
     ddt_flc_init(&flc);
+    ddt_lqi_init(&lqi);
     p0.x = p0.y = 0;
     p0.theta = 0;
     for (k = 0; k < n; k++) {
@@ -57,6 +59,8 @@ int main(int argc, char **argv)
             sink += ddt_flc_step_exact(&flc, &m, &r)->v_r;
         else if (strcmp(unit, "flc_lut") == 0)
             sink += ddt_flc_step_lut(&flc, &m, &r)->v_r;
+        else if (strcmp(unit, "lqi") == 0)
+            sink += ddt_lqi_step(&lqi, &m, &r)->v_r;
         else
             return 2;
         p0 = p1;

@@ -1,7 +1,7 @@
 /* size_main.c: a minimal bare-metal program per controller, linked with --gc-sections and
  * no C library (-nostdlib, libgcc only) to measure what each controller costs and to prove
  * what it needs. Select with -DDDT_SIZE_<WHAT>: NONE (the baseline), REFGEN, LQR, PID,
- * FLC_EXACT, FLC_LUT, ALL. Inputs and outputs are volatile so nothing is folded away.
+ * FLC_EXACT, FLC_LUT, LQI, ALL. Inputs and outputs are volatile so nothing is folded away.
  * DDT_SIZE_FLOAT_PROBE adds one float operation: the test that proves `make check-symbols`
  * catches floating point (it must then fail). */
 #include "ddtrack.h"
@@ -26,6 +26,9 @@ static ddt_pid_t pid;
 #if defined(DDT_SIZE_FLC_EXACT) || defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
 static ddt_flc_t flc;
 #endif
+#if defined(DDT_SIZE_LQI) || defined(DDT_SIZE_ALL)
+static ddt_lqi_t lqi;
+#endif
 
 void _start(void);
 
@@ -42,6 +45,9 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_FLC_EXACT) || defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
     ddt_flc_init(&flc);
+#endif
+#if defined(DDT_SIZE_LQI) || defined(DDT_SIZE_ALL)
+    ddt_lqi_init(&lqi);
 #endif
     for (;;) {
         ddt_meas_q_t m;
@@ -74,6 +80,9 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
         acc += (uint32_t)ddt_flc_step_lut(&flc, &m, &r)->v_r;
+#endif
+#if defined(DDT_SIZE_LQI) || defined(DDT_SIZE_ALL)
+        acc += (uint32_t)ddt_lqi_step(&lqi, &m, &r)->v_r;
 #endif
 #if defined(DDT_SIZE_FLOAT_PROBE)
         acc += (uint32_t)(g_gain * (float)m.w_l);

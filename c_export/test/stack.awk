@@ -25,6 +25,7 @@ function worst(f, depth,   i, best, w) {
 END {
     roots["refgen"] = "ddt_refgen_step"; roots["lqr"] = "ddt_lqr_step"; roots["pid"] = "ddt_pid_step"
     roots["flc_exact"] = "ddt_flc_step_exact"; roots["flc_lut"] = "ddt_flc_step_lut"
+    roots["lqi"] = "ddt_lqi_step"
     ext = 0
     if (p == "all") {
         best = 0
