@@ -25,7 +25,8 @@ def register(sub) -> None:
     p.add_argument("--no-lut-bound", action="store_true", help="skip the LUT bound (its verification takes seconds)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--compare", action="store_true",
-                   help="also run the 18 cases in float, fixed and fixed with the FLC LUT, and print the EM differences")
+                   help="also run the 18 cases (and the LQI's 6) in float, fixed and fixed with the FLC LUT, "
+                        "and print the EM differences")
     p.add_argument("--jobs", type=int, default=None, help="worker processes for --compare (default: one per core)")
     p.set_defaults(func=cmd_fixed)
 
@@ -46,6 +47,10 @@ def facts(d, lut: bool = True) -> dict:
         "flc": {"mu_frac": fx.flc.mu_frac, "out_scale": fx.flc.out_scale, "out_scale_frac": fx.flc.out_scale_frac,
                 "lut_nodes": [fx.flc.lut_n_e, fx.flc.lut_n_de], "lut_bytes": 4 * len(fx.flc.lut),
                 "centroid_den_min": rep.flc_d_min},
+        "lqi": None if rep.lqi is None else {
+            "K": rep.lqi.k.tolist(), "K_q": rep.lqi.k_q.tolist(), "max_abs_dK": float(np.max(np.abs(rep.lqi.k - rep.lqi.k_q))),
+            "rho": rep.lqi.rho, "rho_q": rep.lqi.rho_q, "ts_q": rep.lqi.ts_q, "s_max": rep.lqi.s_max,
+            "integral_lsb": rep.lqi.s_lsb, "ts_times_speed_lsb": rep.lqi.speed_lsb_step},
         "bounds": {k: {"const": b.const, "per_step": b.per_step, "at_1": b.at(1), "at_1000": b.at(1000),
                        "unit": b.unit, "note": b.note} for k, b in rep.bounds.items()},
     }
@@ -71,6 +76,11 @@ def text(d, f: dict) -> str:
     q = f["lqr"]
     lines += ["", f"LQR gain quantized: max |K - K_q| = {q['max_abs_dK']:.3g}; spectral radius of Ad - Bd K "
                   f"{q['rho']:.9f}, of Ad - Bd K_q {q['rho_q']:.9f} (< 1: stable)",
+              *([] if f["lqi"] is None else [
+                  f"LQI gain quantized: max |K - K_q| = {f['lqi']['max_abs_dK']:.3g}; spectral radius of the augmented "
+                  f"loop {f['lqi']['rho']:.9f}, quantized (with Ts_q) {f['lqi']['rho_q']:.9f}; integral limit "
+                  f"s_max = {f['lqi']['s_max']:.6g} rad, LSB {f['lqi']['integral_lsb']:.3g} rad "
+                  f"(Ts x one speed LSB = {f['lqi']['ts_times_speed_lsb']:.3g} rad)"]),
               "PID gains as quantized: " + ", ".join(f"{k} = {v:.9g}" for k, v in f["pid_gains_q"].items()),
               f"Reference: sine table of {f['refgen']['sine_table_intervals']} intervals per quarter wave, "
               f"error <= {f['refgen']['trig_error']:.3g}",
@@ -112,7 +122,7 @@ def _em_case(task: tuple) -> tuple:
 
 def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
     """EM of every case in float, fixed (exact FLC) and, for the FLC, fixed with the LUT."""
-    tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS
+    tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS + ("lqi",)
              for a, p in (("float", "exact"), ("fixed", "exact"), ("fixed", "lut")) if p == "exact" or c == "flc"]
     jobs = jobs or os.cpu_count() or 1
     if jobs <= 1:
@@ -135,7 +145,10 @@ def compare_text(rows: list[dict]) -> str:
         if "lut" in r:
             line += f" {r['lut']:9.5g} {r['lut'] / f - 1:+8.3%}"
         out.append(line)
-    worst = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] != "flc")
+    worst = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] in ("lqr", "pid"))
     worst_flc = max(abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] == "flc")
     out += ["", f"LQR and PID: largest |EM_fixed / EM_float - 1| = {worst:.2e}; FLC (exact path): {worst_flc:.2e}."]
+    lqi = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] == "lqi"]
+    if lqi:
+        out.append(f"LQI: largest |EM_fixed / EM_float - 1| = {max(lqi):.2e}.")
     return "\n".join(out)

@@ -483,3 +483,12 @@ def test_a_leak_in_the_lqi_would_be_seen(d):
 
     size, count = _net_after(ctl, step, 2000)
     assert count >= 2000 and size >= 24 * 2000
+
+
+def test_cli_simulate_fixed_lqi(capsys):
+    from hil import cli
+
+    assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi", "--trajectory", "s", "--test", "1"]) == 0
+    assert "lqi (fixed)" in capsys.readouterr().out
+    assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi+pose", "--trajectory", "s", "--test", "1"]) == 2
+    assert "float only so far" in capsys.readouterr().err  # the outer loop is not fixed point (yet)
