@@ -11,12 +11,13 @@ the accumulator cannot overflow int64 for any int32 inputs.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, quantize, reset_inputs, reset_outputs, rshift_round, sat32
+from .fixed import reset_inputs, reset_outputs, rshift_round, sat32
 from .params import LqrQParams
-from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
+from .signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, Voltages, VoltagesQ, WheelRefQ
+from .wheels import StateFeedbackQ
 
 
-class LqrControllerQ:
+class LqrControllerQ(StateFeedbackQ):
     __slots__ = ("q", "out", "out_q", "_m", "_r")
 
     def __init__(self, q: LqrQParams) -> None:
@@ -59,20 +60,4 @@ class LqrControllerQ:
         out.v_r = u_r
         out.v_l = u_l
         out.status = status
-        return out
-
-    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
-        q = self.q
-        mq, rq = self._m, self._r
-        mq.w_r = quantize(m.w_r, q.speed_frac)
-        mq.w_l = quantize(m.w_l, q.speed_frac)
-        mq.i_r = quantize(m.i_r, q.current_frac)
-        mq.i_l = quantize(m.i_l, q.current_frac)
-        rq.w_r = quantize(ref.w_r, q.speed_frac)
-        rq.w_l = quantize(ref.w_l, q.speed_frac)
-        oq = self.step_q(mq, rq)
-        out = self.out
-        out.v_r = dequantize(oq.v_r, q.volt_frac)
-        out.v_l = dequantize(oq.v_l, q.volt_frac)
-        out.status = oq.status
         return out

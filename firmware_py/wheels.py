@@ -1,4 +1,5 @@
-"""Two independent per-wheel controllers on e = w_d - w_meas (PID and FLC, float and fixed).
+"""Two independent per-wheel controllers on e = w_d - w_meas (PID and FLC, float and fixed),
+and the float boundary of the fixed state-feedback controllers (LQR, LQI).
 
 One wrapper per arithmetic, shared by every per-wheel controller: a wheel object has
 `step(e) -> u`, `reset()` and a `saturated` flag.
@@ -67,6 +68,30 @@ class WheelPairQ:
         mq, rq = self._m, self._r
         mq.w_r = quantize(m.w_r, q.speed_frac)
         mq.w_l = quantize(m.w_l, q.speed_frac)
+        rq.w_r = quantize(ref.w_r, q.speed_frac)
+        rq.w_l = quantize(ref.w_l, q.speed_frac)
+        oq = self.step_q(mq, rq)
+        out = self.out
+        out.v_r = dequantize(oq.v_r, q.volt_frac)
+        out.v_l = dequantize(oq.v_l, q.volt_frac)
+        out.status = oq.status
+        return out
+
+
+class StateFeedbackQ:
+    """`step` of a fixed controller on the whole measurement (speeds and currents): quantize the
+    inputs as the ADC would, run the integer `step_q`, dequantize the voltages. The subclass
+    provides q (speed_frac, current_frac, volt_frac), out, the input records _m, _r and step_q."""
+
+    __slots__ = ()
+
+    def step(self, m: Measurement, ref: WheelRef) -> Voltages:
+        q = self.q
+        mq, rq = self._m, self._r
+        mq.w_r = quantize(m.w_r, q.speed_frac)
+        mq.w_l = quantize(m.w_l, q.speed_frac)
+        mq.i_r = quantize(m.i_r, q.current_frac)
+        mq.i_l = quantize(m.i_l, q.current_frac)
         rq.w_r = quantize(ref.w_r, q.speed_frac)
         rq.w_l = quantize(ref.w_l, q.speed_frac)
         oq = self.step_q(mq, rq)

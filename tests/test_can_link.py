@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from can_helpers import RunSpec, assert_log_complete, build_context, classes, virtual_run
+from can_helpers import RunSpec, assert_log_complete, build_context, virtual_run
 from hil import can_codec as cc
 from hil import can_run, cli, vm
 from hil.can_bus import af_can_reason, bus_config

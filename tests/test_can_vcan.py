@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
-from can_helpers import IN_VM, SLACK_S, RunSpec, assert_log_complete, build_context, classes, events
+from can_helpers import IN_VM, SLACK_S, RunSpec, assert_log_complete, build_context
 from hil import can_codec as cc
 from hil import can_run
 from hil.can_bus import open_bus, vcan_reason
@@ -85,13 +85,17 @@ def after(s, kinds, k0):
     return next((e for e in s["node"]["events"] if e["event"] in kinds and e["k"] >= k0), None)
 
 
-def test_lockstep_over_vcan_equals_inprocess(tmp_path):
-    spec = RunSpec("circle", 2, "lqr", steps=300)
+@pytest.mark.parametrize("trajectory, test, controller, steps", [
+    ("circle", 2, "lqr", 300), ("eight", 1, "lqi+pose+ext", 200)])  # the second: pose-fix frames too
+def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, controller, steps):
+    spec = RunSpec(trajectory, test, controller, steps=steps)
     ctx = build_context(spec, "lockstep", lockstep_wait=LOCKSTEP_WAIT)
     res = can_run.run_processes(ctx, BUS, {"lockstep_wait": LOCKSTEP_WAIT}, tmp_path, [], [], TIMEOUT)
     p, c = res["plant"]["node"], res["controller"]["node"]
     assert res["plant_exitcode"] == 0 and res["controller_exitcode"] == 0, res
     assert p["timing"]["command_deadline_misses"] == 0
+    assert c["result"] == "DONE" and c["faults"] == 0 and c["steps"] == steps
+    assert c["pose_fix"]["used"] == (steps if controller.endswith("+ext") else 0)
     assert p["metrics"] == can_run.inprocess_reference(ctx).metrics.as_dict()
     assert res["plant"]["interface"] == "socketcan" and not res["plant"]["plant_in_thread"]
     assert_log_complete(tmp_path / "plant.log", res["plant"])

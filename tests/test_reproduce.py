@@ -2,7 +2,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from hil import loop, reproduce, scenarios
 from hil.cli import main
