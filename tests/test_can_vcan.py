@@ -101,7 +101,7 @@ def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, control
     assert_log_complete(tmp_path / "plant.log", res["plant"])
     assert_log_complete(tmp_path / "controller.log", res["controller"])
     r = can_run.replay(ctx, tmp_path / "plant.log")
-    assert r["identical"] and r["commands_recorded"] == 300
+    assert r["identical"] and r["commands_recorded"] == steps
 
 
 def test_realtime_over_vcan(tmp_path):
