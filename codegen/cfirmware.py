@@ -19,7 +19,8 @@ from ctypes import POINTER, Structure, byref, c_bool, c_char_p, c_int, c_int32, 
 from firmware_py import fixed as fx
 from firmware_py.flc_fixed import FlcControllerQ
 from firmware_py.lqr_fixed import LqrControllerQ
-from firmware_py.params import FirmwareParams, FixedParams
+from firmware_py.outer_fixed import PoseEstimatorQ, PoseLawQ
+from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, FirmwareParams, FixedParams
 from firmware_py.pid_fixed import PidControllerQ
 from firmware_py.refgen_fixed import RefGenQ, cos_bam, sin_bam
 from firmware_py.signals import MeasurementQ, PoseQ, WheelRefQ
@@ -74,11 +75,22 @@ class FlcS(Structure):
     _fields_ = [("right", FlcWheelS), ("left", FlcWheelS), ("out", VoltQ)]
 
 
+class PoseEstS(Structure):
+    _fields_ = [("pose", PoseQ_), ("w_r_prev", c_int32), ("w_l_prev", c_int32), ("primed", c_uint8),
+                ("has_fix", c_uint8), ("external", c_uint8)]
+
+
+class PoseLawS(Structure):
+    _fields_ = [("out", WheelRefQ_), ("e_x", c_int32), ("e_y", c_int32), ("e_th", c_int32), ("limited", c_uint8)]
+
+
 # The order of ddt_test_layout() in c_export/test/ddt_test_shim.c.
 _LAYOUT = (ctypes.sizeof(MeasQ), ctypes.sizeof(WheelRefQ_), ctypes.sizeof(PoseQ_), PoseQ_.theta.offset,
            ctypes.sizeof(VoltQ), VoltQ.status.offset, ctypes.sizeof(RefGenS), ctypes.sizeof(LqrS),
            ctypes.sizeof(PidWheelS), ctypes.sizeof(PidS), PidS.left.offset, PidS.out.offset,
-           ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset)
+           ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset,
+           ctypes.sizeof(PoseEstS), PoseEstS.w_r_prev.offset, PoseEstS.primed.offset, PoseEstS.external.offset,
+           ctypes.sizeof(PoseLawS), PoseLawS.e_x.offset, PoseLawS.limited.offset)
 
 _API = {
     "ddt_params_sha256": (c_char_p, []),
@@ -99,6 +111,13 @@ _API = {
     "ddt_flc_step_lut": (POINTER(VoltQ), [POINTER(FlcS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
     "ddt_flc_infer_exact": (c_int32, [c_int32, c_int32]),
     "ddt_flc_infer_lut": (c_int32, [c_int32, c_int32]),
+    "ddt_pose_est_init": (None, [POINTER(PoseEstS), c_uint8]),
+    "ddt_pose_est_reset": (None, [POINTER(PoseEstS), POINTER(PoseQ_)]),
+    "ddt_pose_est_step": (POINTER(PoseQ_), [POINTER(PoseEstS), POINTER(MeasQ), POINTER(PoseQ_)]),
+    "ddt_pose_law_init": (None, [POINTER(PoseLawS)]),
+    "ddt_pose_law_reset": (None, [POINTER(PoseLawS)]),
+    "ddt_pose_law_step": (POINTER(WheelRefQ_), [POINTER(PoseLawS), POINTER(WheelRefQ_), POINTER(PoseQ_),
+                                                POINTER(PoseQ_)]),
 }
 _SHIM = {
     "ddt_test_sat32": (c_int32, [c_int64]),
@@ -234,6 +253,72 @@ class CFlc(_CController, FlcControllerQ):
         self._c_setup(lib, FlcS(), lib.flc_init, lib.flc_reset, step)
 
 
+class CPoseEstimator(PoseEstimatorQ):
+    """`PoseEstimatorQ` whose `reset_q` / `step_q` run `ddt_pose_est_reset` / `ddt_pose_est_step`."""
+
+    __slots__ = ("lib", "s", "_cm", "_cf", "_cp")
+
+    def __init__(self, lib: CLib, q, estimator: int | None = None) -> None:
+        self.lib = lib
+        self.s = PoseEstS()
+        self._cm, self._cf, self._cp = MeasQ(), PoseQ_(), PoseQ_()
+        est = q.estimator if estimator is None else estimator
+        lib.pose_est_init(byref(self.s), ESTIMATOR_EXTERNAL if est == ESTIMATOR_EXTERNAL else ESTIMATOR_ODOMETRY)
+        super().__init__(q, estimator)
+
+    def reset_q(self, start: PoseQ | None = None) -> None:
+        super().reset_q(start)
+        if start is None:
+            self.lib.pose_est_reset(byref(self.s), None)
+        else:
+            cp = self._cp
+            cp.x, cp.y, cp.theta = start.x, start.y, start.theta
+            self.lib.pose_est_reset(byref(self.s), byref(cp))
+
+    def step_q(self, m: MeasurementQ, fix: PoseQ | None) -> PoseQ:
+        cm = self._cm
+        _meas_in(cm, m)
+        if fix is None:
+            o = self.lib.pose_est_step(byref(self.s), byref(cm), None).contents
+        else:
+            cf = self._cf
+            cf.x, cf.y, cf.theta = fix.x, fix.y, fix.theta
+            o = self.lib.pose_est_step(byref(self.s), byref(cm), byref(cf)).contents
+        p = self.pose_q
+        p.x, p.y, p.theta = o.x, o.y, o.theta
+        self.primed, self.has_fix = bool(self.s.primed), bool(self.s.has_fix)
+        return p
+
+
+class CPoseLaw(PoseLawQ):
+    """`PoseLawQ` whose `step_q` and `reset` run in C."""
+
+    __slots__ = ("lib", "s", "_cff", "_cz", "_ce")
+
+    def __init__(self, lib: CLib, q) -> None:
+        self.lib = lib
+        self.s = PoseLawS()
+        self._cff, self._cz, self._ce = WheelRefQ_(), PoseQ_(), PoseQ_()
+        lib.pose_law_init(byref(self.s))
+        super().__init__(q)
+
+    def reset(self) -> None:
+        super().reset()
+        self.lib.pose_law_reset(byref(self.s))
+
+    def step_q(self, ff: WheelRefQ, zd: PoseQ, est: PoseQ) -> WheelRefQ:
+        cff, cz, ce = self._cff, self._cz, self._ce
+        _ref_in(cff, ff)
+        cz.x, cz.y, cz.theta = zd.x, zd.y, zd.theta
+        ce.x, ce.y, ce.theta = est.x, est.y, est.theta
+        o = self.lib.pose_law_step(byref(self.s), byref(cff), byref(cz), byref(ce)).contents
+        s = self.s
+        self.e_x, self.e_y, self.e_th, self.limited = s.e_x, s.e_y, s.e_th, bool(s.limited)
+        out = self.out_q
+        out.w_r, out.w_l = o.w_r, o.w_l
+        return out
+
+
 def _fixed_of(params: FirmwareParams) -> FixedParams:
     if params.fixed is None:
         raise CFirmwareError("these parameters carry no fixed-point scaling")
@@ -257,17 +342,27 @@ def make_refgen(lib: CLib, params: FirmwareParams) -> CRefGen:
 
 
 class CTracker(Tracker):
-    """`firmware_py.tracker.Tracker` with the C reference generator and controller."""
+    """`firmware_py.tracker.Tracker` with the C reference generator, controller and (with
+    `outer=True`) the C outer loop; the estimator option is `params.outer.estimator`."""
 
     __slots__ = ()
 
-    def __init__(self, lib: CLib, params: FirmwareParams, kind: str, flc_path: str = "exact") -> None:
+    def __init__(self, lib: CLib, params: FirmwareParams, kind: str, flc_path: str = "exact",
+                 outer: bool = False) -> None:
         self.kind = kind
         self.arith = "fixed"
         self.refgen = make_refgen(lib, params)
         self.ctl = make_controller(lib, kind, params, flc_path)
-        self.estimator = None  # no outer loop in the C firmware yet
+        self.estimator = None
         self.law = None
+        self._est_q = None
+        if outer:
+            oq = _fixed_of(params).outer
+            if oq is None or params.outer is None:
+                raise CFirmwareError("outer=True: these parameters carry no (fixed-point) outer loop")
+            self.estimator = CPoseEstimator(lib, oq, params.outer.estimator)
+            self.law = CPoseLaw(lib, oq)
+            self._est_q = self.estimator.pose_q
 
 
 # ---- vector replay ----------------------------------------------------------------------------------
@@ -279,7 +374,19 @@ class CTracker(Tracker):
 CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut")
 FUNCTION_UNITS = ("sin", "cos", "infer_exact", "infer_lut")
 HELPER_UNITS = ("sat32", "rshift_round", "mul_shift", "div_nearest", "wrap_bam", "lshift")
-UNITS = CONTROLLER_UNITS + ("refgen",) + FUNCTION_UNITS + HELPER_UNITS
+# Outer loop. Estimator steps take (w_r, w_l, has_fix, x_f, y_f, th_f) and give (x, y, theta, primed,
+# has_fix); its start state is (x, y, theta, w_r_prev, w_l_prev, primed, has_fix). Law steps take
+# (ff.w_r, ff.w_l, x_d, y_d, th_d, x, y, th) and give (w_r, w_l, limited, e_x, e_y, e_th); start
+# state (out.w_r, out.w_l).
+OUTER_UNITS = ("pose_est_odo", "pose_est_ext", "pose_law")
+UNITS = CONTROLLER_UNITS + ("refgen",) + FUNCTION_UNITS + HELPER_UNITS + OUTER_UNITS
+
+
+def _run_stateful(vec: dict, reset, set_state, step) -> list[list[int]]:
+    reset()
+    if vec.get("state"):
+        set_state(vec["state"])
+    return [list(step(a)) for a in vec["steps"]]
 
 
 def _wheel_fields(unit: str) -> tuple[str, ...]:
@@ -312,12 +419,50 @@ class PyBackend:
             "sat32": fx.sat32, "rshift_round": fx.rshift_round, "mul_shift": fx.mul_shift,
             "div_nearest": fx.div_nearest, "wrap_bam": fx.wrap_bam, "lshift": lambda x, s: x * (1 << s),
         }
+        if q.outer is not None:
+            self.est = {"pose_est_odo": PoseEstimatorQ(q.outer, ESTIMATOR_ODOMETRY),
+                        "pose_est_ext": PoseEstimatorQ(q.outer, ESTIMATOR_EXTERNAL)}
+            self.law = PoseLawQ(q.outer)
+
+    def _pose_est(self, vec: dict) -> list[list[int]]:
+        e = self.est[vec["unit"]]
+        m, fix = MeasurementQ(), PoseQ()
+
+        def set_state(st):
+            e.pose_q.x, e.pose_q.y, e.pose_q.theta = st[0], st[1], st[2]
+            e._w_r_prev, e._w_l_prev, e.primed, e.has_fix = st[3], st[4], bool(st[5]), bool(st[6])
+
+        def step(a):
+            m.w_r, m.w_l = a[0], a[1]
+            fix.x, fix.y, fix.theta = a[3], a[4], a[5]
+            p = e.step_q(m, fix if a[2] else None)
+            return p.x, p.y, p.theta, int(e.primed), int(e.has_fix)
+
+        return _run_stateful(vec, e.reset_q, set_state, step)
+
+    def _pose_law(self, vec: dict) -> list[list[int]]:
+        law = self.law
+        ff, zd, est = WheelRefQ(), PoseQ(), PoseQ()
+
+        def set_state(st):
+            law.out_q.w_r, law.out_q.w_l = st
+
+        def step(a):
+            ff.w_r, ff.w_l, zd.x, zd.y, zd.theta, est.x, est.y, est.theta = a
+            o = law.step_q(ff, zd, est)
+            return o.w_r, o.w_l, int(law.limited), law.e_x, law.e_y, law.e_th
+
+        return _run_stateful(vec, law.reset, set_state, step)
 
     def run(self, vec: dict) -> list[list[int]]:
         unit = vec["unit"]
         if unit in self.funcs:
             f = self.funcs[unit]
             return [[int(f(*a))] for a in vec["steps"]]
+        if unit == "pose_law":
+            return self._pose_law(vec)
+        if unit.startswith("pose_est"):
+            return self._pose_est(vec)
         if unit == "refgen":
             rg = self.refgen
             rg.reset()
@@ -368,6 +513,40 @@ class CBackend:
                       "infer_lut": lib.flc_infer_lut}
         if lib.has_shim:
             self.funcs.update({u: getattr(lib, "test_" + u) for u in HELPER_UNITS})
+        self.est = {"pose_est_odo": PoseEstS(), "pose_est_ext": PoseEstS()}
+        lib.pose_est_init(byref(self.est["pose_est_odo"]), ESTIMATOR_ODOMETRY)
+        lib.pose_est_init(byref(self.est["pose_est_ext"]), ESTIMATOR_EXTERNAL)
+        self.law = PoseLawS()
+        lib.pose_law_init(byref(self.law))
+
+    def _pose_est(self, vec: dict) -> list[list[int]]:
+        lib, s = self.lib, self.est[vec["unit"]]
+        m, fix = MeasQ(), PoseQ_()
+
+        def set_state(st):
+            s.pose.x, s.pose.y, s.pose.theta, s.w_r_prev, s.w_l_prev, s.primed, s.has_fix = st
+
+        def step(a):
+            m.w_r, m.w_l = a[0], a[1]
+            fix.x, fix.y, fix.theta = a[3], a[4], a[5]
+            p = lib.pose_est_step(byref(s), byref(m), byref(fix) if a[2] else None).contents
+            return p.x, p.y, p.theta, s.primed, s.has_fix
+
+        return _run_stateful(vec, lambda: lib.pose_est_reset(byref(s), None), set_state, step)
+
+    def _pose_law(self, vec: dict) -> list[list[int]]:
+        lib, s = self.lib, self.law
+        ff, zd, est = WheelRefQ_(), PoseQ_(), PoseQ_()
+
+        def set_state(st):
+            s.out.w_r, s.out.w_l = st
+
+        def step(a):
+            ff.w_r, ff.w_l, zd.x, zd.y, zd.theta, est.x, est.y, est.theta = a
+            o = lib.pose_law_step(byref(s), byref(ff), byref(zd), byref(est)).contents
+            return o.w_r, o.w_l, s.limited, s.e_x, s.e_y, s.e_th
+
+        return _run_stateful(vec, lambda: lib.pose_law_reset(byref(s)), set_state, step)
 
     def run(self, vec: dict) -> list[list[int]]:
         unit = vec["unit"]
@@ -375,6 +554,10 @@ class CBackend:
         if unit in self.funcs:
             f = self.funcs[unit]
             return [[int(f(*a))] for a in vec["steps"]]
+        if unit == "pose_law":
+            return self._pose_law(vec)
+        if unit.startswith("pose_est"):
+            return self._pose_est(vec)
         if unit == "refgen":
             lib.refgen_reset(byref(self.rg))
             p0, p1 = PoseQ_(), PoseQ_()

@@ -182,7 +182,7 @@ def _check_formats(fx: FixedParams) -> None:
     """The C firmware shares one speed and one volt format across modules."""
     f_w = fx.format("speed").frac
     f_v = fx.format("volt").frac
-    for mod in (fx.refgen, fx.lqr, fx.pid, fx.flc):
+    for mod in (fx.refgen, fx.lqr, fx.pid, fx.flc) + ((fx.outer,) if fx.outer is not None else ()):
         if mod.speed_frac != f_w:
             raise CodegenError(f"{type(mod).__name__}.speed_frac = {mod.speed_frac}: the speed format is Q.{f_w}")
     for mod in (fx.lqr, fx.pid, fx.flc):
@@ -304,8 +304,77 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.coef("DDT_FLC_LUT_DE_SCALE", fq.lut_de_scale, fq.lut_de_shift + fq.mu_frac - f_w,
            3 * ((fq.lut_n_de - 1) // 6) / fp.de_max, "3 sub / de_max")
     o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
+    if fx.outer is not None:
+        _fixed_outer(o, params, fx)
     o.text(f"\n#endif /* {g} */\n")
     return "".join(o.lines)
+
+
+def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
+    """The outer loop's constants (ddt_outer.c); wheel-speed units u = v / r, q = d omega / 2r."""
+    oq, op, rg = fx.outer, params.outer, fx.refgen
+    if op is None:
+        raise CodegenError("fixed-point outer-loop parameters without float ones (params.outer is None)")
+    f_w = fx.format("speed").frac
+    if oq.speed_frac != f_w or oq.pos_frac != rg.pos_frac or oq.trig_frac != rg.trig_frac:
+        raise CodegenError("OuterQParams: speed, position and sine formats must be those of the reference generator")
+    if oq.trig_bits != rg.trig_bits:  # the table itself: generate_sin_table_header
+        raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table")
+    from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
+
+    if oq.estimator not in (ESTIMATOR_ODOMETRY, ESTIMATOR_EXTERNAL):
+        raise CodegenError(f"OuterQParams.estimator = {oq.estimator!r}")
+    o.text("\n/* Outer loop (ddt_outer.c): pose estimate and Kanayama-type law; the law works in wheel-speed\n"
+           " * units u = v / r, q = (d / 2r) omega (w_r,l = u +- q), positions Q.DDT_RG_POS_FRAC (int64) */\n")
+    o.count("DDT_OUT_ESTIMATOR_DEFAULT", oq.estimator, "designed estimator: 0 odometry, 1 external fix", hi=1)
+    o.count("DDT_OUT_DS_FRAC", oq.ds_frac, "path increment ds and chord ch", hi=63)
+    o.coef("DDT_OUT_K_DS", oq.k_ds, oq.k_ds_shift + oq.ds_frac - f_w, 0.25 * op.r * op.ts, "r Ts / 4 [m s/rad]")
+    o.count("DDT_OUT_K_DS_SHIFT", oq.k_ds_shift)
+    o.coef("DDT_OUT_K_TH", oq.k_th, oq.k_th_shift - f_w, 0.5 * op.r * op.ts / op.d * BAM_PER_RAD,
+           "r Ts / (2 d) in binary-angle units [BAM s/rad]")
+    o.count("DDT_OUT_K_TH_SHIFT", oq.k_th_shift)
+    o.coef("DDT_OUT_DTH_MAX", oq.dth_max, 0, None, "clamp of |dth| per period [BAM] (0.2 rad)")
+    o.count("DDT_OUT_G_SHIFT", oq.g_shift, "dth^2 >> G_SHIFT fits int32")
+    o.count("DDT_OUT_H2_FRAC", oq.h2_frac, "h^2, h = dth / 2 [rad^2]", hi=63)
+    o.coef("DDT_OUT_K_H2", oq.k_h2, oq.k_h2_shift + oq.h2_frac, (math.pi / 2.0 ** 32) ** 2 * 2.0 ** oq.g_shift,
+           "(pi / 2^32)^2 2^G_SHIFT")
+    o.count("DDT_OUT_K_H2_SHIFT", oq.k_h2_shift)
+    o.coef("DDT_OUT_C20", oq.c20, oq.c20_shift + oq.trig_frac - oq.h2_frac, 1.0 / 20.0, "1/20")
+    o.count("DDT_OUT_C20_SHIFT", oq.c20_shift)
+    o.coef("DDT_OUT_C6", oq.c6, oq.c6_shift + oq.trig_frac - oq.h2_frac, 1.0 / 6.0, "1/6")
+    o.count("DDT_OUT_C6_SHIFT", oq.c6_shift)
+    if oq.inc_shift != oq.ds_frac + oq.trig_frac - oq.pos_frac:
+        raise CodegenError("OuterQParams.inc_shift must be ds_frac + trig_frac - pos_frac")
+    o.count("DDT_OUT_INC_SHIFT", oq.inc_shift, "ch cos -> position")
+    if oq.l_frac != 30:
+        raise CodegenError(f"OuterQParams.l_frac = {oq.l_frac}: the fix blending is written for Q1.30")
+    o.count("DDT_OUT_L_FRAC", oq.l_frac, "fix gains, 1.0 = 2^L_FRAC")
+    o.coef("DDT_OUT_L_XY", oq.l_xy, oq.l_frac, op.l_xy, "external fix gain on x, y per period")
+    o.coef("DDT_OUT_L_TH", oq.l_th, oq.l_frac, op.l_th, "external fix gain on theta per period")
+    for v, name in ((oq.l_xy, "l_xy"), (oq.l_th, "l_th")):
+        if not 0 <= v <= 1 << oq.l_frac:
+            raise CodegenError(f"OuterQParams.{name} = {v}: must lie in [0, 2^30]")
+    o.count("DDT_OUT_E_FRAC", oq.e_frac, "position errors [m]", hi=63)
+    if oq.e_shift != oq.pos_frac - oq.e_frac:
+        raise CodegenError("OuterQParams.e_shift must be pos_frac - e_frac")
+    o.count("DDT_OUT_E_SHIFT", oq.e_shift, "position difference -> error")
+    o.coef("DDT_OUT_KX", oq.kx, oq.kx_shift + f_w - oq.e_frac, op.kx / op.r, "kx / r [rad/(m s)]")
+    o.count("DDT_OUT_KX_SHIFT", oq.kx_shift)
+    o.coef("DDT_OUT_DU_MAX", oq.du_max, f_w, op.dv_max / op.r, "dv_max / r [rad/s]")
+    o.count("DDT_OUT_P_FRAC", oq.p_frac, "u_d e_y [rad m/s]", hi=63)
+    if oq.p_shift != f_w + oq.e_frac - oq.p_frac:
+        raise CodegenError("OuterQParams.p_shift must be speed frac + e_frac - p_frac")
+    o.count("DDT_OUT_P_SHIFT", oq.p_shift)
+    o.coef("DDT_OUT_KY", oq.ky, oq.ky_shift + f_w - oq.p_frac, op.d * op.ky / 2.0, "d ky / 2 [1/m]")
+    o.count("DDT_OUT_KY_SHIFT", oq.ky_shift)
+    o.coef("DDT_OUT_KTH", oq.kth, oq.kth_shift + f_w - oq.trig_frac, op.kth * op.d / (2.0 * op.r),
+           "kth d / 2r [rad/s]")
+    o.count("DDT_OUT_KTH_SHIFT", oq.kth_shift)
+    o.coef("DDT_OUT_DQ_MAX", oq.dq_max, f_w, op.domega_max * op.d / (2.0 * op.r), "domega_max d / 2r [rad/s]")
+    o.coef("DDT_OUT_DW_MAX", oq.dw_max, f_w, op.dw_max, "slew limit per period [rad/s]")
+    if oq.dw_max < 0:
+        raise CodegenError("OuterQParams.dw_max must not be negative")
+    o.count("DDT_OUT_SCALE_FRAC", oq.scale_frac, "slew factor dw_max / big")
 
 
 # ---- tables ---------------------------------------------------------------------------------------
@@ -387,6 +456,9 @@ def generate_sin_table_header(params: FirmwareParams) -> str:
         ref = math.floor(math.ldexp(math.sin(0.5 * math.pi * i / n), rg.trig_frac) + 0.5)
         if v != ref:
             raise CodegenError(f"sine table entry {i} = {v}: sin(pi/2 {i}/{n}) in Q.{rg.trig_frac} is {ref}")
+    oq = params.fixed.outer
+    if oq is not None and (oq.trig_bits != rg.trig_bits or oq.sin_table != rg.sin_table):
+        raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table (ddt_sin_bam)")
     out = [_banner(name, params, "quarter-wave sine table of the reference generator"),
            f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n",
            "/* Included by ddt_refgen.c only. */\n",

@@ -357,6 +357,122 @@ def vector_set(params: FirmwareParams, seed: int = 0, with_helpers: bool = True)
     """Everything above: the conformance vector set of one parameter set."""
     vecs = flc_vectors(params) + controller_vectors(params, seed) + refgen_vectors(params, seed)
     vecs += random_sequences(params, seed)
+    vecs += outer_vectors(params, seed)
     if with_helpers:
         vecs += helper_vectors(seed)
+    return vecs
+
+
+# ---- outer loop ----------------------------------------------------------------------------------------
+
+def _bam(b: int) -> int:
+    return b & 0xFFFFFFFF
+
+
+def outer_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
+    """Pose estimator (both options) and law: the angle wrap at +-pi, the dth clamp, each clamp of
+    the law (du, dq) and the slew limit at their thresholds +-1 LSB, the fix path (has_pose on and
+    off, first fix, far fixes), extremes and garbage, random sequences."""
+    from firmware_py.refgen_fixed import sin_bam
+
+    oq = params.fixed.outer
+    if oq is None:
+        return []
+    rnd = random.Random(seed)
+    vecs = []
+    half_turn = 1 << 31
+    # -- estimator: dth at the clamp +-1 (prev sample (a, 0), this sample (x - a, 0): diff4 = x)
+    est_steps = []
+    for target in (oq.dth_max - 1, oq.dth_max, oq.dth_max + 1, -oq.dth_max - 1, -oq.dth_max, -oq.dth_max + 1):
+        x = _solve(target, oq.k_th_shift, 0, oq.k_th)
+        if x is not None:
+            a = x // 2
+            est_steps.append(("clamp", [a, 0, 0, 0, 0, 0], [x - a, 0, 0, 0, 0, 0]))
+    for name in ("pose_est_odo", "pose_est_ext"):
+        for _, first, second in est_steps:
+            # start just below +pi so the clamped turn wraps the heading
+            vecs.append({"unit": name, "state": [1 << 50, -(1 << 50), half_turn - 1000, 0, 0, 0, 0],
+                         "steps": [first, second, second]})
+    # the heading wrap at +-pi both ways, with odometry and with fixes across it
+    w = 1 << 24  # 8 rad/s
+    for name in ("pose_est_odo", "pose_est_ext"):
+        for sign in (1, -1):
+            steps = [[sign * w, -sign * w, 0, 0, 0, 0] for _ in range(40)]
+            steps += [[w, w, 1, 1 << 40, -(1 << 40), _bam(half_turn + sign * d)] for d in (-3, -1, 0, 1, 3, 1 << 20)]
+            steps += [[w, w, 1, 0, 0, _bam(half_turn - sign * (1 << 25))] for _ in range(5)]
+            vecs.append({"unit": name, "state": [0, 0, _bam(half_turn - sign * (1 << 26)), 0, 0, 0, 0], "steps": steps})
+    # the fix path: none, first adoption, blending, far fixes (62-bit differences), gaps, and garbage
+    ext = (-POS_LIMIT, -POS_LIMIT + 1, -1, 0, 1, POS_LIMIT - 1, POS_LIMIT)
+    for name in ("pose_est_odo", "pose_est_ext"):
+        steps = []
+        for k in range(200):
+            has = rnd.random() < 0.6
+            steps.append([rnd.choice(EXTREMES32) if k % 7 == 0 else rnd.randint(-(1 << 26), 1 << 26),
+                          rnd.choice(EXTREMES32) if k % 11 == 0 else rnd.randint(-(1 << 26), 1 << 26),
+                          int(has), rnd.choice(ext) if k % 3 == 0 else rnd.randint(-(1 << 56), 1 << 56),
+                          rnd.choice(ext) if k % 5 == 0 else rnd.randint(-(1 << 56), 1 << 56), rnd.getrandbits(32)])
+        vecs.append({"unit": name, "state": None, "steps": steps})
+        vecs.append({"unit": name, "state": [POS_LIMIT, -POS_LIMIT, 0xFFFFFFFF, INT32_MAX, INT32_MIN, 1, 1],
+                     "steps": [[rnd.choice(EXTREMES32), rnd.choice(EXTREMES32), rnd.randint(0, 1), rnd.choice(ext),
+                                rnd.choice(ext), rnd.choice((0, 1, half_turn - 1, half_turn, 0xFFFFFFFF))]
+                               for _ in range(200)]})
+    # -- law: du at +-du_max + {-1, 0, 1}: heading 0 (cos = 1, sin = 0), so e_x = dx
+    law = []
+    for target in (oq.du_max - 1, oq.du_max, oq.du_max + 1, -oq.du_max - 1, -oq.du_max, -oq.du_max + 1):
+        e = _solve(target, oq.kx_shift, 0, oq.kx)
+        if e is not None:
+            law.append([0, 0, e << oq.e_shift, 0, 0, 0, 0, 0])
+    # dq at +-dq_max + {-1, 0, 1} from the heading term: sin e_th solved, e_th by bisection on sin
+    tb, bits = oq.sin_table, oq.trig_bits
+    for target in (oq.dq_max - 1, oq.dq_max, oq.dq_max + 1):
+        sv = _solve(target, oq.kth_shift, 0, oq.kth)
+        if sv is None or sv > (1 << 30):
+            continue
+        b = crossings(lambda x: sin_bam(x, tb, bits), 0, 1 << 30, [sv])
+        for th in b:
+            for sign in (1, -1):
+                law.append([0, 0, 0, 0, _bam(sign * th), 0, 0, 0])
+    # dq from the u_d e_y term, p saturated and not; the robot moving (ff both wheels)
+    for e_y in (1, -1, 1 << 10, 1 << 20, INT32_MAX, INT32_MIN):
+        for ff in (1 << 21, -(1 << 21), 1 << 28, INT32_MAX):
+            law.append([ff, ff, 0, max(-POS_LIMIT, min(POS_LIMIT, e_y << oq.e_shift)), 0, 0, 0, 0])
+    vecs.append({"unit": "pose_law", "state": None, "steps": law})
+    # slew: big at dw_max + {-1, 0, 1} from rest (targets = ff with zero error), and far above
+    for d in (-1, 0, 1, 2, 1000, 1 << 28):
+        for ff in ((oq.dw_max + d, oq.dw_max + d), (oq.dw_max + d, 0), (-(oq.dw_max + d), oq.dw_max // 2)):
+            vecs.append({"unit": "pose_law", "state": [0, 0], "steps": [[ff[0], ff[1], 0, 0, 0, 0, 0, 0]] * 3})
+    vecs.append({"unit": "pose_law", "state": [INT32_MAX, INT32_MIN],
+                 "steps": [[INT32_MIN, INT32_MAX, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0, 0]]})
+    # wrap: the estimate's and the desired heading on either side of +-pi
+    steps = []
+    for a in (half_turn - 1, half_turn, half_turn + 1, half_turn - (1 << 20), half_turn + (1 << 20)):
+        for b in (half_turn - 1, half_turn, half_turn + 1, 0, (1 << 31) - (1 << 28)):
+            steps.append([1 << 22, 1 << 21, 1 << 48, -(1 << 48), a, 0, 0, b])
+    vecs.append({"unit": "pose_law", "state": None, "steps": steps})
+    # extremes and garbage
+    steps = [[rnd.choice(EXTREMES32), rnd.choice(EXTREMES32), rnd.choice(ext), rnd.choice(ext),
+              rnd.choice((0, 1, half_turn - 1, half_turn, 0xFFFFFFFF, rnd.getrandbits(32))), rnd.choice(ext),
+              rnd.choice(ext), rnd.getrandbits(32)] for _ in range(300)]
+    vecs.append({"unit": "pose_law", "state": [rnd.choice(EXTREMES32), rnd.choice(EXTREMES32)], "steps": steps})
+    # random sequences: a tracked circle with small errors, and free draws
+    for k in range(4):
+        steps = []
+        for t in range(300):
+            if k % 2:
+                steps.append([rnd.randint(INT32_MIN, INT32_MAX), rnd.randint(INT32_MIN, INT32_MAX),
+                              rnd.randint(-POS_LIMIT, POS_LIMIT), rnd.randint(-POS_LIMIT, POS_LIMIT),
+                              rnd.getrandbits(32), rnd.randint(-POS_LIMIT, POS_LIMIT),
+                              rnd.randint(-POS_LIMIT, POS_LIMIT), rnd.getrandbits(32)])
+            else:
+                th = _bam(int(t * (1 << 32) / 300))
+                x = int(math.cos(t / 300 * 2 * math.pi) * 2 ** 54)
+                y = int(math.sin(t / 300 * 2 * math.pi) * 2 ** 54)
+                err = [int(rnd.gauss(0, 2 ** 46)) for _ in range(2)]
+                steps.append([(1 << 22) + rnd.randint(-1 << 18, 1 << 18), (1 << 21) + rnd.randint(-1 << 18, 1 << 18),
+                              x, y, th, x + err[0], y + err[1], _bam(th + int(rnd.gauss(0, 1 << 24)))])
+        vecs.append({"unit": "pose_law", "state": None, "steps": steps})
+        steps = [[rnd.randint(-(1 << 25), 1 << 25), rnd.randint(-(1 << 25), 1 << 25), int(rnd.random() < 0.3),
+                  rnd.randint(-(1 << 55), 1 << 55), rnd.randint(-(1 << 55), 1 << 55), rnd.getrandbits(32)]
+                 for _ in range(300)]
+        vecs.append({"unit": ("pose_est_odo", "pose_est_ext")[k % 2], "state": None, "steps": steps})
     return vecs

@@ -23,8 +23,8 @@ import numpy as np
 
 from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
 from firmware_py.flc import FlcWheel, output_grid
-from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqrQParams, PidQParams, QFormat,
-                                RefGenQParams)
+from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqrQParams, OuterQParams,
+                                PidQParams, QFormat, RefGenQParams)
 
 from .errors import DesignError
 
@@ -39,6 +39,10 @@ LUT_SUB = 16  # LUT cells per membership-function interval, both axes
 LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
 FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
 MAX_SHIFT = 62
+OUTER_DTH_MAX = 0.2  # clamp of the heading increment per period in the fixed estimator [rad]
+OUTER_ERROR_RANGE = 1.0  # |x_d - x|, |y_d - y| for which the outer law's bound is stated [m]
+L_FRAC = 30  # fix gains l_xy, l_th: Q1.30
+SLEW_FRAC = 30  # the slew factor dw_max / big: Q1.30
 
 
 @dataclass(frozen=True)
@@ -518,6 +522,147 @@ def lut_step_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY
     return Bound(lb.per_step, 0.0, "V", "LUT vs float exact FLC; absolute")
 
 
+# ---- outer loop ----------------------------------------------------------------------------------
+
+def product_hr(name: str, v: float, f_in: int, f_out: int, in_max: int) -> tuple[int, int, int]:
+    """`product`, with the coefficient's fraction lowered until |v_q| in_max + rounding fits int64."""
+    vq, shift, f_c = product(name, v, f_in, f_out)
+    while abs(vq) * in_max + ((1 << (shift - 1)) if shift > 0 else 0) > INT64_MAX:
+        f_c -= 1
+        shift -= 1
+        if shift < 0:
+            raise DesignError(f"fixed-point scaling: {name} = {v:.6g} leaves no int64 headroom")
+        vq = q(v, f_c)
+    return vq, shift, f_c
+
+
+def _shift_hr(worst: int, shift: int) -> int:
+    return worst + ((1 << (shift - 1)) if shift > 0 else 0)
+
+
+@dataclass(frozen=True)
+class OuterBounds:
+    """Bounds of the fixed outer loop against the float one (docs/fixed_point.md)."""
+
+    est_xy: Bound  # one estimator step from the same state, x and y
+    est_theta: Bound  # heading, odometry from the same start: grows linearly
+    law: Bound  # one law step from the same slew state, each wheel-speed reference
+
+
+def design_outer(fw: FirmwareParams, rg: SignalRanges, f_w: int, rgq: RefGenQParams, trig_err: float):
+    p = fw.outer
+    f_pos = rgq.pos_frac
+    in4 = 4 * (1 << 31)  # |sum or difference of four int32 speeds|
+    # -- estimator
+    ds_any = 0.25 * p.r * p.ts * in4 * 2.0 ** -f_w  # |ds| for any int32 inputs: never saturates
+    f_ds = frac_for(ds_any)
+    k_ds_v = 0.25 * p.r * p.ts
+    k_ds, k_ds_shift, f_kds = product_hr("r Ts / 4", k_ds_v, f_w, f_ds, in4)
+    k_th_v = 0.5 * p.r * p.ts / p.d * BAM_PER_RAD
+    k_th, k_th_shift, f_kth = product_hr("r Ts / (2 d) (BAM)", k_th_v, f_w, 0, in4)
+    dth_max = math.floor(OUTER_DTH_MAX * BAM_PER_RAD + 0.5)
+    g_shift = max(0, (dth_max * dth_max).bit_length() - 31)
+    g_max = _shift_hr(dth_max * dth_max, g_shift) >> g_shift
+    h_max = 0.5 * dth_max / BAM_PER_RAD
+    f_h2 = frac_for(h_max * h_max * (1.0 + 2.0 ** -10))
+    k_h2_v = (math.pi / 2.0 ** 32) ** 2 * 2.0 ** g_shift
+    k_h2, k_h2_shift, f_kh2 = product("(pi / 2^32)^2 2^g_shift", k_h2_v, 0, f_h2)
+    c20, c20_shift, f_c20 = product("1/20", 1.0 / 20.0, f_h2, TRIG_FRAC)
+    c6, c6_shift, f_c6 = product("1/6", 1.0 / 6.0, f_h2, TRIG_FRAC)
+    inc_shift = f_ds + TRIG_FRAC - f_pos
+    if inc_shift < 0:
+        raise DesignError(f"fixed-point scaling: outer-loop increment format Q.{f_ds} too coarse for positions Q.{f_pos}")
+    for name, v in (("beyond l_xy", p.l_xy), ("beyond l_th", p.l_th)):
+        if not 0.0 <= v <= 1.0:
+            raise DesignError(f"fixed-point scaling: {name} = {v!r} must lie in [0, 1]")
+    l_xy, l_th = q(p.l_xy, L_FRAC), q(p.l_th, L_FRAC)
+    # -- law (wheel-speed units: u = v / r, q = d omega / 2r)
+    f_e = frac_for(2.0 * rg.position)
+    e_shift = f_pos - f_e
+    kx, kx_shift, f_kx = product("beyond.kx / r", p.kx / p.r, f_e, f_w)
+    du_max = q(p.dv_max / p.r, f_w, "beyond.dv_max / r")
+    dq_max = q(p.domega_max * p.d / (2.0 * p.r), f_w, "beyond.domega_max d / 2r")
+    kth_v = p.kth * p.d / (2.0 * p.r)
+    kth, kth_shift, f_kth2 = product("beyond.kth d / 2r", kth_v, TRIG_FRAC, f_w)
+    ky_v = p.d * p.ky / 2.0
+    th_term = abs(kth_v)
+    if ky_v != 0.0:
+        p_range = 2.0 * (p.domega_max * p.d / (2.0 * p.r) + th_term) / abs(ky_v)
+        f_p = frac_for(p_range)
+    else:
+        p_range, f_p = math.inf, f_w
+    p_shift = f_w + f_e - f_p
+    if p_shift < 0:
+        raise DesignError(f"fixed-point scaling: beyond.ky = {p.ky!r} gives a product format Q.{f_p} finer than "
+                          f"speed x error (Q.{f_w + f_e})")
+    ky, ky_shift, f_ky = product("beyond.ky d / 2", ky_v, f_p, f_w)
+    dw_max = q(p.dw_max, f_w, "beyond.wheel_accel_max Ts")
+    if dw_max < 0:
+        raise DesignError("fixed-point scaling: beyond.wheel_accel_max must not be negative")
+    params = OuterQParams(pos_frac=f_pos, speed_frac=f_w, trig_frac=TRIG_FRAC, trig_bits=rgq.trig_bits,
+                          sin_table=rgq.sin_table, estimator=p.estimator, ds_frac=f_ds, k_ds=k_ds,
+                          k_ds_shift=k_ds_shift, k_th=k_th, k_th_shift=k_th_shift, dth_max=dth_max, g_shift=g_shift,
+                          h2_frac=f_h2, k_h2=k_h2, k_h2_shift=k_h2_shift, c20=c20, c20_shift=c20_shift, c6=c6,
+                          c6_shift=c6_shift, inc_shift=inc_shift, l_frac=L_FRAC, l_xy=l_xy, l_th=l_th, e_frac=f_e,
+                          e_shift=e_shift, kx=kx, kx_shift=kx_shift, du_max=du_max, p_frac=f_p, p_shift=p_shift,
+                          ky=ky, ky_shift=ky_shift, kth=kth, kth_shift=kth_shift, dq_max=dq_max, dw_max=dw_max,
+                          scale_frac=SLEW_FRAC)
+    i31, t30 = 1 << 31, 1 << TRIG_FRAC
+    headroom = [
+        Headroom("outer ds = k_ds sum4", _shift_hr(abs(k_ds) * in4, k_ds_shift)),
+        Headroom("outer dth = k_th diff4", _shift_hr(abs(k_th) * in4, k_th_shift)),
+        Headroom("outer dth^2", _shift_hr(dth_max * dth_max, g_shift)),
+        Headroom("outer h^2 = k_h2 g", _shift_hr(abs(k_h2) * g_max, k_h2_shift)),
+        Headroom("outer g fits int32", g_max, INT32_MAX),
+        Headroom("outer ch cos + x", (i31 * t30 >> inc_shift) + 1 + POS_LIMIT),
+        Headroom("outer fix: x + l (x_f - x)", POS_LIMIT + 2 * POS_LIMIT),
+        Headroom("outer fix: l hi (62-bit difference split at 2^30)", (1 << L_FRAC) * ((2 * POS_LIMIT) >> 30)),
+        Headroom("outer position difference (+ rounding)", _shift_hr(2 * POS_LIMIT, e_shift)),
+        Headroom("outer robot-frame rotation", _shift_hr(2 * t30 * i31, TRIG_FRAC)),
+        Headroom("outer kx e_x", _shift_hr(abs(kx) * i31, kx_shift)),
+        Headroom("outer u_d e_y", _shift_hr(i31 * i31, p_shift)),
+        Headroom("outer ky p + kth sin", _shift_hr(abs(ky) * i31, ky_shift) + _shift_hr(abs(kth) * t30, kth_shift)),
+        Headroom("outer su cos e_th", _shift_hr(2 * i31 * t30, TRIG_FRAC + 1)),
+        Headroom("outer slew: dw_max << 30 + big / 2", (abs(dw_max) << SLEW_FRAC) + i31),
+        Headroom("outer slew: d s", _shift_hr((2 * i31) * (1 << SLEW_FRAC), SLEW_FRAC)),
+    ]
+    # -- bounds (docs/fixed_point.md). Admissible: |w| <= speed, |dth| <= OUTER_DTH_MAX (the clamp
+    # inactive), position errors <= OUTER_ERROR_RANGE; inputs on the grid (the float twin gets the
+    # dequantized values, so the boundary's quantization is not counted).
+    half = _half
+    s4 = 4.0 * rg.speed
+    d_ds = _err(k_ds_v, k_ds, f_kds) * s4 + half(f_ds)
+    ds_max = k_ds_v * s4
+    d_dth = (_err(k_th_v, k_th, f_kth) * s4 + 0.5) / BAM_PER_RAD  # [rad]
+    d_h = 0.5 * d_dth
+    d_g_rel = 2.0 ** (g_shift - 1) * (math.pi / 2.0 ** 32) ** 2  # g rounding, as h^2 [rad^2]
+    d_h2 = 2.0 * h_max * d_h + d_g_rel + _err(k_h2_v, k_h2, f_kh2) * g_max + half(f_h2)
+    d_sinc = d_h2 / 6.0 * (1.0 + 1.0 / 20.0) + (_err(1 / 20, c20, f_c20) + _err(1 / 6, c6, f_c6)) * h_max ** 2 \
+        + 3.0 * half(TRIG_FRAC) + h_max ** 6 / 5040.0
+    d_ch = d_ds + ds_max * d_sinc + half(f_ds)
+    d_c = d_h + 0.5 / BAM_PER_RAD  # heading of the chord
+    d_inc = d_ch + ds_max * (trig_err + d_c) + half(f_pos)
+    est_xy = Bound(d_inc + FLOAT_SLACK, 0.0, "m", "one estimator step from the same state, per coordinate; "
+                   "|mean wheel-speed difference| within the dth clamp")
+    est_theta = Bound(0.0, d_dth + FLOAT_SLACK, "rad", "odometry heading from the same start: grows linearly")
+    E, W = OUTER_ERROR_RANGE, rg.speed
+    d_dxy = half(f_e)
+    d_e = 2.0 * (trig_err * E + d_dxy) + half(f_e)
+    d_du = abs(kx) * 2.0 ** -f_kx * d_e + _err(p.kx / p.r, kx, f_kx) * E + half(f_w)
+    d_p = W * d_e + E * half(f_w) + half(f_p)
+    d_dq = abs(ky) * 2.0 ** -f_ky * d_p + _err(ky_v, ky, f_ky) * W * E + half(f_w) \
+        + abs(kth) * 2.0 ** -f_kth2 * trig_err + _err(kth_v, kth, f_kth2) + half(f_w)
+    d_u = W * trig_err + half(f_w)
+    d_t = d_u + d_du + half(f_w) + d_dq  # each target wheel speed
+    d_law = 2.0 * d_t + 2.0 * W * 2.0 ** -(SLEW_FRAC + 1) + half(f_w) + 2.0 ** -f_w
+    law = Bound(d_law + FLOAT_SLACK, 0.0, "rad/s", f"one law step from the same slew state; |w| <= speed, "
+                f"|position error| <= {E:g} m")
+    bounds = OuterBounds(est_xy=est_xy, est_theta=est_theta, law=law)
+    formats = [QFormat("outer increment", f_ds), QFormat("outer h2", f_h2), QFormat("outer error", f_e),
+               QFormat("outer u e_y", f_p)]
+    return params, bounds, headroom, formats
+
+
 # ---- the whole design ----------------------------------------------------------------------------
 
 def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: SignalRanges | None = None,
@@ -531,14 +676,19 @@ def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: Signa
     lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
     pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)
     flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, lut_sub)
+    out_p, out_b, out_h, out_f = None, None, [], []
+    if fw.outer is not None:
+        out_p, out_b, out_h, out_f = design_outer(fw, rg, f_w, rg_p, trig_err)
     formats = (QFormat("speed", f_w), QFormat("current", f_i), QFormat("volt", f_v), *rg_f, *pid_f, *flc_f,
-               QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64))
-    headroom = tuple(rg_h + lqr_h + pid_h + flc_h)
+               QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64), *out_f)
+    headroom = tuple(rg_h + lqr_h + pid_h + flc_h + out_h)
     bad = [h.name for h in headroom if not h.holds]
     if bad:
         raise DesignError(f"fixed-point scaling: no int64 headroom for {', '.join(bad)}")
-    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p)
+    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p, outer=out_p)
+    bounds = {"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b}
+    if out_b is not None:
+        bounds.update({"outer_est_xy": out_b.est_xy, "outer_est_theta": out_b.est_theta, "outer_law": out_b.law})
     report = ScalingReport(ranges=rg, formats=formats, headroom=headroom, k=k, k_q=k_q, rho=rho, rho_q=rho_q,
-                           pid_gains_q=pid_gains, bounds={"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b},
-                           trig_error=trig_err, flc_d_min=d_min)
+                           pid_gains_q=pid_gains, bounds=bounds, trig_error=trig_err, flc_d_min=d_min)
     return fx, report

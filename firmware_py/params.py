@@ -241,12 +241,62 @@ class FlcQParams:
 
 
 @dataclass(frozen=True, slots=True)
+class OuterQParams:
+    """Fixed outer loop (docs/fixed_point.md): int64 positions, binary angles, speeds in the speed format.
+
+    The law works in wheel-speed units: u = v / r and q = (d / 2r) omega, so w_r,l = u +- q.
+    """
+
+    pos_frac: int  # x, y of poses and of the estimate (int64), the reference generator's
+    speed_frac: int
+    trig_frac: int  # sine table values (the reference generator's table)
+    trig_bits: int
+    sin_table: tuple[int, ...]
+    estimator: int  # ESTIMATOR_ODOMETRY or ESTIMATOR_EXTERNAL (the designed default)
+    # estimator: ds = rnd(k_ds sum4), dth = clamp(rnd(k_th diff4)), sums of the last two samples
+    ds_frac: int  # path increment ds and ch = ds sinc(h)
+    k_ds: int  # r Ts / 4 (sum of four speed samples -> ds)
+    k_ds_shift: int
+    k_th: int  # r Ts / (2 d) per binary-angle unit (difference of four samples -> dth, BAM)
+    k_th_shift: int
+    dth_max: int  # clamp of |dth| per period (BAM): the sinc series needs no division below it
+    g_shift: int  # dth^2 >> g_shift fits int32
+    h2_frac: int  # h^2, h = dth / 2 [rad^2]
+    k_h2: int  # (pi / 2^32)^2 2^g_shift: g -> h^2
+    k_h2_shift: int
+    c20: int  # 1/20: h^2 -> Q1.30
+    c20_shift: int
+    c6: int  # 1/6: h^2 (1 - h^2/20) -> Q1.30
+    c6_shift: int
+    inc_shift: int  # ch (ds_frac) * cos (trig_frac) -> position (pos_frac)
+    l_frac: int  # fix gains, 1.0 = 1 << l_frac
+    l_xy: int
+    l_th: int
+    # law
+    e_frac: int  # position errors dx, dy, e_x, e_y [m]
+    e_shift: int  # position difference (pos_frac, int64) -> e_frac
+    kx: int  # kx / r: e_x -> du (speed)
+    kx_shift: int
+    du_max: int  # dv_max / r (speed)
+    p_frac: int  # u_d e_y [rad m / s], saturated beyond where the turn clamp decides alone
+    p_shift: int  # u_d (speed) * e_y (e_frac) -> p_frac
+    ky: int  # d ky / 2: p -> dq (speed)
+    ky_shift: int
+    kth: int  # kth d / (2 r): sin e_th (trig_frac) -> dq (speed)
+    kth_shift: int
+    dq_max: int  # domega_max d / (2 r) (speed)
+    dw_max: int  # slew limit per period (speed)
+    scale_frac: int  # the slew factor dw_max / big, Q1.scale_frac
+
+
+@dataclass(frozen=True, slots=True)
 class FixedParams:
     formats: tuple[QFormat, ...]  # every stored quantity, for the docs and the C header
     refgen: RefGenQParams
     lqr: LqrQParams
     pid: PidQParams
     flc: FlcQParams
+    outer: OuterQParams | None = None  # the pose-tracking outer loop (None: no outer-loop gains)
 
     def format(self, name: str) -> QFormat:
         for f in self.formats:

@@ -11,12 +11,13 @@ from __future__ import annotations
 
 from . import make_controller, make_refgen
 from .outer import PoseEstimator, PoseLaw
+from .outer_fixed import PoseEstimatorQ, PoseLawQ
 from .params import FirmwareParams
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 
 class Tracker:
-    __slots__ = ("refgen", "ctl", "kind", "arith", "estimator", "law")
+    __slots__ = ("refgen", "ctl", "kind", "arith", "estimator", "law", "_est_q")
 
     def __init__(self, params: FirmwareParams, kind: str, arith: str = "float", flc_path: str = "exact",
                  outer: bool = False) -> None:
@@ -24,15 +25,22 @@ class Tracker:
         self.arith = arith
         self.refgen = make_refgen(params, arith)
         self.ctl = make_controller(kind, params, arith, flc_path)
-        self.estimator: PoseEstimator | None = None
-        self.law: PoseLaw | None = None
+        self.estimator: PoseEstimator | PoseEstimatorQ | None = None
+        self.law: PoseLaw | PoseLawQ | None = None
+        self._est_q = None  # fixed point: the estimator's integer pose, handed to the law as is
         if outer:
             if params.outer is None:
                 raise ValueError("outer=True: these firmware parameters carry no outer-loop gains")
-            if arith != "float":
-                raise NotImplementedError("the outer loop exists in float only so far")
-            self.estimator = PoseEstimator(params.outer)
-            self.law = PoseLaw(params.outer)
+            if arith == "fixed":
+                oq = params.fixed.outer if params.fixed is not None else None
+                if oq is None:
+                    raise ValueError("outer=True, arith='fixed': these parameters carry no fixed-point outer loop")
+                self.estimator = PoseEstimatorQ(oq, params.outer.estimator)
+                self.law = PoseLawQ(oq)
+                self._est_q = self.estimator.pose_q
+            else:
+                self.estimator = PoseEstimator(params.outer)
+                self.law = PoseLaw(params.outer)
 
     @property
     def ref(self) -> WheelRef:
@@ -59,5 +67,6 @@ class Tracker:
     def step(self, meas: Measurement, zd_now: Pose, zd_next: Pose) -> Voltages:
         ref = self.refgen.step(zd_now, zd_next)
         if self.law is not None:
-            ref = self.law.step(ref, zd_now, self.estimator.step(meas))
+            est = self.estimator.step(meas)
+            ref = self.law.step(ref, zd_now, est if self._est_q is None else self._est_q)
         return self.ctl.step(meas, ref)

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from codegen import cbuild, cgen
-from codegen.cfirmware import CLib, FlcS, LqrS, PidS, RefGenS
+from codegen.cfirmware import CLib, FlcS, LqrS, PidS, PoseEstS, PoseLawS, RefGenS
 
 C = cbuild.C_EXPORT
 FIXED_HEADERS = ("ddtrack_fixed_params.h", "ddtrack_flc_tables.h", "ddtrack_sin_table.h")
@@ -68,15 +68,16 @@ def test_cortex_m_libraries_and_no_forbidden_symbols(arm_build):
     build, out = arm_build
     for core in ("cm4f", "cm0"):
         assert (build / core / "libddtrack.a").stat().st_size > 0
-    assert "check-symbols: OK (14 programs" in out
+    assert "check-symbols: OK (16 programs" in out
 
 
 @needs_arm
 def test_size_table(arm_build):
     tables = _size_table(arm_build[1])
     state = {"refgen": ctypes.sizeof(RefGenS), "lqr": ctypes.sizeof(LqrS), "pid": ctypes.sizeof(PidS),
-             "flc_exact": ctypes.sizeof(FlcS), "flc_lut": ctypes.sizeof(FlcS)}
-    state["all"] = state["refgen"] + state["lqr"] + state["pid"] + state["flc_exact"]
+             "flc_exact": ctypes.sizeof(FlcS), "flc_lut": ctypes.sizeof(FlcS),
+             "outer": ctypes.sizeof(PoseEstS) + ctypes.sizeof(PoseLawS)}
+    state["all"] = state["refgen"] + state["lqr"] + state["pid"] + state["flc_exact"] + state["outer"]
     for core in ("cm4f", "cm0"):
         t = tables[core]
         assert set(t) == set(state)

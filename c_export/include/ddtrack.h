@@ -4,6 +4,7 @@
 
 #include "ddt_flc.h"
 #include "ddt_lqr.h"
+#include "ddt_outer.h"
 #include "ddt_pid.h"
 #include "ddt_refgen.h"
 #include "ddt_types.h"

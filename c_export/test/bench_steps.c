@@ -1,10 +1,11 @@
 /* bench_steps.c: N steps of one controller on pseudo-random admissible inputs, for
  * instruction counts under valgrind --tool=callgrind (`ddtrack bench`). Not firmware.
- * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut N */
+ * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut|outer N */
 #include <stdlib.h>
 #include <string.h>
 
 #include "ddtrack.h"
+#include "ddtrack_fixed_params.h"
 
 static uint32_t lcg = 12345u;
 
@@ -20,6 +21,8 @@ int main(int argc, char **argv)
     static ddt_lqr_t lqr;
     static ddt_pid_t pid;
     static ddt_flc_t flc;
+    static ddt_pose_est_t est;
+    static ddt_pose_law_t law;
     ddt_meas_q_t m;
     ddt_wheel_ref_q_t r;
     ddt_pose_q_t p0, p1;
@@ -34,6 +37,8 @@ int main(int argc, char **argv)
     ddt_lqr_init(&lqr);
     ddt_pid_init(&pid);
     ddt_flc_init(&flc);
+    ddt_pose_est_init(&est, DDT_OUT_ESTIMATOR_DEFAULT);
+    ddt_pose_law_init(&law);
     p0.x = p0.y = 0;
     p0.theta = 0;
     for (k = 0; k < n; k++) {
@@ -57,6 +62,8 @@ int main(int argc, char **argv)
             sink += ddt_flc_step_exact(&flc, &m, &r)->v_r;
         else if (strcmp(unit, "flc_lut") == 0)
             sink += ddt_flc_step_lut(&flc, &m, &r)->v_r;
+        else if (strcmp(unit, "outer") == 0)
+            sink += ddt_pose_law_step(&law, &r, &p0, ddt_pose_est_step(&est, &m, 0))->w_r;
         else
             return 2;
         p0 = p1;

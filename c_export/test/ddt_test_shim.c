@@ -22,6 +22,9 @@ size_t ddt_test_layout(int i)
         sizeof(ddt_refgen_t), sizeof(ddt_lqr_t),
         sizeof(ddt_pid_wheel_t), sizeof(ddt_pid_t), offsetof(ddt_pid_t, left), offsetof(ddt_pid_t, out),
         sizeof(ddt_flc_wheel_t), sizeof(ddt_flc_t), offsetof(ddt_flc_t, left), offsetof(ddt_flc_t, out),
+        sizeof(ddt_pose_est_t), offsetof(ddt_pose_est_t, w_r_prev), offsetof(ddt_pose_est_t, primed),
+        offsetof(ddt_pose_est_t, external), sizeof(ddt_pose_law_t), offsetof(ddt_pose_law_t, e_x),
+        offsetof(ddt_pose_law_t, limited),
     };
     return (i >= 0 && (size_t)i < sizeof table / sizeof table[0]) ? table[i] : 0;
 }

@@ -1,10 +1,11 @@
 /* size_main.c: a minimal bare-metal program per controller, linked with --gc-sections and
  * no C library (-nostdlib, libgcc only) to measure what each controller costs and to prove
  * what it needs. Select with -DDDT_SIZE_<WHAT>: NONE (the baseline), REFGEN, LQR, PID,
- * FLC_EXACT, FLC_LUT, ALL. Inputs and outputs are volatile so nothing is folded away.
+ * FLC_EXACT, FLC_LUT, OUTER (pose estimator + law), ALL. Inputs and outputs are volatile so nothing is folded away.
  * DDT_SIZE_FLOAT_PROBE adds one float operation: the test that proves `make check-symbols`
  * catches floating point (it must then fail). */
 #include "ddtrack.h"
+#include "ddtrack_fixed_params.h"
 
 volatile ddt_meas_q_t g_meas;
 volatile ddt_wheel_ref_q_t g_ref;
@@ -26,6 +27,10 @@ static ddt_pid_t pid;
 #if defined(DDT_SIZE_FLC_EXACT) || defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
 static ddt_flc_t flc;
 #endif
+#if defined(DDT_SIZE_OUTER) || defined(DDT_SIZE_ALL)
+static ddt_pose_est_t pose_est;
+static ddt_pose_law_t pose_law;
+#endif
 
 void _start(void);
 
@@ -42,6 +47,10 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_FLC_EXACT) || defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
     ddt_flc_init(&flc);
+#endif
+#if defined(DDT_SIZE_OUTER) || defined(DDT_SIZE_ALL)
+    ddt_pose_est_init(&pose_est, DDT_OUT_ESTIMATOR_DEFAULT);
+    ddt_pose_law_init(&pose_law);
 #endif
     for (;;) {
         ddt_meas_q_t m;
@@ -74,6 +83,9 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_FLC_LUT) || defined(DDT_SIZE_ALL)
         acc += (uint32_t)ddt_flc_step_lut(&flc, &m, &r)->v_r;
+#endif
+#if defined(DDT_SIZE_OUTER) || defined(DDT_SIZE_ALL)
+        acc += (uint32_t)ddt_pose_law_step(&pose_law, &r, &p0, ddt_pose_est_step(&pose_est, &m, (g_sink & 1u) ? &p1 : 0))->w_r;
 #endif
 #if defined(DDT_SIZE_FLOAT_PROBE)
         acc += (uint32_t)(g_gain * (float)m.w_l);

@@ -25,10 +25,13 @@ function worst(f, depth,   i, best, w) {
 END {
     roots["refgen"] = "ddt_refgen_step"; roots["lqr"] = "ddt_lqr_step"; roots["pid"] = "ddt_pid_step"
     roots["flc_exact"] = "ddt_flc_step_exact"; roots["flc_lut"] = "ddt_flc_step_lut"
+    roots["pose_est"] = "ddt_pose_est_step"; roots["pose_law"] = "ddt_pose_law_step"
     ext = 0
     if (p == "all") {
         best = 0
         for (r in roots) { w = worst(roots[r], 0); if (w > best) best = w }
+    } else if (p == "outer") {
+        best = worst(roots["pose_est"], 0); w = worst(roots["pose_law"], 0); if (w > best) best = w
     } else {
         best = worst(roots[p], 0)
     }
