@@ -416,13 +416,23 @@ def outer_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
                      "steps": [[rnd.choice(EXTREMES32), rnd.choice(EXTREMES32), rnd.randint(0, 1), rnd.choice(ext),
                                 rnd.choice(ext), rnd.choice((0, 1, half_turn - 1, half_turn, 0xFFFFFFFF))]
                                for _ in range(200)]})
-    # -- law: du at +-du_max + {-1, 0, 1}: heading 0 (cos = 1, sin = 0), so e_x = dx
-    law = []
+    # -- law: du at +-du_max + {-1, 0, 1}: heading 0 (cos = 1, sin = 0), so e_x = dx; no feedforward,
+    # so the targets are (du, du), and the slew state starts there: only the clamp decides `limited`
+    def clamped(v, lim):
+        return max(-lim, min(lim, v))
+
+    # (kx / r steps by more than one LSB per e LSB: the inputs around the threshold, and exact hits if any)
+    e_star = round(oq.du_max * 2 ** oq.kx_shift / oq.kx)
+    cands = {e for sign in (1, -1) for e in range(sign * e_star - 3, sign * e_star + 4)}
     for target in (oq.du_max - 1, oq.du_max, oq.du_max + 1, -oq.du_max - 1, -oq.du_max, -oq.du_max + 1):
         e = _solve(target, oq.kx_shift, 0, oq.kx)
         if e is not None:
-            law.append([0, 0, e << oq.e_shift, 0, 0, 0, 0, 0])
-    # dq at +-dq_max + {-1, 0, 1} from the heading term: sin e_th solved, e_th by bisection on sin
+            cands.add(e)
+    for e in sorted(cands):
+        t = clamped(rshift_round(oq.kx * e, oq.kx_shift), oq.du_max)
+        vecs.append({"unit": "pose_law", "state": [t, t], "steps": [[0, 0, e << oq.e_shift, 0, 0, 0, 0, 0]]})
+    # dq at +-dq_max + {-1, 0, 1} from the heading term: sin e_th solved, e_th by bisection on sin;
+    # targets (dq, -dq)
     tb, bits = oq.sin_table, oq.trig_bits
     for target in (oq.dq_max - 1, oq.dq_max, oq.dq_max + 1):
         sv = _solve(target, oq.kth_shift, 0, oq.kth)
@@ -431,7 +441,9 @@ def outer_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
         b = crossings(lambda x: sin_bam(x, tb, bits), 0, 1 << 30, [sv])
         for th in b:
             for sign in (1, -1):
-                law.append([0, 0, 0, 0, _bam(sign * th), 0, 0, 0])
+                t = clamped(rshift_round(oq.kth * sin_bam(_bam(sign * th), tb, bits), oq.kth_shift), oq.dq_max)
+                vecs.append({"unit": "pose_law", "state": [t, -t], "steps": [[0, 0, 0, 0, _bam(sign * th), 0, 0, 0]]})
+    law = []
     # dq from the u_d e_y term, p saturated and not; the robot moving (ff both wheels)
     for e_y in (1, -1, 1 << 10, 1 << 20, INT32_MAX, INT32_MIN):
         for ff in (1 << 21, -(1 << 21), 1 << 28, INT32_MAX):

@@ -160,6 +160,8 @@ def angle_to_bam(theta: float) -> int:
     if theta != theta or theta in (float("inf"), float("-inf")):
         return 0
     y = theta * BAM_PER_RAD
+    if y in (float("inf"), float("-inf")):  # |theta| near the largest float: no angle to speak of
+        return 0
     n = floor(y)
     if y - n >= 0.5:
         n += 1

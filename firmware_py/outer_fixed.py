@@ -99,6 +99,9 @@ class PoseEstimatorQ:
         self.has_fix = False
         self._w_r_prev = 0
         self._w_l_prev = 0
+        m, f = self._m, self._fix  # the boundary's records too: a reset leaves nothing of the last run
+        m.w_r = m.w_l = m.i_r = m.i_l = 0
+        f.x = f.y = f.theta = 0
         self._out()
 
     def _out(self) -> None:
@@ -181,6 +184,9 @@ class PoseLawQ:
         self.e_th = 0  # binary angle, signed
         self.limited = False
         self.fault = False  # never set: integer arithmetic has no non-finite values (API parity)
+        self._ff.w_r = self._ff.w_l = 0
+        for p in (self._zd, self._est):
+            p.x = p.y = p.theta = 0
 
     def step_q(self, ff: WheelRefQ, zd: PoseQ, est: PoseQ) -> WheelRefQ:
         q = self.q
