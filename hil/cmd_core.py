@@ -77,7 +77,8 @@ def _check_choice(name: str, value: str, choices) -> None:
 def cmd_simulate(args) -> int:
     cfg = config_mod.load(args.params)
     _check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
-    if args.arith != "float" and args.controller in beyond.BEYOND_CONTROLLERS:
+    if args.arith != "float" and args.controller in beyond.BEYOND_CONTROLLERS \
+            and args.controller.split("+")[0] == "lqi":  # the outer loop ('+pose') has a fixed-point version
         raise ParamError("--arith", args.arith, f"controller {args.controller!r} exists in float only so far")
     _check_choice("--trajectory", args.trajectory, TRAJECTORIES)
     _check_choice("--test", args.test, ("1", "2"))

@@ -455,3 +455,16 @@ def test_fixed_outer_loop_follows_the_float_one_along_a_flc_run(d, oq):
         assert abs(wrap_pi(a.theta - b.theta)) <= b_th.at(max(k, 1))
         worst = max(worst, abs(a.x - b.x), abs(a.y - b.y))
     assert worst < 1e-6
+
+
+def test_simulate_runs_the_fixed_outer_loop(tmp_path, capsys):
+    from codegen import config
+    from hil.cli import main
+
+    f = tmp_path / "p.toml"
+    f.write_text(config.defaults_text().replace("s_duration = 10.0", "s_duration = 2.0"))
+    assert main(["simulate", "--params", str(f), "--controller", "pid+pose+ext", "--trajectory", "s", "--test", "2",
+                 "--arith", "fixed"]) == 0
+    assert "(fixed): EM" in capsys.readouterr().out
+    assert main(["simulate", "--params", str(f), "--controller", "lqi+pose", "--trajectory", "s", "--test", "2",
+                 "--arith", "fixed"]) == 2  # the fixed LQI is not part of this
