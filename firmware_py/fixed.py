@@ -169,8 +169,9 @@ def angle_to_bam(theta: float) -> int:
 
 
 def bam_to_angle(b: int) -> float:
-    """A binary angle as rad in (-pi, pi]."""
-    return wrap_bam(b) / BAM_PER_RAD
+    """A binary angle as rad in (-pi, pi] (the half turn 2**31 is +pi, as `outer.wrap_pi` has it)."""
+    w = wrap_bam(b)
+    return (w if w != -(1 << 31) else 1 << 31) / BAM_PER_RAD
 
 
 def reset_inputs(m_q, r_q) -> None:

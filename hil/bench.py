@@ -129,7 +129,7 @@ def machine() -> str:
 
 
 C_DIR = Path(__file__).resolve().parent.parent / "c_export"
-C_UNITS = ("refgen", "lqr", "pid", "flc_exact", "flc_lut")
+C_UNITS = ("refgen", "lqr", "pid", "flc_exact", "flc_lut", "outer")  # outer: pose estimator + law
 
 
 def _callgrind_total(binary: Path, unit: str, n: int, tmp: Path) -> int:

@@ -144,6 +144,7 @@ def test_estimator_heading_wraps_at_pi(d, oq):
         seen_wrap |= b.theta < 0.0
         assert -math.pi < b.theta <= math.pi
     assert seen_wrap
+    assert bam_to_angle(1 << 31) == math.pi and bam_to_angle((1 << 31) + 1) < 0.0  # (-pi, pi], as wrap_pi
 
 
 def test_dth_clamp(d, oq):
