@@ -182,3 +182,30 @@ def test_c_outer_loop_is_not_trivially_the_python_one(cal_design, c_lib):
     c = run_case(cal_design, sc, "lqr+pose", "fixed", meas_link=poke, tracker=tr)
     assert not np.array_equal(py.record.wheel_ref, c.record.wheel_ref)
     assert c.metrics.em != py.metrics.em
+
+
+@settings(max_examples=100, **SETTINGS)
+@given(vals=st.lists(st.one_of(st.floats(-1e3, 1e3), st.sampled_from([float("nan"), float("inf"), -float("inf"),
+                                                                        1e300, -1e300, -0.0])),
+                     min_size=10, max_size=10), has=st.booleans())
+def test_float_api_with_garbage_equals_python_fixed(cal_design, c_lib, vals, has):
+    """The float boundary (quantize, C step, dequantize) of the C outer loop equals Python's, NaN,
+    inf and huge values included."""
+    oq = cal_design.firmware.fixed.outer
+    pairs = [(PoseEstimatorQ(oq, ESTIMATOR_EXTERNAL), PoseLawQ(oq)),
+             (CPoseEstimator(c_lib, oq, ESTIMATOR_EXTERNAL), CPoseLaw(c_lib, oq))]
+    res = []
+    for est, law in pairs:
+        m, ff = Measurement(), WheelRef()
+        out = []
+        v = list(vals)
+        for _ in range(3):
+            m.w_r, m.w_l, m.x, m.y, m.theta = v[:5]
+            m.has_pose = has
+            ff.w_r, ff.w_l = v[5:7]
+            p = est.step(m)
+            o = law.step(ff, Pose(*v[7:10]), est.pose_q)
+            out.append((p.x, p.y, p.theta, o.w_r, o.w_l, law.limited))
+            v = v[1:] + v[:1]
+        res.append(out)
+    assert res[0] == res[1]
