@@ -77,8 +77,6 @@ def _check_choice(name: str, value: str, choices) -> None:
 def cmd_simulate(args) -> int:
     cfg = config_mod.load(args.params)
     _check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
-    if args.arith != "float" and args.controller in beyond.BEYOND_CONTROLLERS and args.controller != "lqi":  # fixed LQI: yes
-        raise ParamError("--arith", args.arith, f"controller {args.controller!r} exists in float only so far")
     _check_choice("--trajectory", args.trajectory, TRAJECTORIES)
     _check_choice("--test", args.test, ("1", "2"))
     _check_choice("--set", args.param_set, reproduce.PARAM_SETS)
@@ -119,8 +117,6 @@ def cmd_reproduce(args) -> int:
     if not args.no_studies:
         tasks += reproduce.study_tasks(args.arith)
     if args.beyond:
-        if args.arith != "float":
-            raise ParamError("--arith", args.arith, "--beyond: the project's own controllers exist in float only so far")
         tasks += beyond.beyond_tasks(args.arith, keep_record=not args.no_figures)
         if not args.no_studies:
             tasks += beyond.evidence_tasks(args.arith)

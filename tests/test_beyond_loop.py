@@ -121,11 +121,12 @@ def test_simulate_accepts_beyond_controllers(tmp_path, capsys):
                  "--test", "2"]) == 0
     assert "EM" in capsys.readouterr().out
     assert main(["simulate", "--params", str(f), "--controller", "lqi+pose", "--trajectory", "s", "--test", "2",
-                 "--arith", "fixed"]) == 2
-    assert "float only" in capsys.readouterr().err
+                 "--arith", "fixed"]) == 0  # the fixed outer loop around the fixed LQI
+    assert "lqi+pose (fixed): EM" in capsys.readouterr().out
 
 
-def test_reproduce_beyond_end_to_end(tmp_path, capsys):
+@pytest.mark.parametrize("arith", ["float", "fixed"])
+def test_reproduce_beyond_end_to_end(tmp_path, capsys, arith):
     f = tmp_path / "p.toml"
     text = config.defaults_text()
     for old, new in (("circle_period = 30.0", "circle_period = 1.5"), ("s_duration = 10.0", "s_duration = 1.5"),
@@ -135,13 +136,14 @@ def test_reproduce_beyond_end_to_end(tmp_path, capsys):
     f.write_text(text)
     out = tmp_path / "rep"
     assert main(["reproduce", "--params", str(f), "--beyond", "--no-figures", "--no-studies", "--out", str(out),
-                 "--jobs", "2"]) == 0
+                 "--jobs", "2", "--arith", arith]) == 0
     body = capsys.readouterr().out
     assert "Beyond the paper" in body and "Which rows make the target" in body and "LQI (augmented" in body
     paper = json.loads((out / "results.json").read_text())
     assert {r["controller"] for r in paper["results"]} == {"lqr", "pid", "flc"}
     doc = json.loads((out / "beyond.json").read_text())
     assert {r["controller"] for r in doc["results"]} == set(beyond.BEYOND_CONTROLLERS)
+    assert {r["arith"] for r in doc["results"]} == {arith}
     assert len(doc["results"]) == 6 * len(beyond.BEYOND_CONTROLLERS)
     assert all("meets_EM" in r and r["target_EM"] > 0 for r in doc["results"])
     assert set(doc["rows_meeting_target"]) == {f"{tr} T{te}" for tr in ("circle", "s", "eight") for te in (1, 2)}

@@ -490,5 +490,5 @@ def test_cli_simulate_fixed_lqi(capsys):
 
     assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi", "--trajectory", "s", "--test", "1"]) == 0
     assert "lqi (fixed)" in capsys.readouterr().out
-    assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi+pose", "--trajectory", "s", "--test", "1"]) == 2
-    assert "float only so far" in capsys.readouterr().err  # the outer loop is not fixed point (yet)
+    assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi+pose", "--trajectory", "s", "--test", "1"]) == 0
+    assert "lqi+pose (fixed)" in capsys.readouterr().out  # with the fixed outer loop around it
