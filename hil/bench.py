@@ -197,12 +197,19 @@ def hil_section(args) -> Section:
         tmp = Path(tmpd)
         sec.add(f"Lockstep, circle / Test 1, {steps} cycles (target >= {bench_hil.TARGET_LOCKSTEP:.0f} cycles/s):")
         sec.add("")
-        sec.add("| controller | in-process cycles/s | virtual bus cycles/s | ratio | EM identical |")
-        sec.add("|---|---|---|---|---|")
+        sec.add("| controller | in-process cycles/s | virtual bus, one CPU | ratio | virtual bus, two CPUs | EM identical |")
+        sec.add("|---|---|---|---|---|---|")
         for ctl in CONTROLLERS:
             r = bench_hil.lockstep(ctl, steps, tmp, vcan=False)
             sec.add(f"| {ctl} | {r['inprocess_cycles_per_s']:,.0f} | {r['virtual_cycles_per_s']:,.0f} | "
-                    f"{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f} | {r['virtual_identical']} |")
+                    f"{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f} | "
+                    f"{r['virtual_2cpu_cycles_per_s']:,.0f} | {r['virtual_identical'] and r['virtual_2cpu_identical']} |")
+        st = bench_hil.cpu_stalls(bench_hil.STALL_SECONDS)
+        sec.add("")
+        sec.add(f"CPU availability: a loop that never blocks, {st['seconds']:g} s, did not run for {st['stalls']} "
+                f"stretches > {st['threshold_ms']:g} ms (longest {st['max_ms']:.1f} ms, "
+                f"{st['stalled_ms'] / (st['seconds'] * 10):.2f} % of the time): the floor under any real-time figure "
+                "below (docs/hil.md, Bench).")
         r = bench_hil.realtime(seconds, tmp, "virtual")
         la, rt = r["lateness"], r["round_trip"]
         sec.add("")
