@@ -38,3 +38,19 @@ def c_lib(cal_design, c_build_root):
     from codegen import cbuild
 
     return cbuild.load(cal_design.firmware, "undefined", c_build_root)
+
+
+@pytest.fixture(scope="session")
+def py(cal_design):
+    """The Python fixed-point firmware behind the vector-replay interface."""
+    from codegen.cfirmware import PyBackend
+
+    return PyBackend(cal_design.firmware)
+
+
+@pytest.fixture(scope="session")
+def cb(c_lib):
+    """The C firmware behind the same interface."""
+    from codegen.cfirmware import CBackend
+
+    return CBackend(c_lib)

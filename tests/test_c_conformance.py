@@ -15,7 +15,7 @@ import subprocess
 import sys
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen import cbuild, cgen, cvectors
@@ -23,35 +23,14 @@ from codegen.cfirmware import CBackend, CFirmwareError, CLib, PyBackend, make_co
 from firmware_py import Measurement, Pose, WheelRef
 from firmware_py import make_controller as py_controller, make_refgen as py_refgen
 from firmware_py.fixed import INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
+from fixed_helpers import SETTINGS, assert_conform, i32
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 CONTROLLERS = ("lqr", "pid", "flc_exact", "flc_lut")
 
-i32 = st.one_of(st.integers(INT32_MIN, INT32_MAX), st.sampled_from(cvectors.EXTREMES32),
-                st.integers(-(1 << 22), 1 << 22), st.integers(-(1 << 28), 1 << 28))
 u32 = st.one_of(st.integers(0, 0xFFFFFFFF), st.sampled_from([0, 1, (1 << 30) - 1, 1 << 30, (1 << 31) - 1, 1 << 31,
                                                                3 << 30, 0xFFFFFFFF]))
 pos = st.one_of(st.integers(-POS_LIMIT, POS_LIMIT), st.sampled_from([-POS_LIMIT, -1, 0, 1, POS_LIMIT]),
                 st.integers(-(1 << 40), 1 << 40))
-
-
-def assert_conform(vectors, py, c):
-    """Every step of every vector equal; on a mismatch, name the unit, the step and both outputs."""
-    for v, a, b in zip(vectors, replay(py, vectors), replay(c, vectors)):
-        if a != b:
-            k = next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)
-            pytest.fail(f"{v['unit']} (start state {v.get('state')}): step {k} input {v['steps'][k]}: "
-                        f"Python {a[k]} != C {b[k]}")
-
-
-@pytest.fixture(scope="module")
-def py(cal_design):
-    return PyBackend(cal_design.firmware)
-
-
-@pytest.fixture(scope="module")
-def cb(c_lib):
-    return CBackend(c_lib)
 
 
 @pytest.fixture(scope="module")

@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen import cvectors
-from codegen.cfirmware import CBackend, CLqi, CTracker, LqiS, PyBackend, make_controller, replay
+from codegen.cfirmware import CLqi, CTracker, LqiS, make_controller, replay
 from codegen.config import TESTS, TRAJECTORIES
 from firmware_py import Measurement, WheelRef
 from firmware_py import make_controller as py_controller
@@ -24,32 +24,13 @@ from firmware_py.fixed import INT32_MAX, INT32_MIN
 from firmware_py.signals import MeasurementQ, WheelRefQ
 from hil import scenarios
 from hil.loop import run_case
+from fixed_helpers import SETTINGS, assert_conform, i32
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-i32 = st.one_of(st.integers(INT32_MIN, INT32_MAX), st.sampled_from(cvectors.EXTREMES32),
-                st.integers(-(1 << 22), 1 << 22), st.integers(-(1 << 28), 1 << 28))
-
-
-@pytest.fixture(scope="module")
-def py(cal_design):
-    return PyBackend(cal_design.firmware)
-
-
-@pytest.fixture(scope="module")
-def cb(c_lib):
-    return CBackend(c_lib)
 
 
 @pytest.fixture(scope="module")
 def lqi_vectors(cal_design):
     return [v for v in cvectors.vector_set(cal_design.firmware, with_helpers=False) if v["unit"] == "lqi"]
-
-
-def assert_conform(vectors, py, c):
-    for v, a, b in zip(vectors, replay(py, vectors), replay(c, vectors)):
-        if a != b:
-            k = next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)
-            pytest.fail(f"lqi (start state {v.get('state')}): step {k} input {v['steps'][k]}: Python {a[k]} != C {b[k]}")
 
 
 def test_lqi_vectors_conform(lqi_vectors, py, cb):

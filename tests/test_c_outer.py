@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen import cvectors
-from codegen.cfirmware import CBackend, CPoseEstimator, CPoseLaw, CTracker, PyBackend, replay
+from codegen.cfirmware import CPoseEstimator, CPoseLaw, CTracker, replay
 from codegen.config import TESTS, TRAJECTORIES
 from firmware_py import Measurement, Pose, WheelRef
 from firmware_py.fixed import INT32_MAX, INT32_MIN, POS_LIMIT
@@ -23,31 +23,13 @@ from firmware_py.outer_fixed import PoseEstimatorQ, PoseLawQ
 from firmware_py.params import ESTIMATOR_EXTERNAL
 from hil import scenarios
 from hil.loop import firmware_for, run_case, split_controller
+from fixed_helpers import SETTINGS, assert_conform
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-
-
-@pytest.fixture(scope="module")
-def py(cal_design):
-    return PyBackend(cal_design.firmware)
-
-
-@pytest.fixture(scope="module")
-def cb(c_lib):
-    return CBackend(c_lib)
 
 
 @pytest.fixture(scope="module")
 def vectors(cal_design):
     return cvectors.outer_vectors(cal_design.firmware)
-
-
-def assert_conform(vecs, py, cb):
-    for v, a, b in zip(vecs, replay(py, vecs), replay(cb, vecs)):
-        if a != b:
-            k = next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)
-            pytest.fail(f"{v['unit']} (state {v.get('state')}): step {k} input {v['steps'][k]}: "
-                        f"Python {a[k]} != C {b[k]}")
 
 
 def test_outer_vectors_in_process(vectors, py, cb):

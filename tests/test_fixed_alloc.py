@@ -8,16 +8,15 @@ its step: one leaked object a step would show as >= 240 kB.
 from __future__ import annotations
 
 import random
-import tracemalloc
 
 import pytest
 
 from codegen import config, design
 from firmware_py import Measurement, Pose, WheelRef, make_controller, make_refgen
 from firmware_py.tracker import Tracker
+from fixed_helpers import net_allocations
 
 N_STEPS = 10_000
-ONLY_FIRMWARE = [tracemalloc.Filter(True, "*/firmware_py/*")]
 
 
 @pytest.fixture(scope="module")
@@ -43,21 +42,7 @@ MS, RS, POSES = _inputs()
 
 
 def _net_after(obj, step, n_steps: int = N_STEPS) -> tuple[int, int]:
-    """(bytes, blocks) allocated by firmware code that survive `n_steps` steps."""
-    for k in range(1000):  # warm-up
-        step(k)
-    obj.reset()
-    tracemalloc.start()
-    try:
-        s0 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-        for k in range(n_steps):
-            step(k)
-        obj.reset()
-        s1 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-    finally:
-        tracemalloc.stop()
-    diff = s1.compare_to(s0, "lineno")
-    return sum(d.size_diff for d in diff), sum(d.count_diff for d in diff)
+    return net_allocations(obj, step, n_steps)
 
 
 CASES = [("float", "lqr", "exact"), ("float", "pid", "exact"), ("float", "flc", "exact"),

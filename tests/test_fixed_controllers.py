@@ -10,7 +10,7 @@ import math
 import random
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen import scaling
@@ -20,25 +20,13 @@ from firmware_py.flc import FlcWheel
 from firmware_py.flc_fixed import FlcWheelQ
 from firmware_py.refgen_fixed import cos_bam, sin_bam
 from firmware_py.signals import STATUS_SATURATED, MeasurementQ, PoseQ, WheelRefQ
+from fixed_helpers import SETTINGS, ranges, set_inputs, unit
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-unit = st.floats(-1.0, 1.0, allow_nan=False)
 
 
 @pytest.fixture(scope="module")
 def d(cal_design):
     return cal_design
-
-
-def _ranges(d):
-    r = d.scaling.ranges
-    return r.speed, r.current
-
-
-def _set(m, r, vals, W, I):
-    r.w_r, r.w_l = vals[0] * W, vals[1] * W
-    m.w_r, m.w_l = vals[2] * W, vals[3] * W
-    m.i_r, m.i_l = vals[4] * I, vals[5] * I
 
 
 # ---- one step ------------------------------------------------------------------------------------
@@ -47,10 +35,10 @@ def _set(m, r, vals, W, I):
 @given(kind=st.sampled_from(["lqr", "pid", "flc"]), vals=st.lists(unit, min_size=6, max_size=6),
        scale=st.sampled_from([1.0, 0.1, 1e-3]))
 def test_one_step_within_bound(d, kind, vals, scale):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     cf, cq = make_controller(kind, d.firmware, "float"), make_controller(kind, d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
-    _set(m, r, [v * scale for v in vals], W, I)
+    set_inputs(m, r, [v * scale for v in vals], W, I)
     a, b = cf.step(m, r), cq.step(m, r)
     bound = d.scaling.bounds[kind].at(1)
     assert abs(a.v_r - b.v_r) <= bound and abs(a.v_l - b.v_l) <= bound
@@ -86,14 +74,14 @@ def _float_u_raw(pid_wheel, e):
 @given(kind=st.sampled_from(["lqr", "pid", "flc"]), seed=st.integers(0, 2 ** 32 - 1),
        style=st.sampled_from(["uniform", "walk", "track"]), scale=st.sampled_from([1.0, 0.05, 0.002]))
 def test_1000_steps_within_bound(d, kind, seed, style, scale):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     bound = d.scaling.bounds[kind]
     cf, cq = make_controller(kind, d.firmware, "float"), make_controller(kind, d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
     since_sync = 0
     u_lim = d.firmware.pid.u_max
     for vals in _sequence(seed, style, scale, W, I):
-        _set(m, r, vals, W, I)
+        set_inputs(m, r, vals, W, I)
         since_sync += 1
         tol = bound.at(since_sync)
         ambiguous = False
@@ -118,7 +106,7 @@ def test_1000_steps_within_bound(d, kind, seed, style, scale):
 
 def test_pid_integrator_stays_inside_its_format(d):
     """The design sizes I for admissible inputs: hammering the limits never reaches integ_max."""
-    W, _ = _ranges(d)
+    W, _ = ranges(d)
     pq = d.firmware.fixed.pid
     cq = make_controller("pid", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
@@ -271,12 +259,12 @@ def test_lut_bound_is_stated_and_not_vacuous(d, lut_bound):
 
 
 def test_lut_closed_loop_controller_within_n_step_bound(d, lut_bound):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     cf = make_controller("flc", d.firmware, "float")
     cq = make_controller("flc", d.firmware, "fixed", flc_path="lut")
     m, r = Measurement(), WheelRef()
     for n, vals in enumerate(_sequence(11, "track", 0.01, W, I, 300), 1):
-        _set(m, r, vals, W, I)
+        set_inputs(m, r, vals, W, I)
         a, b = cf.step(m, r), cq.step(m, r)
         assert abs(a.v_r - b.v_r) <= n * lut_bound.per_step
 
@@ -335,7 +323,7 @@ def test_refgen_huge_steps_saturate_with_the_right_sign(d):
 
 @pytest.mark.parametrize("kind", ["lqr", "pid", "flc"])
 def test_reset_replays_exactly(d, kind):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     c = make_controller(kind, d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
     runs = []
@@ -343,7 +331,7 @@ def test_reset_replays_exactly(d, kind):
         c.reset()
         outs = []
         for vals in _sequence(7, "walk", 0.05, W, I, 200):
-            _set(m, r, vals, W, I)
+            set_inputs(m, r, vals, W, I)
             o = c.step(m, r)
             outs.append((o.v_r, o.v_l, o.status))
         runs.append(outs)
@@ -351,12 +339,12 @@ def test_reset_replays_exactly(d, kind):
 
 
 def test_step_is_step_q_between_quantize_and_dequantize(d):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     fq = d.firmware.fixed.lqr
     c1, c2 = make_controller("lqr", d.firmware, "fixed"), make_controller("lqr", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
     for vals in _sequence(9, "uniform", 0.1, W, I, 100):
-        _set(m, r, vals, W, I)
+        set_inputs(m, r, vals, W, I)
         a = c1.step(m, r)
         mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),
                            quantize(m.w_r, fq.speed_frac), quantize(m.w_l, fq.speed_frac),

@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import math
 import random
-import tracemalloc
 from dataclasses import replace
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen import scaling
@@ -25,25 +24,13 @@ from firmware_py.fixed import INT32_MAX, INT32_MIN, INT64_MAX, dequantize, quant
 from firmware_py.lqi_fixed import LqiControllerQ, holds
 from firmware_py.signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, WheelRefQ
 from firmware_py.tracker import Tracker
+from fixed_helpers import SETTINGS, net_allocations, ranges, set_inputs, unit
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
-unit = st.floats(-1.0, 1.0, allow_nan=False)
 
 
 @pytest.fixture(scope="module")
 def d(cal_design):
     return cal_design
-
-
-def _ranges(d):
-    r = d.scaling.ranges
-    return r.speed, r.current
-
-
-def _set(m, r, vals, W, I):
-    r.w_r, r.w_l = vals[0] * W, vals[1] * W
-    m.w_r, m.w_l = vals[2] * W, vals[3] * W
-    m.i_r, m.i_l = vals[4] * I, vals[5] * I
 
 
 def _pair(d):
@@ -136,12 +123,12 @@ def test_lqi_bound_is_stated_and_not_vacuous(d):
 @given(vals=st.lists(unit, min_size=6, max_size=6), state=st.lists(unit, min_size=2, max_size=2),
        scale=st.sampled_from([1.0, 0.1, 1e-3]))
 def test_one_step_within_bound(d, vals, state, scale):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     cf, cq = _pair(d)
     cq.s_r, cq.s_l = (quantize(x * d.firmware.lqi.s_max, cq.q.integ_frac) for x in state)
     _sync(cf, cq)
     m, r = Measurement(), WheelRef()
-    _set(m, r, [v * scale for v in vals], W, I)
+    set_inputs(m, r, [v * scale for v in vals], W, I)
     a, b = cf.step(m, r), cq.step(m, r)
     bound = d.scaling.bounds["lqi"].at(1)
     assert abs(a.v_r - b.v_r) <= bound and abs(a.v_l - b.v_l) <= bound
@@ -167,7 +154,7 @@ def _sequence(seed: int, style: str, scale: float, n: int = 1000):
 
 def _compare_sequence(d, seq):
     """Run float and fixed side by side; returns (steps saturated, resyncs, largest |s|)."""
-    W, I = _ranges(d)
+    W, I = ranges(d)
     bound = d.scaling.bounds["lqi"]
     lim = d.firmware.lqi.u_max
     cf, cq = _pair(d)
@@ -176,7 +163,7 @@ def _compare_sequence(d, seq):
     n_sat = n_sync = 0
     s_peak = 0.0
     for vals in seq:
-        _set(m, r, vals, W, I)
+        set_inputs(m, r, vals, W, I)
         since_sync += 1
         tol = bound.at(since_sync)
         # The anti-windup decides on the clamp: within the bound of a limit float and fixed may
@@ -271,7 +258,7 @@ def test_anti_windup_holds_while_pushing_further_and_moves_when_pulling_back(d):
 def test_anti_windup_decision_agrees_with_float_away_from_the_limit(d):
     """Float and fixed take the same hold / integrate decisions when the float output is clamped
     by more than the bound (the sign test on integers is the float one)."""
-    W, I = _ranges(d)
+    W, I = ranges(d)
     rnd = random.Random(2)
     bound = d.scaling.bounds["lqi"].at(1)
     agree = held = 0
@@ -281,7 +268,7 @@ def test_anti_windup_decision_agrees_with_float_away_from_the_limit(d):
         _sync(cf, cq)
         s0 = (cf.s_r, cf.s_l)
         m, r = Measurement(), WheelRef()
-        _set(m, r, [rnd.uniform(-0.05, 0.05) for _ in range(4)] + [rnd.uniform(-0.2, 0.2) for _ in range(2)], W, I)
+        set_inputs(m, r, [rnd.uniform(-0.05, 0.05) for _ in range(4)] + [rnd.uniform(-0.2, 0.2) for _ in range(2)], W, I)
         u = _float_u_raw(cf, m, r)
         if min(abs(abs(x) - d.firmware.lqi.u_max) for x in u) <= bound:
             continue
@@ -316,7 +303,7 @@ def test_integral_saturates_at_s_max_exactly(d):
 
 
 def test_integral_stays_inside_its_limit_under_hammering(d):
-    W, _ = _ranges(d)
+    W, _ = ranges(d)
     lq = d.firmware.fixed.lqi
     c = make_controller("lqi", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
@@ -386,7 +373,7 @@ def test_float_api_garbage_is_decoded_to_a_saturated_value(d, bad):
 # ---- API -----------------------------------------------------------------------------------------------
 
 def test_reset_replays_exactly(d):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     c = make_controller("lqi", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
     runs = []
@@ -395,7 +382,7 @@ def test_reset_replays_exactly(d):
         assert (c.s_r, c.s_l, c.out.v_r, c.out_q.v_l) == (0, 0, 0.0, 0)
         outs = []
         for vals in _sequence(7, "walk", 0.05, 300):
-            _set(m, r, vals, W, I)
+            set_inputs(m, r, vals, W, I)
             o = c.step(m, r)
             outs.append((o.v_r, o.v_l, o.status, c.s_r, c.s_l))
         runs.append(outs)
@@ -404,12 +391,12 @@ def test_reset_replays_exactly(d):
 
 
 def test_step_is_step_q_between_quantize_and_dequantize(d):
-    W, I = _ranges(d)
+    W, I = ranges(d)
     fq = d.firmware.fixed.lqi
     c1, c2 = make_controller("lqi", d.firmware, "fixed"), make_controller("lqi", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
     for vals in _sequence(9, "uniform", 0.1, 200):
-        _set(m, r, vals, W, I)
+        set_inputs(m, r, vals, W, I)
         a = c1.step(m, r)
         mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),
                            quantize(m.w_r, fq.speed_frac), quantize(m.w_l, fq.speed_frac),
@@ -428,26 +415,6 @@ def test_make_controller_fixed_lqi(d):
 
 
 # ---- allocation (the pattern of tests/test_fixed_alloc.py) ------------------------------------------
-
-ONLY_FIRMWARE = [tracemalloc.Filter(True, "*/firmware_py/*")]
-
-
-def _net_after(obj, step, n_steps: int) -> tuple[int, int]:
-    for k in range(1000):
-        step(k)
-    obj.reset()
-    tracemalloc.start()
-    try:
-        s0 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-        for k in range(n_steps):
-            step(k)
-        obj.reset()
-        s1 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-    finally:
-        tracemalloc.stop()
-    diff = s1.compare_to(s0, "lineno")
-    return sum(x.size_diff for x in diff), sum(x.count_diff for x in diff)
-
 
 def _alloc_inputs(n: int = 257):
     rnd = random.Random(0)
@@ -468,9 +435,9 @@ def test_lqi_step_is_allocation_free(d, arith):
     ms, rs, poses = _alloc_inputs()
     n = len(ms)
     ctl = make_controller("lqi", d.firmware, arith)
-    assert _net_after(ctl, lambda k: ctl.step(ms[k % n], rs[k % n]), 10_000) == (0, 0)
+    assert net_allocations(ctl, lambda k: ctl.step(ms[k % n], rs[k % n]), 10_000) == (0, 0)
     tr = Tracker(d.firmware, "lqi", arith)
-    assert _net_after(tr, lambda k: tr.step(ms[k % n], poses[k % n], poses[(k + 1) % n]), 2000) == (0, 0)
+    assert net_allocations(tr, lambda k: tr.step(ms[k % n], poses[k % n], poses[(k + 1) % n]), 2000) == (0, 0)
 
 
 def test_a_leak_in_the_lqi_would_be_seen(d):
@@ -481,7 +448,7 @@ def test_a_leak_in_the_lqi_would_be_seen(d):
     def step(k):
         hoard.append(ctl.step(ms[k % len(ms)], rs[k % len(rs)]).v_r)
 
-    size, count = _net_after(ctl, step, 2000)
+    size, count = net_allocations(ctl, step, 2000)
     assert count >= 2000 and size >= 24 * 2000
 
 

@@ -12,11 +12,10 @@ from __future__ import annotations
 
 import math
 import random
-import tracemalloc
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from codegen.config import TESTS, TRAJECTORIES
@@ -30,8 +29,8 @@ from firmware_py.signals import MeasurementQ, PoseQ, WheelRefQ
 from firmware_py.tracker import Tracker
 from hil import scenarios
 from hil.loop import run_case
+from fixed_helpers import SETTINGS, net_allocations
 
-SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 TOL = 0.02
 
 
@@ -360,9 +359,6 @@ def test_fixed_outer_needs_fixed_outer_params(d):
         Tracker(fw, "lqr", "fixed", outer=True)
 
 
-ONLY_FIRMWARE = [tracemalloc.Filter(True, "*/firmware_py/*")]
-
-
 @pytest.mark.parametrize("kind", ["lqr", "flc", "lqi"])
 def test_tracker_with_outer_loop_step_is_allocation_free(d, kind):
     from hil.loop import firmware_for
@@ -380,20 +376,7 @@ def test_tracker_with_outer_loop_step_is_allocation_free(d, kind):
     def step(k):
         tr.step(ms[k % 101], poses[k % 101], poses[(k + 1) % 101])
 
-    for k in range(500):
-        step(k)
-    tr.reset()
-    tracemalloc.start()
-    try:
-        s0 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-        for k in range(2000):
-            step(k)
-        tr.reset()
-        s1 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
-    finally:
-        tracemalloc.stop()
-    diff = s1.compare_to(s0, "lineno")
-    assert (sum(x.size_diff for x in diff), sum(x.count_diff for x in diff)) == (0, 0)
+    assert net_allocations(tr, step, 2000, warmup=500) == (0, 0)
 
 
 # ---- closed loop -----------------------------------------------------------------------------------------

@@ -1,0 +1,62 @@
+"""Shared helpers of the fixed-point and C conformance tests (not a test module)."""
+from __future__ import annotations
+
+import tracemalloc
+
+import pytest
+from hypothesis import HealthCheck
+from hypothesis import strategies as st
+
+from codegen import cvectors
+from codegen.cfirmware import replay
+from firmware_py.fixed import INT32_MAX, INT32_MIN
+
+SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+unit = st.floats(-1.0, 1.0, allow_nan=False)  # a signal as a fraction of its design range
+i32 = st.one_of(st.integers(INT32_MIN, INT32_MAX), st.sampled_from(cvectors.EXTREMES32),
+                st.integers(-(1 << 22), 1 << 22), st.integers(-(1 << 28), 1 << 28))
+
+ONLY_FIRMWARE = [tracemalloc.Filter(True, "*/firmware_py/*")]
+
+
+def ranges(d) -> tuple[float, float]:
+    """The design's speed and current ranges (the scaling's admissible inputs)."""
+    r = d.scaling.ranges
+    return r.speed, r.current
+
+
+def set_inputs(m, r, vals, W, I) -> None:
+    """Reference and measurement from six fractions: w_rd, w_ld, w_r, w_l (of W), i_r, i_l (of I)."""
+    r.w_r, r.w_l = vals[0] * W, vals[1] * W
+    m.w_r, m.w_l = vals[2] * W, vals[3] * W
+    m.i_r, m.i_l = vals[4] * I, vals[5] * I
+
+
+def assert_conform(vectors, py, c) -> None:
+    """Every step of every vector equal; on a mismatch, name the unit, the step and both outputs."""
+    for v, a, b in zip(vectors, replay(py, vectors), replay(c, vectors)):
+        if a != b:
+            k = next(i for i, (x, y) in enumerate(zip(a, b)) if x != y)
+            pytest.fail(f"{v['unit']} (start state {v.get('state')}): step {k} input {v['steps'][k]}: "
+                        f"Python {a[k]} != C {b[k]}")
+
+
+def net_allocations(obj, step, n_steps: int, warmup: int = 1000) -> tuple[int, int]:
+    """(bytes, blocks) allocated by firmware code that survive `n_steps` calls of step(k) and a reset."""
+    for k in range(warmup):
+        step(k)
+    obj.reset()
+    tracemalloc.start()
+    try:
+        s0 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
+        for k in range(n_steps):
+            step(k)
+        obj.reset()
+        s1 = tracemalloc.take_snapshot().filter_traces(ONLY_FIRMWARE)
+    finally:
+        tracemalloc.stop()
+    diff = s1.compare_to(s0, "lineno")
+    return sum(x.size_diff for x in diff), sum(x.count_diff for x in diff)
+
+
+__all__ = ["ONLY_FIRMWARE", "SETTINGS", "assert_conform", "i32", "net_allocations", "ranges", "set_inputs", "unit"]
