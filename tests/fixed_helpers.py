@@ -1,6 +1,8 @@
 """Shared helpers of the fixed-point and C conformance tests (not a test module)."""
 from __future__ import annotations
 
+import math
+import random
 import tracemalloc
 
 import pytest
@@ -9,6 +11,7 @@ from hypothesis import strategies as st
 
 from codegen import cvectors
 from codegen.cfirmware import replay
+from firmware_py import Measurement, Pose, WheelRef
 from firmware_py.fixed import INT32_MAX, INT32_MIN
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
@@ -30,6 +33,41 @@ def set_inputs(m, r, vals, W, I) -> None:
     r.w_r, r.w_l = vals[0] * W, vals[1] * W
     m.w_r, m.w_l = vals[2] * W, vals[3] * W
     m.i_r, m.i_l = vals[4] * I, vals[5] * I
+
+
+def input_sequence(seed: int, style: str, scale: float, n: int = 1000) -> list[list[float]]:
+    """Admissible input sequences (six fractions, as `set_inputs` takes them): independent draws
+    ('uniform'), random walks ('walk'), or a noisy tracked reference ('track')."""
+    rnd = random.Random(seed)
+    out = []
+    w = [0.0] * 6
+    for k in range(n):
+        if style == "uniform":
+            w = [rnd.uniform(-1.0, 1.0) * scale for _ in range(6)]
+        elif style == "walk":
+            w = [max(-1.0, min(1.0, x + rnd.gauss(0.0, 0.02) * scale)) for x in w]
+        else:  # a reference and measurements near it, as in a closed loop
+            ref = scale * math.sin(2 * math.pi * k / 300.0)
+            w = [ref, -ref, ref + rnd.gauss(0, 0.002), -ref + rnd.gauss(0, 0.002),
+                 rnd.gauss(0, 0.01) * scale, rnd.gauss(0, 0.01) * scale]
+            w = [max(-1.0, min(1.0, x)) for x in w]
+        out.append(w)
+    return out
+
+
+def alloc_inputs(n: int = 257) -> tuple[list[Measurement], list[WheelRef], list[Pose]]:
+    """Fixed pseudo-random measurements, references and poses for the allocation tests."""
+    rnd = random.Random(0)
+    ms, rs, poses = [], [], []
+    for _ in range(n):
+        m = Measurement()
+        m.w_r, m.w_l, m.i_r, m.i_l = (rnd.uniform(-30.0, 30.0) for _ in range(4))
+        r = WheelRef()
+        r.w_r, r.w_l = rnd.uniform(-30.0, 30.0), rnd.uniform(-30.0, 30.0)
+        ms.append(m)
+        rs.append(r)
+        poses.append(Pose(rnd.uniform(-3, 3), rnd.uniform(-3, 3), rnd.uniform(-50, 50)))
+    return ms, rs, poses
 
 
 def assert_conform(vectors, py, c) -> None:
@@ -59,4 +97,5 @@ def net_allocations(obj, step, n_steps: int, warmup: int = 1000) -> tuple[int, i
     return sum(x.size_diff for x in diff), sum(x.count_diff for x in diff)
 
 
-__all__ = ["ONLY_FIRMWARE", "SETTINGS", "assert_conform", "i32", "net_allocations", "ranges", "set_inputs", "unit"]
+__all__ = ["ONLY_FIRMWARE", "SETTINGS", "alloc_inputs", "assert_conform", "i32", "input_sequence", "net_allocations",
+           "ranges", "set_inputs", "unit"]

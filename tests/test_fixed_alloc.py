@@ -7,14 +7,12 @@ its step: one leaked object a step would show as >= 240 kB.
 """
 from __future__ import annotations
 
-import random
-
 import pytest
 
 from codegen import config, design
-from firmware_py import Measurement, Pose, WheelRef, make_controller, make_refgen
+from firmware_py import make_controller, make_refgen
 from firmware_py.tracker import Tracker
-from fixed_helpers import net_allocations
+from fixed_helpers import alloc_inputs, net_allocations
 
 N_STEPS = 10_000
 
@@ -24,21 +22,7 @@ def fw():
     return design.design(config.load().robot_set("calibrated")).firmware
 
 
-def _inputs(n: int = 257):
-    rnd = random.Random(0)
-    ms, rs, poses = [], [], []
-    for _ in range(n):
-        m = Measurement()
-        m.w_r, m.w_l, m.i_r, m.i_l = (rnd.uniform(-30.0, 30.0) for _ in range(4))
-        r = WheelRef()
-        r.w_r, r.w_l = rnd.uniform(-30.0, 30.0), rnd.uniform(-30.0, 30.0)
-        ms.append(m)
-        rs.append(r)
-        poses.append(Pose(rnd.uniform(-3, 3), rnd.uniform(-3, 3), rnd.uniform(-50, 50)))
-    return ms, rs, poses
-
-
-MS, RS, POSES = _inputs()
+MS, RS, POSES = alloc_inputs()
 
 
 def _net_after(obj, step, n_steps: int = N_STEPS) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from firmware_py.flc import FlcWheel
 from firmware_py.flc_fixed import FlcWheelQ
 from firmware_py.refgen_fixed import cos_bam, sin_bam
 from firmware_py.signals import STATUS_SATURATED, MeasurementQ, PoseQ, WheelRefQ
-from fixed_helpers import SETTINGS, ranges, set_inputs, unit
+from fixed_helpers import SETTINGS, input_sequence, ranges, set_inputs, unit
 
 
 
@@ -46,25 +46,6 @@ def test_one_step_within_bound(d, kind, vals, scale):
 
 # ---- 1,000-step sequences --------------------------------------------------------------------------
 
-def _sequence(seed: int, style: str, scale: float, W: float, I: float, n: int = 1000):
-    """Admissible input sequences: independent draws, random walks, or a noisy tracked reference."""
-    rnd = random.Random(seed)
-    out = []
-    w = [0.0] * 6
-    for k in range(n):
-        if style == "uniform":
-            w = [rnd.uniform(-1.0, 1.0) * scale for _ in range(6)]
-        elif style == "walk":
-            w = [max(-1.0, min(1.0, x + rnd.gauss(0.0, 0.02) * scale)) for x in w]
-        else:  # a reference and measurements near it, as in a closed loop
-            ref = scale * math.sin(2 * math.pi * k / 300.0)
-            w = [ref, -ref, ref + rnd.gauss(0, 0.002), -ref + rnd.gauss(0, 0.002),
-                 rnd.gauss(0, 0.01) * scale, rnd.gauss(0, 0.01) * scale]
-            w = [max(-1.0, min(1.0, x)) for x in w]
-        out.append(w)
-    return out
-
-
 def _float_u_raw(pid_wheel, e):
     p = pid_wheel.p
     return p.kp * e + pid_wheel.integ + p.n * (p.kd * e - pid_wheel.filt)
@@ -80,7 +61,7 @@ def test_1000_steps_within_bound(d, kind, seed, style, scale):
     m, r = Measurement(), WheelRef()
     since_sync = 0
     u_lim = d.firmware.pid.u_max
-    for vals in _sequence(seed, style, scale, W, I):
+    for vals in input_sequence(seed, style, scale):
         set_inputs(m, r, vals, W, I)
         since_sync += 1
         tol = bound.at(since_sync)
@@ -263,7 +244,7 @@ def test_lut_closed_loop_controller_within_n_step_bound(d, lut_bound):
     cf = make_controller("flc", d.firmware, "float")
     cq = make_controller("flc", d.firmware, "fixed", flc_path="lut")
     m, r = Measurement(), WheelRef()
-    for n, vals in enumerate(_sequence(11, "track", 0.01, W, I, 300), 1):
+    for n, vals in enumerate(input_sequence(11, "track", 0.01, 300), 1):
         set_inputs(m, r, vals, W, I)
         a, b = cf.step(m, r), cq.step(m, r)
         assert abs(a.v_r - b.v_r) <= n * lut_bound.per_step
@@ -330,7 +311,7 @@ def test_reset_replays_exactly(d, kind):
     for _ in range(2):
         c.reset()
         outs = []
-        for vals in _sequence(7, "walk", 0.05, W, I, 200):
+        for vals in input_sequence(7, "walk", 0.05, 200):
             set_inputs(m, r, vals, W, I)
             o = c.step(m, r)
             outs.append((o.v_r, o.v_l, o.status))
@@ -343,7 +324,7 @@ def test_step_is_step_q_between_quantize_and_dequantize(d):
     fq = d.firmware.fixed.lqr
     c1, c2 = make_controller("lqr", d.firmware, "fixed"), make_controller("lqr", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
-    for vals in _sequence(9, "uniform", 0.1, W, I, 100):
+    for vals in input_sequence(9, "uniform", 0.1, 100):
         set_inputs(m, r, vals, W, I)
         a = c1.step(m, r)
         mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),

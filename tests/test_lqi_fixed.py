@@ -19,12 +19,12 @@ from hypothesis import strategies as st
 from codegen import scaling
 from codegen.design_beyond import augment
 from codegen.errors import DesignError
-from firmware_py import Measurement, Pose, WheelRef, make_controller
+from firmware_py import Measurement, WheelRef, make_controller
 from firmware_py.fixed import INT32_MAX, INT32_MIN, INT64_MAX, dequantize, quantize
 from firmware_py.lqi_fixed import LqiControllerQ, holds
 from firmware_py.signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, WheelRefQ
 from firmware_py.tracker import Tracker
-from fixed_helpers import SETTINGS, net_allocations, ranges, set_inputs, unit
+from fixed_helpers import SETTINGS, alloc_inputs, input_sequence, net_allocations, ranges, set_inputs, unit
 
 
 
@@ -134,24 +134,6 @@ def test_one_step_within_bound(d, vals, state, scale):
     assert abs(a.v_r - b.v_r) <= bound and abs(a.v_l - b.v_l) <= bound
 
 
-def _sequence(seed: int, style: str, scale: float, n: int = 1000):
-    rnd = random.Random(seed)
-    out = []
-    w = [0.0] * 6
-    for k in range(n):
-        if style == "uniform":
-            w = [rnd.uniform(-1.0, 1.0) * scale for _ in range(6)]
-        elif style == "walk":
-            w = [max(-1.0, min(1.0, x + rnd.gauss(0.0, 0.02) * scale)) for x in w]
-        else:  # a reference and measurements near it, as in a closed loop
-            ref = scale * math.sin(2 * math.pi * k / 300.0)
-            w = [ref, -ref, ref + rnd.gauss(0, 0.002), -ref + rnd.gauss(0, 0.002),
-                 rnd.gauss(0, 0.01) * scale, rnd.gauss(0, 0.01) * scale]
-            w = [max(-1.0, min(1.0, x)) for x in w]
-        out.append(w)
-    return out
-
-
 def _compare_sequence(d, seq):
     """Run float and fixed side by side; returns (steps saturated, resyncs, largest |s|)."""
     W, I = ranges(d)
@@ -187,15 +169,15 @@ def _compare_sequence(d, seq):
 @given(seed=st.integers(0, 2 ** 32 - 1), style=st.sampled_from(["uniform", "walk", "track"]),
        scale=st.sampled_from([1.0, 0.05, 0.002]))
 def test_1000_steps_within_bound(d, seed, style, scale):
-    _compare_sequence(d, _sequence(seed, style, scale))
+    _compare_sequence(d, input_sequence(seed, style, scale))
 
 
 def test_sequences_reach_saturation_the_integral_limit_and_long_unsaturated_runs(d):
     """The sequence comparison is not vacuous: large inputs saturate and drive s to s_max; a
     small tracked reference never saturates, so the bound is checked at n = 1000 there."""
-    n_sat, n_sync, s_peak = _compare_sequence(d, _sequence(4, "walk", 1.0))
+    n_sat, n_sync, s_peak = _compare_sequence(d, input_sequence(4, "walk", 1.0))
     assert n_sat > 500 and s_peak == d.firmware.lqi.s_max
-    n_sat, n_sync, s_peak = _compare_sequence(d, _sequence(4, "track", 0.05))
+    n_sat, n_sync, s_peak = _compare_sequence(d, input_sequence(4, "track", 0.05))
     assert n_sat == 0 and n_sync == 0 and s_peak > 0.1
 
 
@@ -381,7 +363,7 @@ def test_reset_replays_exactly(d):
         c.reset()
         assert (c.s_r, c.s_l, c.out.v_r, c.out_q.v_l) == (0, 0, 0.0, 0)
         outs = []
-        for vals in _sequence(7, "walk", 0.05, 300):
+        for vals in input_sequence(7, "walk", 0.05, 300):
             set_inputs(m, r, vals, W, I)
             o = c.step(m, r)
             outs.append((o.v_r, o.v_l, o.status, c.s_r, c.s_l))
@@ -395,7 +377,7 @@ def test_step_is_step_q_between_quantize_and_dequantize(d):
     fq = d.firmware.fixed.lqi
     c1, c2 = make_controller("lqi", d.firmware, "fixed"), make_controller("lqi", d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
-    for vals in _sequence(9, "uniform", 0.1, 200):
+    for vals in input_sequence(9, "uniform", 0.1, 200):
         set_inputs(m, r, vals, W, I)
         a = c1.step(m, r)
         mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),
@@ -416,23 +398,9 @@ def test_make_controller_fixed_lqi(d):
 
 # ---- allocation (the pattern of tests/test_fixed_alloc.py) ------------------------------------------
 
-def _alloc_inputs(n: int = 257):
-    rnd = random.Random(0)
-    ms, rs, poses = [], [], []
-    for _ in range(n):
-        m = Measurement()
-        m.w_r, m.w_l, m.i_r, m.i_l = (rnd.uniform(-30.0, 30.0) for _ in range(4))
-        r = WheelRef()
-        r.w_r, r.w_l = rnd.uniform(-30.0, 30.0), rnd.uniform(-30.0, 30.0)
-        ms.append(m)
-        rs.append(r)
-        poses.append(Pose(rnd.uniform(-3, 3), rnd.uniform(-3, 3), rnd.uniform(-50, 50)))
-    return ms, rs, poses
-
-
 @pytest.mark.parametrize("arith", ["float", "fixed"])
 def test_lqi_step_is_allocation_free(d, arith):
-    ms, rs, poses = _alloc_inputs()
+    ms, rs, poses = alloc_inputs()
     n = len(ms)
     ctl = make_controller("lqi", d.firmware, arith)
     assert net_allocations(ctl, lambda k: ctl.step(ms[k % n], rs[k % n]), 10_000) == (0, 0)
@@ -441,7 +409,7 @@ def test_lqi_step_is_allocation_free(d, arith):
 
 
 def test_a_leak_in_the_lqi_would_be_seen(d):
-    ms, rs, _ = _alloc_inputs()
+    ms, rs, _ = alloc_inputs()
     ctl = make_controller("lqi", d.firmware, "fixed")
     hoard = []
 
