@@ -169,3 +169,22 @@ def test_c_lqi_tracker_is_not_trivially_the_python_one(cal_design, c_lib):
     c = run_case(cal_design, sc, "lqi", "fixed", meas_link=poke, tracker=tr)
     assert not np.array_equal(py_run.record.volt, c.record.volt)
     assert c.metrics.em != py_run.metrics.em
+
+
+def test_c_lqi_saturating_run_equals_python_fixed(cal_design, c_lib, tmp_path):
+    """A circle in 2 s instead of 30: the LQI output sits at its limit for tens of samples, so the
+    anti-windup sign test decides the integral there; C and Python still agree at every step."""
+    from codegen import config
+    from codegen.design import design
+
+    f = tmp_path / "fast.toml"
+    f.write_text(config.defaults_text().replace("circle_period = 30.0", "circle_period = 2.0"))
+    d = design(config.load(str(f)).robot_set("calibrated"))
+    assert d.firmware == cal_design.firmware  # the scenario is not part of the design: the same C library
+    sc = scenarios.build(d.config, "circle", 2)
+    fx = run_case(d, sc, "lqi", "fixed")
+    c = run_case(d, sc, "lqi", "fixed", tracker=CTracker(c_lib, d.firmware, "lqi"))
+    saturated = np.abs(fx.record.volt) >= d.firmware.lqi.u_max - 1e-9
+    assert saturated.sum() >= 10
+    assert np.array_equal(fx.record.volt, c.record.volt)
+    assert (c.metrics.em, c.metrics.rem, c.metrics.lem) == (fx.metrics.em, fx.metrics.rem, fx.metrics.lem)
