@@ -80,6 +80,11 @@ class PoseEstimator:
         self._k_rot = p.r * p.ts / p.d
         self.reset()
 
+    @property
+    def external(self) -> bool:
+        """Whether external pose fixes are used (as `PoseEstimatorQ.external`)."""
+        return self.p.estimator == ESTIMATOR_EXTERNAL
+
     def reset(self, x: float = 0.0, y: float = 0.0, theta: float = 0.0) -> None:
         """Start from pose (x, y, theta); the first external fix, if any, replaces it."""
         self.pose.set(x, y, wrap_pi(theta))

@@ -56,7 +56,6 @@ from dataclasses import asdict, dataclass, replace
 
 from codegen.errors import ParamError
 from firmware_py import Measurement
-from firmware_py.params import ESTIMATOR_EXTERNAL
 from firmware_py.signals import STATUS_FAULT, STATUS_SATURATED
 
 from . import can_codec as cc
@@ -129,7 +128,7 @@ def link_timing(codec: cc.Codec, ts: float, mode: str = REALTIME, **overrides) -
 def uses_pose_fix(tracker) -> bool:
     """The firmware runs its outer loop on the external estimate, so the link must carry the fix."""
     est = getattr(tracker, "estimator", None)
-    return est is not None and est.p.estimator == ESTIMATOR_EXTERNAL
+    return est is not None and bool(est.external)
 
 
 def _sat8(n: int) -> int:

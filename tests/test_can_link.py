@@ -190,14 +190,14 @@ def test_node_modules_do_not_import_the_design_tooling():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
-def test_fixed_point_firmware_passes_through(capsys, tmp_path):
+@pytest.mark.parametrize("controller", ["lqr", "lqi+pose+ext"])
+def test_fixed_point_firmware_passes_through(capsys, tmp_path, controller):
     code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "lockstep", "--arith", "fixed",
-                          "--steps", "100", "--out", str(tmp_path))
-    if code == 2:  # the fixed-point firmware is not in this build yet: a clear error, nothing started
-        assert "--arith = 'fixed'" in err and not (tmp_path / "plant.log").exists()
-    else:
-        assert code == 0 and "same CAN quantization: identical" in out, out + err
-        assert json.loads((tmp_path / "controller.json").read_text())["node"]["arith"] == "fixed"
+                          "--controller", controller, "--steps", "100", "--out", str(tmp_path))
+    assert code == 0 and "same CAN quantization: identical" in out, out + err
+    node = json.loads((tmp_path / "controller.json").read_text())["node"]
+    assert node["arith"] == "fixed" and node["controller"] == controller
+    assert node["pose_fix"]["used"] == (100 if controller.endswith("+ext") else 0)
 
 
 def test_design_cache_is_exact_and_keyed(tmp_path, monkeypatch, cfg):
