@@ -25,8 +25,8 @@ def register(sub) -> None:
     p.add_argument("--no-lut-bound", action="store_true", help="skip the LUT bound (its verification takes seconds)")
     p.add_argument("--json", action="store_true", help="print JSON instead of text")
     p.add_argument("--compare", action="store_true",
-                   help="also run the 18 cases (and the LQI's 6) in float, fixed and fixed with the FLC LUT, "
-                        "and print the EM differences")
+                   help="also run the 18 cases, and the LQI and the outer-loop controllers on the 6 rows, in float, "
+                        "fixed and fixed with the FLC LUT, and print the EM differences")
     p.add_argument("--jobs", type=int, default=None, help="worker processes for --compare (default: one per core)")
     p.set_defaults(func=cmd_fixed)
 
@@ -120,9 +120,13 @@ def _em_case(task: tuple) -> tuple:
     return traj, test, ctl, arith if path == "exact" else "lut", em
 
 
+# The project's own controllers compared too: the LQI and the outer loop (odometry, external fix).
+BEYOND = ("lqi", "lqr+pose", "pid+pose", "lqi+pose", "flc+pose", "lqi+pose+ext")
+
+
 def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
     """EM of every case in float, fixed (exact FLC) and, for the FLC, fixed with the LUT."""
-    tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS + ("lqi",)
+    tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS + BEYOND
              for a, p in (("float", "exact"), ("fixed", "exact"), ("fixed", "lut")) if p == "exact" or c == "flc"]
     jobs = jobs or os.cpu_count() or 1
     if jobs <= 1:
@@ -138,10 +142,10 @@ def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
 
 def compare_text(rows: list[dict]) -> str:
     out = ["Closed-loop EM, float vs fixed (same scenarios and noise):", "",
-           f"{'trajectory':10s} {'test':>4s} {'ctl':4s} {'float':>9s} {'fixed':>9s} {'diff':>8s} {'LUT':>9s} {'diff':>8s}"]
+           f"{'trajectory':10s} {'test':>4s} {'ctl':12s} {'float':>9s} {'fixed':>9s} {'diff':>8s} {'LUT':>9s} {'diff':>8s}"]
     for r in rows:
         f, q = r["float"], r["fixed"]
-        line = f"{r['trajectory']:10s} {r['test']:4d} {r['controller']:4s} {f:9.5g} {q:9.5g} {q / f - 1:+8.3%}"
+        line = f"{r['trajectory']:10s} {r['test']:4d} {r['controller']:12s} {f:9.5g} {q:9.5g} {q / f - 1:+8.3%}"
         if "lut" in r:
             line += f" {r['lut']:9.5g} {r['lut'] / f - 1:+8.3%}"
         out.append(line)
@@ -151,4 +155,11 @@ def compare_text(rows: list[dict]) -> str:
     lqi = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] == "lqi"]
     if lqi:
         out.append(f"LQI: largest |EM_fixed / EM_float - 1| = {max(lqi):.2e}.")
+    outer = [abs(r["fixed"] / r["float"] - 1) for r in rows if "+pose" in r["controller"]
+             and not r["controller"].startswith("flc")]
+    flc_outer = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"].startswith("flc+pose")]
+    if outer:
+        out.append(f"Outer loop around LQR / PID / LQI: largest |EM_fixed / EM_float - 1| = {max(outer):.2e}"
+                   + (f"; around the FLC {max(flc_outer):.2e} (its float loop is chaotic: docs/fixed_point.md)"
+                      if flc_outer else "") + ".")
     return "\n".join(out)

@@ -137,3 +137,17 @@ def test_cli_fixed_bad_set_is_a_one_line_error(capsys):
 def test_cli_simulate_fixed(capsys):
     assert cli.main(["simulate", "--arith", "fixed", "--controller", "pid", "--trajectory", "s", "--test", "1"]) == 0
     assert "(fixed)" in capsys.readouterr().out
+
+
+def test_compare_text_summarises_each_family_apart():
+    from hil.cmd_fixed import compare_text
+
+    def row(c, f, q, **kw):
+        return {"trajectory": "s", "test": 1, "controller": c, "float": f, "fixed": q, **kw}
+
+    rows = [row("lqr", 1.0, 1.00001), row("pid", 2.0, 2.0), row("flc", 3.0, 3.003, lut=3.3), row("lqi", 1.0, 1.0),
+            row("lqr+pose", 1.0, 1.000002), row("flc+pose", 5.0, 6.0)]
+    text = compare_text(rows)
+    assert "LQR and PID: largest |EM_fixed / EM_float - 1| = 1.00e-05; FLC (exact path): 1.00e-03." in text
+    assert "Outer loop around LQR / PID / LQI: largest |EM_fixed / EM_float - 1| = 2.00e-06; around the FLC 2.00e-01" in text
+    assert "flc+pose" in text and "+20.000%" in text and "+10.000%" in text  # the LUT column
