@@ -142,8 +142,10 @@ def _sat16(n: int) -> int:
 class ControllerNode:
     """The firmware as an MCU runs it, behind the CAN receive state machine."""
 
-    def __init__(self, design, scenario, controller: str, arith: str, codec: cc.Codec, timing: LinkTiming) -> None:
-        self.side = ControllerSide(design, scenario, controller, arith)
+    def __init__(self, design, scenario, controller: str, arith: str, codec: cc.Codec, timing: LinkTiming,
+                 tracker=None) -> None:
+        # `tracker`: another firmware with Tracker's API (the C firmware, `can_run.c_tracker`)
+        self.side = ControllerSide(design, scenario, controller, "fixed" if arith == "c" else arith, tracker=tracker)
         self.side.reset()
         self.codec = codec
         self.t = timing

@@ -26,6 +26,7 @@ import can
 from codegen import config as config_mod
 from codegen.config import TRAJECTORIES
 from codegen.errors import DdtrackError, ParamError
+from firmware_py import ARITHMETICS
 from firmware_py.params import ESTIMATOR_EXTERNAL
 
 from . import can_codec as cc
@@ -38,6 +39,9 @@ from .can_timing import report_text
 from .loop import firmware_for, run_case, split_controller
 
 PARAM_SETS = ("calibrated", "printed")
+# The firmware a controller node runs: Python float, Python fixed point, or the C firmware (fixed point,
+# bit-exact with the Python fixed point: its in-process reference is the Python fixed-point run).
+HIL_ARITHMETICS = ARITHMETICS + ("c",)
 MAX_BATCH = 64
 IN_VM_ENV = "DDTRACK_IN_VM"
 
@@ -98,6 +102,8 @@ def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None =
     for name, value, choices in (("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
         if value not in choices:
             raise ParamError(name, value, f"must be one of {', '.join(choices)}")
+    if spec.arith not in HIL_ARITHMETICS:
+        raise ParamError("--arith", spec.arith, f"must be one of {', '.join(HIL_ARITHMETICS)}")
     try:
         kind, outer, estimator = split_controller(spec.controller)
     except ParamError as exc:
@@ -139,9 +145,24 @@ class frozen_gc:
         return False
 
 
-def make_controller_node(ctx: Context) -> ControllerNode:
+def c_tracker(ctx: Context):
+    """The C firmware (c_export/, built for this design by codegen.cbuild, cached) behind Tracker's API."""
+    from codegen import cbuild
+    from codegen.cfirmware import CTracker
+
+    kind, outer, estimator = split_controller(ctx.spec.controller)
     try:
-        return ControllerNode(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith, ctx.codec, ctx.timing)
+        lib = cbuild.load(ctx.design.firmware, sanitize="")  # as the MCU build: no sanitizer
+        return CTracker(lib, firmware_for(ctx.design.firmware, estimator), kind, outer=outer)
+    except DdtrackError as exc:
+        raise ParamError("--arith", "c", f"the C firmware cannot be built or loaded here ({exc})") from None
+
+
+def make_controller_node(ctx: Context) -> ControllerNode:
+    tracker = c_tracker(ctx) if ctx.spec.arith == "c" else None
+    try:
+        return ControllerNode(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith, ctx.codec, ctx.timing,
+                              tracker=tracker)
     except NotImplementedError as exc:
         raise ParamError("--arith", ctx.spec.arith, f"not available in this build ({exc})") from None
 
@@ -458,7 +479,8 @@ def run_processes(ctx: Context, bus_cfg: dict, timing_kw: dict, out: Path, plant
 def inprocess_reference(ctx: Context):
     """The same scenario in this process, with the CAN signal quantization as links."""
     q = cc.Codec()
-    return run_case(ctx.design, ctx.scenario, ctx.spec.controller, ctx.spec.arith,
+    arith = "fixed" if ctx.spec.arith == "c" else ctx.spec.arith
+    return run_case(ctx.design, ctx.scenario, ctx.spec.controller, arith,
                     meas_link=lambda m: q.quantize_measurement(m, ctx.pose_fix), volt_link=q.quantize_voltages)
 
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from codegen.config import CONTROLLERS, TRAJECTORIES
 from codegen.errors import ParamError
-from firmware_py import ARITHMETICS
 
 from . import can_codec as cc
 from . import can_run
@@ -23,7 +22,9 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g.add_argument("--params", metavar="FILE", help="parameter file (TOML); see `ddtrack params`")
     g.add_argument("--set", dest="param_set", default=d("calibrated"), help="'calibrated' (default) or 'printed'")
     g.add_argument("--controller", default=d("lqr"), help=f"one of {', '.join(CONTROLLERS)} or lqi, each optionally +pose or +pose+odo (outer pose loop on odometry) (default lqr)")
-    g.add_argument("--arith", choices=ARITHMETICS, default=d("float"), help="firmware arithmetic (default float)")
+    g.add_argument("--arith", choices=can_run.HIL_ARITHMETICS, default=d("float"),
+                   help="the controller's firmware: Python float (default), Python fixed point, or c: the C firmware "
+                        "of c_export/ built for this design (gcc) and run through ctypes")
     g.add_argument("--trajectory", default=d("circle"), help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
     g.add_argument("--test", default=d("1"), help="1 (no load torque, default) or 2 (the paper's load torques)")
     g.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
@@ -202,7 +203,8 @@ def cmd_run(args) -> int:
             same = ref == m
             summary["inprocess_same_quantization"] = ref
             summary["identical_to_inprocess"] = same
-            line += f"   (in-process, same CAN quantization: {'identical' if same else 'DIFFERENT: ' + str(ref)})"
+            ref_name = "in-process Python fixed point" if spec.arith == "c" else "in-process"
+            line += f"   ({ref_name}, same CAN quantization: {'identical' if same else 'DIFFERENT: ' + str(ref)})"
         print(line)
         cps = p["node"].get("cycles_per_s")
         if cps:

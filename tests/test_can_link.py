@@ -190,13 +190,16 @@ def test_node_modules_do_not_import_the_design_tooling():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
-@pytest.mark.parametrize("controller", ["lqr", "lqi+pose+ext"])
-def test_fixed_point_firmware_passes_through(capsys, tmp_path, controller):
-    code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "lockstep", "--arith", "fixed",
+@pytest.mark.parametrize("arith, controller", [("fixed", "lqr"), ("fixed", "lqi+pose+ext"), ("c", "pid"),
+                                               ("c", "flc+pose+ext")])
+def test_fixed_point_and_c_firmware_pass_through(capsys, tmp_path, arith, controller):
+    """--arith c: the C firmware (ctypes) is the controller node; its run over CAN equals the in-process
+    Python fixed-point run bit for bit."""
+    code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "lockstep", "--arith", arith,
                           "--controller", controller, "--steps", "100", "--out", str(tmp_path))
     assert code == 0 and "same CAN quantization: identical" in out, out + err
     node = json.loads((tmp_path / "controller.json").read_text())["node"]
-    assert node["arith"] == "fixed" and node["controller"] == controller
+    assert node["arith"] == arith and node["controller"] == controller
     assert node["pose_fix"]["used"] == (100 if controller.endswith("+ext") else 0)
 
 
