@@ -79,13 +79,27 @@ def cache_root() -> Path:
 
 
 def build_host_lib(params: FirmwareParams, sanitize: str = "undefined", root: Path | None = None) -> Path:
-    """The host test library (firmware + test shim) for `params`; cached by content under `root`."""
+    """The host test library (firmware + test shim) for `params`; cached by content under `root`
+    (default: the user cache, or a temporary folder where that is read-only, as inside the VM)."""
     files = cgen.generate(params)
     key = hashlib.sha256(json.dumps([_sources_digest(), files, sanitize, compiler_id()]).encode()).hexdigest()[:20]
-    out = Path(root or cache_root()) / key
+    roots = [Path(root)] if root else [cache_root(), Path(tempfile.gettempdir()) / "ddtrack-cbuild"]
+    for base in roots:
+        lib = base / key / "host-test" / "libddtrack_test.so"
+        if lib.exists():
+            return lib
+    why = None
+    for base in roots:
+        try:
+            return _build(files, key, sanitize, base)
+        except OSError as exc:  # not writable: try the next folder
+            why = exc
+    raise CBuildError(f"no writable folder to build the C firmware in ({why})")
+
+
+def _build(files: dict[str, str], key: str, sanitize: str, base: Path) -> Path:
+    out = base / key
     lib = out / "host-test" / "libddtrack_test.so"
-    if lib.exists():
-        return lib
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{key}-", dir=out.parent))
     try:

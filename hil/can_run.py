@@ -154,7 +154,7 @@ def c_tracker(ctx: Context):
     try:
         lib = cbuild.load(ctx.design.firmware, sanitize="")  # as the MCU build: no sanitizer
         return CTracker(lib, firmware_for(ctx.design.firmware, estimator), kind, outer=outer)
-    except DdtrackError as exc:
+    except (DdtrackError, OSError) as exc:
         raise ParamError("--arith", "c", f"the C firmware cannot be built or loaded here ({exc})") from None
 
 

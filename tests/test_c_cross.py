@@ -159,3 +159,14 @@ def test_firmware_has_no_malloc_or_io_and_no_recursion(tmp_path):
 
     for f in edges:
         assert not reaches(f, f, {f}), f"{f} is recursive"
+
+
+def test_host_build_falls_back_to_a_temporary_folder_when_the_cache_is_read_only(cal_design, tmp_path, monkeypatch):
+    """Inside the VM the host file system is read-only: the build goes to the temp folder instead."""
+    import tempfile
+
+    monkeypatch.setattr(cbuild, "cache_root", lambda: Path("/dev/null/cbuild"))  # not a directory: OSError
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
+    lib = cbuild.build_host_lib(cal_design.firmware, sanitize="")
+    assert lib.is_file() and lib.is_relative_to(tmp_path / "ddtrack-cbuild")
+    assert cbuild.build_host_lib(cal_design.firmware, sanitize="") == lib  # and is found there next time

@@ -85,10 +85,12 @@ def after(s, kinds, k0):
     return next((e for e in s["node"]["events"] if e["event"] in kinds and e["k"] >= k0), None)
 
 
-@pytest.mark.parametrize("trajectory, test, controller, steps", [
-    ("circle", 2, "lqr", 300), ("eight", 1, "lqi+pose+ext", 200)])  # the second: pose-fix frames too
-def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, controller, steps):
-    spec = RunSpec(trajectory, test, controller, steps=steps)
+@pytest.mark.parametrize("trajectory, test, controller, arith, steps", [
+    ("circle", 2, "lqr", "float", 300),
+    ("eight", 1, "lqi+pose+ext", "float", 200),  # pose-fix frames too
+    ("s", 2, "pid+pose+ext", "c", 200)])  # the C firmware as the controller process
+def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, controller, arith, steps):
+    spec = RunSpec(trajectory, test, controller, arith=arith, steps=steps)
     ctx = build_context(spec, "lockstep", lockstep_wait=LOCKSTEP_WAIT)
     res = can_run.run_processes(ctx, BUS, {"lockstep_wait": LOCKSTEP_WAIT}, tmp_path, [], [], TIMEOUT)
     p, c = res["plant"]["node"], res["controller"]["node"]
