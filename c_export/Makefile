@@ -23,7 +23,7 @@ ARM_SIZE := $(ARM_PREFIX)size
 ARM_NM   := $(ARM_PREFIX)nm
 ARM_OBJDUMP := $(ARM_PREFIX)objdump
 
-SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_lqi.c src/ddt_outer.c src/ddt_params_id.c
+SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_lqi.c src/ddt_outer.c src/ddt_tracker.c src/ddt_params_id.c
 HDRS     := $(wildcard include/*.h) $(GEN)/ddtrack_fixed_params.h $(GEN)/ddtrack_flc_tables.h $(GEN)/ddtrack_sin_table.h
 WARN     := -std=c99 -Wall -Wextra -Werror -pedantic
 # What MCU projects commonly add; the firmware is clean under it (the test shim is built with WARN only).
@@ -43,7 +43,7 @@ CM0_CPU  := -mcpu=cortex-m0 -mthumb -mfloat-abi=soft
 ARM_CFLAGS := $(FW_WARN) $(INC) -Os -ffunction-sections -fdata-sections -fstack-usage -fcallgraph-info=su
 # No C library and no start files: anything the firmware needed from libc would fail to link.
 ARM_LDFLAGS := -nostdlib -nostartfiles -Wl,--gc-sections -Wl,-e,_start
-SIZE_PROGS := none refgen lqr pid flc_exact flc_lut lqi outer all
+SIZE_PROGS := none refgen lqr pid flc_exact flc_lut lqi outer tracker all
 # PROBE=float: the size programs do one float operation (to show that check-symbols fails then).
 SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 
@@ -95,7 +95,7 @@ size: $(ELFS)
 	  base=$$($(ARM_SIZE) -B $(BUILD)/$$t/size_none.elf | awk 'NR==2 {print $$1+$$2}'); \
 	  for p in $(filter-out none,$(SIZE_PROGS)); do \
 	    flash=$$($(ARM_SIZE) -B $(BUILD)/$$t/size_$$p.elf | awk -v b=$$base 'NR==2 {print $$1+$$2-b}'); \
-	    ram=$$($(ARM_NM) -S -t d $(BUILD)/$$t/size_$$p.elf | awk '$$3 ~ /^[bBdD]$$/ && $$4 ~ /^(refgen|lqr|pid|flc|lqi|pose_est|pose_law)$$/ {s += $$2} END {print s+0}'); \
+	    ram=$$($(ARM_NM) -S -t d $(BUILD)/$$t/size_$$p.elf | awk '$$3 ~ /^[bBdD]$$/ && $$4 ~ /^(refgen|lqr|pid|flc|lqi|pose_est|pose_law|tracker)$$/ {s += $$2} END {print s+0}'); \
 	    stack=$$(awk -v p=$$p -f test/stack.awk $(BUILD)/$$t/obj/*.ci); \
 	    printf '%-10s %8d %8d %8s\n' $$p $$flash $$ram $$stack; \
 	  done; \

@@ -14,7 +14,8 @@ AddressSanitizer build, in a subprocess (`python -m codegen.cbuild replay`).
 from __future__ import annotations
 
 import ctypes
-from ctypes import POINTER, Structure, byref, c_bool, c_char_p, c_int, c_int32, c_int64, c_size_t, c_uint8, c_uint32
+from math import isfinite
+from ctypes import POINTER, Structure, Union, byref, c_bool, c_char_p, c_int, c_int32, c_int64, c_size_t, c_uint8, c_uint32
 
 from firmware_py import fixed as fx
 from firmware_py.flc_fixed import FlcControllerQ
@@ -24,7 +25,7 @@ from firmware_py.outer_fixed import PoseEstimatorQ, PoseLawQ
 from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, FirmwareParams, FixedParams
 from firmware_py.pid_fixed import PidControllerQ
 from firmware_py.refgen_fixed import RefGenQ, cos_bam, sin_bam
-from firmware_py.signals import MeasurementQ, PoseQ, WheelRefQ
+from firmware_py.signals import MeasurementQ, PoseQ, Voltages, WheelRef, WheelRefQ
 from firmware_py.tracker import Tracker
 
 from .errors import DdtrackError
@@ -87,6 +88,20 @@ class PoseLawS(Structure):
     _fields_ = [("out", WheelRefQ_), ("e_x", c_int32), ("e_y", c_int32), ("e_th", c_int32), ("limited", c_uint8)]
 
 
+class CtlU(Union):
+    _fields_ = [("lqr", LqrS), ("pid", PidS), ("flc", FlcS), ("lqi", LqiS)]
+
+
+class TrackerS(Structure):
+    _fields_ = [("kind", c_uint8), ("outer", c_uint8), ("refgen", RefGenS), ("ctl", CtlU), ("est", PoseEstS),
+                ("law", PoseLawS), ("fault_out", VoltQ)]
+
+
+# ddt_tracker.h DDT_CTL_*: the inner controller of the C top level.
+TRACKER_KINDS = {("lqr", "exact"): 0, ("pid", "exact"): 1, ("flc", "exact"): 2, ("flc", "lut"): 3, ("lqi", "exact"): 4}
+TRACKER_INVALID = 255
+
+
 # The order of ddt_test_layout() in c_export/test/ddt_test_shim.c.
 _LAYOUT = (ctypes.sizeof(MeasQ), ctypes.sizeof(WheelRefQ_), ctypes.sizeof(PoseQ_), PoseQ_.theta.offset,
            ctypes.sizeof(VoltQ), VoltQ.status.offset, ctypes.sizeof(RefGenS), ctypes.sizeof(LqrS),
@@ -94,7 +109,9 @@ _LAYOUT = (ctypes.sizeof(MeasQ), ctypes.sizeof(WheelRefQ_), ctypes.sizeof(PoseQ_
            ctypes.sizeof(FlcWheelS), ctypes.sizeof(FlcS), FlcS.left.offset, FlcS.out.offset,
            ctypes.sizeof(LqiS), LqiS.s_l.offset, LqiS.out.offset,
            ctypes.sizeof(PoseEstS), PoseEstS.w_r_prev.offset, PoseEstS.primed.offset, PoseEstS.external.offset,
-           ctypes.sizeof(PoseLawS), PoseLawS.e_x.offset, PoseLawS.limited.offset)
+           ctypes.sizeof(PoseLawS), PoseLawS.e_x.offset, PoseLawS.limited.offset,
+           ctypes.sizeof(TrackerS), TrackerS.refgen.offset, TrackerS.ctl.offset, TrackerS.est.offset,
+           TrackerS.law.offset, TrackerS.fault_out.offset)
 
 _API = {
     "ddt_params_sha256": (c_char_p, []),
@@ -121,6 +138,12 @@ _API = {
     "ddt_pose_est_init": (None, [POINTER(PoseEstS), c_uint8]),
     "ddt_pose_est_reset": (None, [POINTER(PoseEstS), POINTER(PoseQ_)]),
     "ddt_pose_est_step": (POINTER(PoseQ_), [POINTER(PoseEstS), POINTER(MeasQ), POINTER(PoseQ_)]),
+    "ddt_tracker_init": (None, [POINTER(TrackerS), c_uint8, c_uint8, c_uint8]),
+    "ddt_tracker_reset": (None, [POINTER(TrackerS)]),
+    "ddt_tracker_set_pose": (None, [POINTER(TrackerS), POINTER(PoseQ_)]),
+    "ddt_tracker_step": (POINTER(VoltQ), [POINTER(TrackerS), POINTER(MeasQ), POINTER(PoseQ_), POINTER(PoseQ_),
+                                          POINTER(PoseQ_)]),
+    "ddt_tracker_ref": (POINTER(WheelRefQ_), [POINTER(TrackerS)]),
     "ddt_pose_law_init": (None, [POINTER(PoseLawS)]),
     "ddt_pose_law_reset": (None, [POINTER(PoseLawS)]),
     "ddt_pose_law_step": (POINTER(WheelRefQ_), [POINTER(PoseLawS), POINTER(WheelRefQ_), POINTER(PoseQ_),
@@ -393,6 +416,94 @@ class CTracker(Tracker):
             self.estimator = CPoseEstimator(lib, oq, params.outer.estimator)
             self.law = CPoseLaw(lib, oq)
             self._est_q = self.estimator.pose_q
+
+
+class CTopTracker:
+    """The C top level `ddt_tracker_step` (c_export/src/ddt_tracker.c) with `Tracker`'s API: one C call
+    a period, quantized at the boundary as the fixed `Tracker`'s modules do (measurement, fix, poses)."""
+
+    __slots__ = ("lib", "s", "kind", "arith", "estimator", "q", "out", "_ref", "_ff", "_m", "_fix", "_z0", "_z1",
+                 "_start")
+
+    class _Estimator:
+        """What the HIL needs to know of the estimate: whether it uses external fixes."""
+
+        __slots__ = ("external",)
+
+        def __init__(self, external: bool) -> None:
+            self.external = external
+
+    def __init__(self, lib: CLib, params: FirmwareParams, kind: str, flc_path: str = "exact",
+                 outer: bool = False) -> None:
+        fq = _fixed_of(params)
+        if (kind, flc_path) not in TRACKER_KINDS:
+            raise CFirmwareError(f"controller = {kind!r}, path {flc_path!r}: the C tracker has "
+                                 f"{', '.join(f'{k}/{p}' for k, p in TRACKER_KINDS)}")
+        if kind == "lqi" and fq.lqi is None:
+            raise CFirmwareError("controller = 'lqi': these parameters carry no fixed-point LQI scaling")
+        external = False
+        if outer:
+            if fq.outer is None or params.outer is None:
+                raise CFirmwareError("outer=True: these parameters carry no (fixed-point) outer loop")
+            external = params.outer.estimator == ESTIMATOR_EXTERNAL
+        self.lib, self.kind, self.arith = lib, kind, "fixed"
+        self.q = fq
+        self.estimator = self._Estimator(external) if outer else None
+        self.s = TrackerS()
+        self.out = Voltages()
+        self._ref, self._ff = WheelRef(), WheelRef()
+        self._m, self._fix, self._z0, self._z1, self._start = MeasQ(), PoseQ_(), PoseQ_(), PoseQ_(), PoseQ_()
+        lib.tracker_init(byref(self.s), TRACKER_KINDS[(kind, flc_path)], 1 if outer else 0,
+                         ESTIMATOR_EXTERNAL if external else ESTIMATOR_ODOMETRY)
+
+    @property
+    def ref(self) -> WheelRef:
+        """The reference of the last step (one record, updated in place by `step`, as Tracker's)."""
+        return self._ref
+
+    @property
+    def feedforward(self) -> WheelRef:
+        return self._ff
+
+    def _refs_out(self) -> None:
+        f = self.q.refgen.speed_frac
+        r = self.lib.tracker_ref(byref(self.s)).contents
+        self._ref.w_r, self._ref.w_l = fx.dequantize(r.w_r, f), fx.dequantize(r.w_l, f)
+        r = self.s.refgen.out
+        self._ff.w_r, self._ff.w_l = fx.dequantize(r.w_r, f), fx.dequantize(r.w_l, f)
+
+    def _pose_in(self, dst: PoseQ_, p) -> None:
+        f = self.q.refgen.pos_frac
+        dst.x, dst.y, dst.theta = fx.quantize_pos(p.x, f), fx.quantize_pos(p.y, f), fx.angle_to_bam(p.theta)
+
+    def set_pose(self, x: float, y: float, theta: float) -> None:
+        st = self._start
+        f = self.q.refgen.pos_frac
+        st.x, st.y, st.theta = fx.quantize_pos(x, f), fx.quantize_pos(y, f), fx.angle_to_bam(theta)
+        self.lib.tracker_set_pose(byref(self.s), byref(st))
+
+    def reset(self) -> None:
+        self.lib.tracker_reset(byref(self.s))
+        self._refs_out()
+
+    def step(self, meas, zd_now, zd_next) -> Voltages:
+        q = self.q.lqr  # the speed, current and volt formats every controller shares
+        m = self._m
+        m.w_r, m.w_l = fx.quantize(meas.w_r, q.speed_frac), fx.quantize(meas.w_l, q.speed_frac)
+        m.i_r, m.i_l = fx.quantize(meas.i_r, q.current_frac), fx.quantize(meas.i_l, q.current_frac)
+        fix = None
+        if meas.has_pose and isfinite(meas.x) and isfinite(meas.y) and isfinite(meas.theta):
+            fix = self._fix
+            self._pose_in(fix, meas)
+        self._pose_in(self._z0, zd_now)
+        self._pose_in(self._z1, zd_next)
+        o = self.lib.tracker_step(byref(self.s), byref(m), None if fix is None else byref(fix), byref(self._z0),
+                                  byref(self._z1)).contents
+        out = self.out
+        out.v_r, out.v_l = fx.dequantize(o.v_r, q.volt_frac), fx.dequantize(o.v_l, q.volt_frac)
+        out.status = o.status
+        self._refs_out()
+        return out
 
 
 # ---- vector replay ----------------------------------------------------------------------------------

@@ -148,12 +148,13 @@ class frozen_gc:
 def c_tracker(ctx: Context):
     """The C firmware (c_export/, built for this design by codegen.cbuild, cached) behind Tracker's API."""
     from codegen import cbuild
-    from codegen.cfirmware import CTracker
+    from codegen.cfirmware import CTopTracker
 
     kind, outer, estimator = split_controller(ctx.spec.controller)
     try:
         lib = cbuild.load(ctx.design.firmware, sanitize="")  # as the MCU build: no sanitizer
-        return CTracker(lib, firmware_for(ctx.design.firmware, estimator), kind, outer=outer)
+        # The C top level: one ddt_tracker_step() a period, as the MCU's control task calls it.
+        return CTopTracker(lib, firmware_for(ctx.design.firmware, estimator), kind, outer=outer)
     except (DdtrackError, OSError) as exc:
         raise ParamError("--arith", "c", f"the C firmware cannot be built or loaded here ({exc})") from None
 

@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 
 from codegen import cbuild, cgen
-from codegen.cfirmware import CLib, FlcS, LqiS, LqrS, PidS, PoseEstS, PoseLawS, RefGenS
+from codegen.cfirmware import CLib, FlcS, LqiS, LqrS, PidS, PoseEstS, PoseLawS, RefGenS, TrackerS
 
 C = cbuild.C_EXPORT
 FIXED_HEADERS = ("ddtrack_fixed_params.h", "ddtrack_flc_tables.h", "ddtrack_sin_table.h")
@@ -68,7 +68,7 @@ def test_cortex_m_libraries_and_no_forbidden_symbols(arm_build):
     build, out = arm_build
     for core in ("cm4f", "cm0"):
         assert (build / core / "libddtrack.a").stat().st_size > 0
-    assert "check-symbols: OK (18 programs" in out
+    assert "check-symbols: OK (20 programs" in out
 
 
 @needs_arm
@@ -76,7 +76,7 @@ def test_size_table(arm_build):
     tables = _size_table(arm_build[1])
     state = {"refgen": ctypes.sizeof(RefGenS), "lqr": ctypes.sizeof(LqrS), "pid": ctypes.sizeof(PidS),
              "flc_exact": ctypes.sizeof(FlcS), "flc_lut": ctypes.sizeof(FlcS), "lqi": ctypes.sizeof(LqiS),
-             "outer": ctypes.sizeof(PoseEstS) + ctypes.sizeof(PoseLawS)}
+             "outer": ctypes.sizeof(PoseEstS) + ctypes.sizeof(PoseLawS), "tracker": ctypes.sizeof(TrackerS)}
     state["all"] = (state["refgen"] + state["lqr"] + state["pid"] + state["flc_exact"] + state["lqi"]
                     + state["outer"])
     for core in ("cm4f", "cm0"):
@@ -88,7 +88,7 @@ def test_size_table(arm_build):
         lut_bytes = 4 * 97 * 97
         assert t["flc_lut"][0] > lut_bytes > t["flc_exact"][0]  # the LUT path carries its table, exact does not
         assert t["refgen"][0] > 4 * 4097  # the sine table
-        assert t["all"][0] < sum(v[0] for k, v in t.items() if k != "all")
+        assert t["all"][0] < sum(v[0] for k, v in t.items() if k not in ("all", "tracker"))
 
 
 @needs_arm

@@ -8,6 +8,7 @@
 #include "ddt_outer.h"
 #include "ddt_pid.h"
 #include "ddt_refgen.h"
+#include "ddt_tracker.h"
 #include "ddt_types.h"
 
 /* SHA-256 of the parameter record the generated headers were built from (hex, NUL-terminated). */

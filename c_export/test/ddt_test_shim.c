@@ -26,6 +26,8 @@ size_t ddt_test_layout(int i)
         sizeof(ddt_pose_est_t), offsetof(ddt_pose_est_t, w_r_prev), offsetof(ddt_pose_est_t, primed),
         offsetof(ddt_pose_est_t, external), sizeof(ddt_pose_law_t), offsetof(ddt_pose_law_t, e_x),
         offsetof(ddt_pose_law_t, limited),
+        sizeof(ddt_tracker_t), offsetof(ddt_tracker_t, refgen), offsetof(ddt_tracker_t, ctl),
+        offsetof(ddt_tracker_t, est), offsetof(ddt_tracker_t, law), offsetof(ddt_tracker_t, fault_out),
     };
     return (i >= 0 && (size_t)i < sizeof table / sizeof table[0]) ? table[i] : 0;
 }

@@ -1,7 +1,8 @@
 /* size_main.c: a minimal bare-metal program per controller, linked with --gc-sections and
  * no C library (-nostdlib, libgcc only) to measure what each controller costs and to prove
  * what it needs. Select with -DDDT_SIZE_<WHAT>: NONE (the baseline), REFGEN, LQR, PID,
- * FLC_EXACT, FLC_LUT, LQI, OUTER (pose estimator + law), ALL. Inputs and outputs are volatile so nothing is folded away.
+ * FLC_EXACT, FLC_LUT, LQI, OUTER (pose estimator + law), TRACKER (ddt_tracker: all of them behind
+ * one call, the controller chosen at run time), ALL. Inputs and outputs are volatile so nothing is folded away.
  * DDT_SIZE_FLOAT_PROBE adds one float operation: the test that proves `make check-symbols`
  * catches floating point (it must then fail). */
 #include "ddtrack.h"
@@ -34,6 +35,9 @@ static ddt_lqi_t lqi;
 static ddt_pose_est_t pose_est;
 static ddt_pose_law_t pose_law;
 #endif
+#if defined(DDT_SIZE_TRACKER)
+static ddt_tracker_t tracker;
+#endif
 
 void _start(void);
 
@@ -57,6 +61,9 @@ void _start(void)
 #if defined(DDT_SIZE_OUTER) || defined(DDT_SIZE_ALL)
     ddt_pose_est_init(&pose_est, DDT_OUT_ESTIMATOR_DEFAULT);
     ddt_pose_law_init(&pose_law);
+#endif
+#if defined(DDT_SIZE_TRACKER)
+    ddt_tracker_init(&tracker, (uint8_t)(g_sink & 7u), (uint8_t)(g_sink >> 3 & 1u), DDT_OUT_ESTIMATOR_DEFAULT);
 #endif
     for (;;) {
         ddt_meas_q_t m;
@@ -95,6 +102,9 @@ void _start(void)
 #endif
 #if defined(DDT_SIZE_OUTER) || defined(DDT_SIZE_ALL)
         acc += (uint32_t)ddt_pose_law_step(&pose_law, &r, &p0, ddt_pose_est_step(&pose_est, &m, (g_sink & 1u) ? &p1 : 0))->w_r;
+#endif
+#if defined(DDT_SIZE_TRACKER)
+        acc += (uint32_t)ddt_tracker_step(&tracker, &m, (g_sink & 1u) ? &p1 : 0, &p0, &p1)->v_r;
 #endif
 #if defined(DDT_SIZE_FLOAT_PROBE)
         acc += (uint32_t)(g_gain * (float)m.w_l);

@@ -27,10 +27,11 @@ END {
     roots["flc_exact"] = "ddt_flc_step_exact"; roots["flc_lut"] = "ddt_flc_step_lut"
     roots["lqi"] = "ddt_lqi_step"
     roots["pose_est"] = "ddt_pose_est_step"; roots["pose_law"] = "ddt_pose_law_step"
+    roots["tracker"] = "ddt_tracker_step"
     ext = 0
     if (p == "all") {
         best = 0
-        for (r in roots) { w = worst(roots[r], 0); if (w > best) best = w }
+        for (r in roots) if (r != "tracker") { w = worst(roots[r], 0); if (w > best) best = w }
     } else if (p == "outer") {
         best = worst(roots["pose_est"], 0); w = worst(roots["pose_law"], 0); if (w > best) best = w
     } else {
