@@ -319,19 +319,22 @@ def test_reset_replays_exactly(d, kind):
     assert runs[0] == runs[1]
 
 
-def test_step_is_step_q_between_quantize_and_dequantize(d):
+@pytest.mark.parametrize("kind", ["lqr", "lqi"])
+def test_step_is_step_q_between_quantize_and_dequantize(d, kind):
     W, I = ranges(d)
-    fq = d.firmware.fixed.lqr
-    c1, c2 = make_controller("lqr", d.firmware, "fixed"), make_controller("lqr", d.firmware, "fixed")
+    fq = getattr(d.firmware.fixed, kind)
+    c1, c2 = make_controller(kind, d.firmware, "fixed"), make_controller(kind, d.firmware, "fixed")
     m, r = Measurement(), WheelRef()
-    for vals in input_sequence(9, "uniform", 0.1, 100):
+    for vals in input_sequence(9, "uniform", 0.1, 200):
         set_inputs(m, r, vals, W, I)
         a = c1.step(m, r)
         mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),
                            quantize(m.w_r, fq.speed_frac), quantize(m.w_l, fq.speed_frac),
                            quantize(m.i_r, fq.current_frac), quantize(m.i_l, fq.current_frac))
         b = c2.step_q(mq, rq)
-        assert (a.v_r, a.v_l) == (dequantize(b.v_r, fq.volt_frac), dequantize(b.v_l, fq.volt_frac))
+        assert (a.v_r, a.v_l, a.status) == (dequantize(b.v_r, fq.volt_frac), dequantize(b.v_l, fq.volt_frac), b.status)
+        if kind == "lqi":
+            assert (c1.s_r, c1.s_l) == (c2.s_r, c2.s_l)  # the integral states too
 
 
 def test_make_controller_arguments(d):

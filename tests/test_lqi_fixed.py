@@ -372,22 +372,6 @@ def test_reset_replays_exactly(d):
     assert any(o[3] != 0 for o in runs[0])
 
 
-def test_step_is_step_q_between_quantize_and_dequantize(d):
-    W, I = ranges(d)
-    fq = d.firmware.fixed.lqi
-    c1, c2 = make_controller("lqi", d.firmware, "fixed"), make_controller("lqi", d.firmware, "fixed")
-    m, r = Measurement(), WheelRef()
-    for vals in input_sequence(9, "uniform", 0.1, 200):
-        set_inputs(m, r, vals, W, I)
-        a = c1.step(m, r)
-        mq, rq = _q_inputs(quantize(r.w_r, fq.speed_frac), quantize(r.w_l, fq.speed_frac),
-                           quantize(m.w_r, fq.speed_frac), quantize(m.w_l, fq.speed_frac),
-                           quantize(m.i_r, fq.current_frac), quantize(m.i_l, fq.current_frac))
-        b = c2.step_q(mq, rq)
-        assert (a.v_r, a.v_l, a.status) == (dequantize(b.v_r, fq.volt_frac), dequantize(b.v_l, fq.volt_frac), b.status)
-        assert (c1.s_r, c1.s_l) == (c2.s_r, c2.s_l)
-
-
 def test_make_controller_fixed_lqi(d):
     c = make_controller("lqi", d.firmware, "fixed")
     assert isinstance(c, LqiControllerQ) and c.q is d.firmware.fixed.lqi
