@@ -10,6 +10,7 @@ from pathlib import Path
 from codegen import config as config_mod
 from codegen.config import TRAJECTORIES
 from codegen.errors import ParamError
+from firmware_py import ARITHMETICS
 
 from . import sweep
 
@@ -29,6 +30,7 @@ def register(sub) -> None:
     p.add_argument("--spread", type=float, default=0.2, help="relative half-width of the parameter draw (default 0.2)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="nominal parameter set: 'calibrated' "
                                                                          "(default) or 'printed'")
+    p.add_argument("--arith", choices=ARITHMETICS, default="float", help="firmware arithmetic (default float)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", metavar="DIR", default="out/sweep", help="output folder (default out/sweep)")
     p.add_argument("--no-figure", action="store_true", help="skip the box plot")
@@ -44,7 +46,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     spec = sweep.SweepSpec(runs=args.runs, seed=args.seed,
                            controllers=tuple(c.strip() for c in args.controllers.split(",") if c.strip()),
                            trajectory=args.trajectory, test=int(args.test), spread=args.spread,
-                           param_set=args.param_set)
+                           param_set=args.param_set, arith=args.arith)
     spec.check()
     cfg.robot_set(args.param_set)
     print(f"ddtrack sweep: {spec.runs} runs x {len(spec.controllers)} controllers "

@@ -25,7 +25,7 @@ import numpy as np
 from codegen.config import TRAJECTORIES, Config, RobotConfig
 from codegen.design import Design, design
 from codegen.errors import ParamError
-from firmware_py import Measurement
+from firmware_py import ARITHMETICS, Measurement
 
 from . import metrics, scenarios
 from .loop import ControllerSide, fill_measurement, split_controller
@@ -47,6 +47,7 @@ class SweepSpec:
     test: int
     spread: float = 0.2
     param_set: str = "calibrated"
+    arith: str = "float"  # the firmware's arithmetic: how the fixed-point loops hold up off-nominal
 
     def check(self) -> None:
         if self.runs < 1:
@@ -63,6 +64,8 @@ class SweepSpec:
             raise ParamError("--controllers", "", "must name at least one controller")
         for c in self.controllers:
             split_controller(c)
+        if self.arith not in ARITHMETICS:
+            raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
 
@@ -160,7 +163,7 @@ def _chunk(args: tuple[Config, SweepSpec, str, list[int]]) -> tuple[str, list[in
     factors = np.array([f for f, _ in draws])
     scs = [scenarios.build(c, spec.trajectory, spec.test, seed=s) for _, s in draws]
     with np.errstate(all="ignore"):
-        res = run_batch(d, scs, batch_robot(c.robot, factors), controller)
+        res = run_batch(d, scs, batch_robot(c.robot, factors), controller, spec.arith)
     return controller, idx, res
 
 
@@ -245,7 +248,7 @@ def table(res: SweepResult) -> str:
     s = res.spec
     head = (f"Robustness sweep: {s.trajectory} / Test {s.test}, {s.runs} runs per controller, "
             f"J, B, Ra, La, km, kb each uniform in +-{s.spread * 100:g} % ({s.param_set} nominal), "
-            f"new noise seed per run; seed {s.seed}")
+            f"new noise seed per run; seed {s.seed}; {s.arith} firmware")
     cols = ["min", "p5", "p25", "median", "p75", "p95", "max"]
     out = [head, "",
            f"{'controller':14s} | " + " ".join(f"{c:>8s}" for c in cols) + f" | {'mean':>8s} | "

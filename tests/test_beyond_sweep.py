@@ -67,11 +67,19 @@ def test_parameter_spread_changes_the_result(result):
     assert np.all(np.isfinite(result.em["pid"])) and not result.diverged["pid"].any()
 
 
+def test_fixed_point_sweep_follows_the_float_one(result):
+    """The same draws with the fixed-point firmware: the linear loops off-nominal agree as on it."""
+    fixed = sweep.run_sweep(CFG, replace(SPEC, arith="fixed"), jobs=1)
+    for c in SPEC.controllers:
+        assert not np.array_equal(fixed.em[c], result.em[c])  # another firmware really ran
+        assert np.allclose(fixed.em[c], result.em[c], rtol=1e-4, atol=0)
+
+
 def test_spec_is_checked():
     for bad, field in ((replace(SPEC, runs=0), "--runs"), (replace(SPEC, spread=1.5), "--spread"),
                        (replace(SPEC, trajectory="zigzag"), "--trajectory"), (replace(SPEC, test=3), "--test"),
                        (replace(SPEC, controllers=("lqr", "lqr")), "--controllers"),
-                       (replace(SPEC, controllers=("lqr+odo",)), "controller")):
+                       (replace(SPEC, controllers=("lqr+odo",)), "controller"), (replace(SPEC, arith="c"), "--arith")):
         with pytest.raises(ParamError, match=field):
             bad.check()
 
