@@ -16,8 +16,8 @@ encode/decode the CAN run uses; the in-process loop uses them as its links
 from __future__ import annotations
 
 import hashlib
-from math import pi
 from dataclasses import dataclass
+from math import pi
 from pathlib import Path
 from typing import Mapping
 

@@ -14,8 +14,8 @@ to send, so `ddtrack hil replay` can drive it from a log):
 - With an outer loop on the external estimate, the plant also sends the pose
   fix (PlantPosition, PlantHeading) before the wheel speeds of each sample. It
   is optional: a cycle uses it only if both frames of its tick came usable
-  before the cycle completed; otherwise that step dead-reckons (counted as
-  `pose_missing`). A lost fix is not a reason for FAULT.
+  before the cycle completed; otherwise that step dead-reckons (counted in
+  the summary's `pose_fix.missing`). A lost fix is not a reason for FAULT.
 - Watchdog per feedback message: a frame is missing when none came for 1.5
   watchdog periods after the last, and again every period after that
   (period: the DBC cycle time in real time, `lockstep_wait` in lockstep). An
@@ -145,7 +145,7 @@ class ControllerNode:
     def __init__(self, design, scenario, controller: str, arith: str, codec: cc.Codec, timing: LinkTiming,
                  tracker=None) -> None:
         # `tracker`: another firmware with Tracker's API (the C firmware, `can_run.c_tracker`)
-        self.side = ControllerSide(design, scenario, controller, "fixed" if arith == "c" else arith, tracker=tracker)
+        self.side = ControllerSide(design, scenario, controller, arith, tracker=tracker)
         self.side.reset()
         self.codec = codec
         self.t = timing
