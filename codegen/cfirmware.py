@@ -473,13 +473,10 @@ class CTopTracker:
         self._ff.w_r, self._ff.w_l = fx.dequantize(r.w_r, f), fx.dequantize(r.w_l, f)
 
     def _pose_in(self, dst: PoseQ_, p) -> None:
-        f = self.q.refgen.pos_frac
-        dst.x, dst.y, dst.theta = fx.quantize_pos(p.x, f), fx.quantize_pos(p.y, f), fx.angle_to_bam(p.theta)
+        fx.quantize_pose(dst, p.x, p.y, p.theta, self.q.refgen.pos_frac)
 
     def set_pose(self, x: float, y: float, theta: float) -> None:
-        st = self._start
-        f = self.q.refgen.pos_frac
-        st.x, st.y, st.theta = fx.quantize_pos(x, f), fx.quantize_pos(y, f), fx.angle_to_bam(theta)
+        st = fx.quantize_pose(self._start, x, y, theta, self.q.refgen.pos_frac)
         self.lib.tracker_set_pose(byref(self.s), byref(st))
 
     def reset(self) -> None:

@@ -168,6 +168,15 @@ def angle_to_bam(theta: float) -> int:
     return n & 0xFFFFFFFF
 
 
+def quantize_pose(dst, x: float, y: float, theta: float, frac: int):
+    """A float pose into the integer record `dst` (x, y on the int64 position grid, theta as a
+    binary angle): the firmware's input boundary for poses. Returns `dst`."""
+    dst.x = quantize_pos(x, frac)
+    dst.y = quantize_pos(y, frac)
+    dst.theta = angle_to_bam(theta)
+    return dst
+
+
 def bam_to_angle(b: int) -> float:
     """A binary angle as rad in (-pi, pi] (the half turn 2**31 is +pi, as `outer.wrap_pi` has it)."""
     w = wrap_bam(b)

@@ -40,8 +40,8 @@ from __future__ import annotations
 
 from math import isfinite
 
-from .fixed import POS_LIMIT, angle_to_bam, bam_to_angle, dequantize, div_nearest, quantize, quantize_pos, \
-    rshift_round, sat32, wrap_bam
+from .fixed import POS_LIMIT, bam_to_angle, dequantize, div_nearest, quantize, quantize_pose, rshift_round, \
+    sat32, wrap_bam
 from .params import ESTIMATOR_EXTERNAL, OuterQParams
 from .refgen_fixed import cos_bam, sin_bam
 from .signals import Measurement, MeasurementQ, Pose, PoseQ, WheelRef, WheelRefQ
@@ -83,11 +83,7 @@ class PoseEstimatorQ:
 
     def reset(self, x: float = 0.0, y: float = 0.0, theta: float = 0.0) -> None:
         """Start from pose (x, y, theta), quantized; the first external fix, if any, replaces it."""
-        p = self.pose_q
-        p.x = quantize_pos(x, self.q.pos_frac)
-        p.y = quantize_pos(y, self.q.pos_frac)
-        p.theta = angle_to_bam(theta)
-        self.reset_q(p)
+        self.reset_q(quantize_pose(self.pose_q, x, y, theta, self.q.pos_frac))
 
     def reset_q(self, start: PoseQ | None = None) -> None:
         p = self.pose_q
@@ -151,10 +147,7 @@ class PoseEstimatorQ:
         mq.w_l = quantize(m.w_l, q.speed_frac)
         fix = None
         if m.has_pose and isfinite(m.x) and isfinite(m.y) and isfinite(m.theta):
-            fix = self._fix
-            fix.x = quantize_pos(m.x, q.pos_frac)
-            fix.y = quantize_pos(m.y, q.pos_frac)
-            fix.theta = angle_to_bam(m.theta)
+            fix = quantize_pose(self._fix, m.x, m.y, m.theta, q.pos_frac)
         self.step_q(mq, fix)
         self._out()
         return self.pose
@@ -243,16 +236,8 @@ class PoseLawQ:
         fq, zq = self._ff, self._zd
         fq.w_r = quantize(ff.w_r, q.speed_frac)
         fq.w_l = quantize(ff.w_l, q.speed_frac)
-        zq.x = quantize_pos(zd.x, q.pos_frac)
-        zq.y = quantize_pos(zd.y, q.pos_frac)
-        zq.theta = angle_to_bam(zd.theta)
-        if type(est) is PoseQ:
-            eq = est
-        else:
-            eq = self._est
-            eq.x = quantize_pos(est.x, q.pos_frac)
-            eq.y = quantize_pos(est.y, q.pos_frac)
-            eq.theta = angle_to_bam(est.theta)
+        quantize_pose(zq, zd.x, zd.y, zd.theta, q.pos_frac)
+        eq = est if type(est) is PoseQ else quantize_pose(self._est, est.x, est.y, est.theta, q.pos_frac)
         oq = self.step_q(fq, zq, eq)
         self.out.w_r = dequantize(oq.w_r, q.speed_frac)
         self.out.w_l = dequantize(oq.w_l, q.speed_frac)

@@ -15,7 +15,7 @@ with linear interpolation; the design step states its error.
 """
 from __future__ import annotations
 
-from .fixed import angle_to_bam, dequantize, quantize_pos, rshift_round, sat32, wrap_bam
+from .fixed import dequantize, quantize_pose, rshift_round, sat32, wrap_bam
 from .params import RefGenQParams
 from .signals import Pose, PoseQ, WheelRef, WheelRefQ
 
@@ -79,12 +79,8 @@ class RefGenQ:
     def step(self, zd_now: Pose, zd_next: Pose) -> WheelRef:
         q = self.q
         p0, p1 = self._p0, self._p1
-        p0.x = quantize_pos(zd_now.x, q.pos_frac)
-        p0.y = quantize_pos(zd_now.y, q.pos_frac)
-        p0.theta = angle_to_bam(zd_now.theta)
-        p1.x = quantize_pos(zd_next.x, q.pos_frac)
-        p1.y = quantize_pos(zd_next.y, q.pos_frac)
-        p1.theta = angle_to_bam(zd_next.theta)
+        quantize_pose(p0, zd_now.x, zd_now.y, zd_now.theta, q.pos_frac)
+        quantize_pose(p1, zd_next.x, zd_next.y, zd_next.theta, q.pos_frac)
         oq = self.step_q(p0, p1)
         self.out.w_r = dequantize(oq.w_r, q.speed_frac)
         self.out.w_l = dequantize(oq.w_l, q.speed_frac)
