@@ -485,9 +485,7 @@ class CTopTracker:
 
     def step(self, meas, zd_now, zd_next) -> Voltages:
         q = self.q.lqr  # the speed, current and volt formats every controller shares
-        m = self._m
-        m.w_r, m.w_l = fx.quantize(meas.w_r, q.speed_frac), fx.quantize(meas.w_l, q.speed_frac)
-        m.i_r, m.i_l = fx.quantize(meas.i_r, q.current_frac), fx.quantize(meas.i_l, q.current_frac)
+        m = fx.quantize_measurement(self._m, meas, q.speed_frac, q.current_frac)
         fix = None
         if meas.has_pose and isfinite(meas.x) and isfinite(meas.y) and isfinite(meas.theta):
             fix = self._fix
@@ -496,11 +494,9 @@ class CTopTracker:
         self._pose_in(self._z1, zd_next)
         o = self.lib.tracker_step(byref(self.s), byref(m), None if fix is None else byref(fix), byref(self._z0),
                                   byref(self._z1)).contents
-        out = self.out
-        out.v_r, out.v_l = fx.dequantize(o.v_r, q.volt_frac), fx.dequantize(o.v_l, q.volt_frac)
-        out.status = o.status
+        fx.dequantize_voltages(self.out, o, q.volt_frac)
         self._refs_out()
-        return out
+        return self.out
 
 
 # ---- vector replay ----------------------------------------------------------------------------------

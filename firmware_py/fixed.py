@@ -139,6 +139,23 @@ def wrap_bam(b: int) -> int:
     return b - (1 << 32) if b >= (1 << 31) else b
 
 
+def quantize_measurement(dst, m, speed_frac: int, current_frac: int):
+    """Measured wheel speeds and currents into the integer record `dst` (the ADC boundary)."""
+    dst.w_r = quantize(m.w_r, speed_frac)
+    dst.w_l = quantize(m.w_l, speed_frac)
+    dst.i_r = quantize(m.i_r, current_frac)
+    dst.i_l = quantize(m.i_l, current_frac)
+    return dst
+
+
+def dequantize_voltages(out, oq, volt_frac: int):
+    """A controller's integer output `oq` into the float record `out` (voltages and status)."""
+    out.v_r = dequantize(oq.v_r, volt_frac)
+    out.v_l = dequantize(oq.v_l, volt_frac)
+    out.status = oq.status
+    return out
+
+
 def reset_outputs(out, out_q) -> None:
     """Zero a controller's float and integer output records."""
     out.v_r = 0.0

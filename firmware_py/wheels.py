@@ -6,7 +6,7 @@ One wrapper per arithmetic, shared by every per-wheel controller: a wheel object
 """
 from __future__ import annotations
 
-from .fixed import dequantize, quantize, reset_inputs, reset_outputs, sat32
+from .fixed import dequantize_voltages, quantize, quantize_measurement, reset_inputs, reset_outputs, sat32
 from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
 
@@ -70,12 +70,7 @@ class WheelPairQ:
         mq.w_l = quantize(m.w_l, q.speed_frac)
         rq.w_r = quantize(ref.w_r, q.speed_frac)
         rq.w_l = quantize(ref.w_l, q.speed_frac)
-        oq = self.step_q(mq, rq)
-        out = self.out
-        out.v_r = dequantize(oq.v_r, q.volt_frac)
-        out.v_l = dequantize(oq.v_l, q.volt_frac)
-        out.status = oq.status
-        return out
+        return dequantize_voltages(self.out, self.step_q(mq, rq), q.volt_frac)
 
 
 class StateFeedbackQ:
@@ -88,15 +83,7 @@ class StateFeedbackQ:
     def step(self, m: Measurement, ref: WheelRef) -> Voltages:
         q = self.q
         mq, rq = self._m, self._r
-        mq.w_r = quantize(m.w_r, q.speed_frac)
-        mq.w_l = quantize(m.w_l, q.speed_frac)
-        mq.i_r = quantize(m.i_r, q.current_frac)
-        mq.i_l = quantize(m.i_l, q.current_frac)
+        quantize_measurement(mq, m, q.speed_frac, q.current_frac)
         rq.w_r = quantize(ref.w_r, q.speed_frac)
         rq.w_l = quantize(ref.w_l, q.speed_frac)
-        oq = self.step_q(mq, rq)
-        out = self.out
-        out.v_r = dequantize(oq.v_r, q.volt_frac)
-        out.v_l = dequantize(oq.v_l, q.volt_frac)
-        out.status = oq.status
-        return out
+        return dequantize_voltages(self.out, self.step_q(mq, rq), q.volt_frac)
