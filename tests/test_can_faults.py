@@ -169,7 +169,9 @@ def test_babbling_node_with_unknown_ids_changes_nothing(tmp_path):
 
 
 def test_babbling_node_on_the_link_ids(tmp_path):
-    p, c = run(tmp_path, plant=["babble@20+100,ids=used,rate=3000"])
+    # The babbler keeps wall time, lockstep does not: at ~4000 cycles/s a 100-sample window lasts ~25 ms,
+    # and of the 7 link IDs the plant receives only 2, so give it 500 samples to fall into.
+    p, c = run(tmp_path, plant=["babble@20+500,ids=used,rate=3000"], spec=RunSpec("circle", 1, "pid", steps=600))
     bad_c = sum(c["node"]["rx_totals"][k] for k in ("BAD_CRC", "WRONG_DLC"))
     bad_p = sum(p["node"]["rx_totals"][k] for k in ("BAD_CRC", "WRONG_DLC"))
     assert bad_c > 10 and bad_p > 10
