@@ -37,9 +37,10 @@ def path_xy(cfg: Config, trajectory: str, t: np.ndarray) -> tuple[np.ndarray, ..
         yy = 1.0 / (1.0 + np.exp(-3.0 * xx))
         return xx, yy, np.ones_like(t), 3.0 * yy * (1.0 - yy)
     if trajectory == "eight":
+        # SPEC: X = 1.4 + 0.7 sin(pi t/15), Y = 0.6 + 0.7 sin(2 pi t/15); figure8_period is X's period.
         w = 2.0 * pi / sc.figure8_period
-        return (1.4 + 0.7 * np.sin(0.5 * w * t), 0.6 + 0.7 * np.sin(w * t),
-                0.35 * w * np.cos(0.5 * w * t), 0.7 * w * np.cos(w * t))
+        return (1.4 + 0.7 * np.sin(w * t), 0.6 + 0.7 * np.sin(2.0 * w * t),
+                0.7 * w * np.cos(w * t), 1.4 * w * np.cos(2.0 * w * t))
     raise ParamError("trajectory", trajectory, f"must be one of {', '.join(TRAJECTORIES)}")
 
 
