@@ -27,10 +27,16 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
-from firmware_py.params import FUZZY_TERMS, FirmwareParams, FixedParams, QFormat
-
-from .errors import DdtrackError
+from ddtrack.codegen.errors import DdtrackError
+from ddtrack.firmware.fixed import (
+    BAM_PER_RAD,
+    INT32_MAX,
+    INT32_MIN,
+    INT64_MAX,
+    INT64_MIN,
+    POS_LIMIT,
+)
+from ddtrack.firmware.params import FUZZY_TERMS, FirmwareParams, FixedParams, QFormat
 
 GENERATOR_VERSION = "ddtrack-codegen 2"
 
@@ -354,7 +360,7 @@ def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
         raise CodegenError("OuterQParams: speed, position and sine formats must be those of the reference generator")
     if oq.trig_bits != rg.trig_bits:  # the table itself: generate_sin_table_header
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table")
-    from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
+    from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
 
     if oq.estimator not in (ESTIMATOR_ODOMETRY, ESTIMATOR_EXTERNAL):
         raise CodegenError(f"OuterQParams.estimator = {oq.estimator!r}")

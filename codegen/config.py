@@ -11,7 +11,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
-from .errors import ParamError
+from ddtrack.codegen.errors import ParamError
 
 DEFAULTS_PATH = Path(__file__).with_name("defaults.toml")
 

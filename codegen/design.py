@@ -7,20 +7,25 @@ and the PID / FLC parameters. Nothing here runs on the MCU.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import control
 import numpy as np
 import scipy.linalg
-
-from firmware_py.params import FirmwareParams, FlcParams, LqrParams, PidParams, RefGenParams
-
-from .config import Config, RobotConfig
-from .errors import DesignError
-from .scaling import ScalingReport, scale
-
-if TYPE_CHECKING:
-    from .design_beyond import BeyondDesign
+from ddtrack.codegen.config import Config, RobotConfig
+from ddtrack.codegen.design_beyond import (  # the project's own controllers, SPEC section 4
+    BeyondDesign,
+    design_beyond,
+)
+from ddtrack.codegen.errors import DesignError
+from ddtrack.codegen.lq import check_weight
+from ddtrack.codegen.scaling import ScalingReport, scale
+from ddtrack.firmware.params import (
+    FirmwareParams,
+    FlcParams,
+    LqrParams,
+    PidParams,
+    RefGenParams,
+)
 
 # Table I as printed: rows E, columns dE, both in the order PB PM PS Z NS NM NB.
 TABLE_I_PRINTED = (
@@ -70,23 +75,10 @@ def check_controllable(ad: np.ndarray, bd: np.ndarray) -> None:
                           "no LQR gain exists for it")
 
 
-def _check_weight(name: str, m: np.ndarray, strict: bool, section: str = "lqr") -> None:
-    if not np.all(np.isfinite(m)):
-        raise DesignError(f"{section}.{name} has non-finite entries")
-    if not np.allclose(m, m.T, rtol=0.0, atol=1e-12 * max(1.0, np.abs(m).max())):
-        raise DesignError(f"{section}.{name} = {m.tolist()} is not symmetric")
-    eig = np.linalg.eigvalsh(m)
-    lo = eig.min()
-    if strict and not lo > 0.0:
-        raise DesignError(f"{section}.{name} is not positive definite (smallest eigenvalue {lo:.6g})")
-    if not strict and lo < -1e-12 * max(1.0, np.abs(eig).max()):
-        raise DesignError(f"{section}.{name} is not positive semidefinite (smallest eigenvalue {lo:.6g})")
-
-
 def design_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
     """K of U = -K X minimising sum X'QX + U'RU; cross-checked against scipy's DARE."""
-    _check_weight("Q", q, strict=False)
-    _check_weight("R", r, strict=True)
+    check_weight("Q", q, strict=False)
+    check_weight("R", r, strict=True)
     check_controllable(ad, bd)
     try:
         k, p, _ = control.dlqr(ad, bd, q, r)
@@ -136,7 +128,7 @@ class Design:
     lqr_poles: np.ndarray
     pid_poles: np.ndarray
     scaling: ScalingReport | None = None  # fixed-point design facts (codegen.scaling)
-    beyond: "BeyondDesign | None" = None  # LQI and outer loop (codegen.design_beyond)
+    beyond: BeyondDesign | None = None  # LQI and outer loop (codegen.design_beyond)
 
     @property
     def pid_stable(self) -> bool:
@@ -161,7 +153,6 @@ def design(cfg: Config) -> Design:
     flc = FlcParams(e_max=cfg.flc.e_max, de_max=cfg.flc.de_max, out_max=cfg.flc.out_max,
                     rules=table_i_rules(), resolution=cfg.flc.resolution,
                     incremental=cfg.flc.mode == "incremental", u_max=u_max)
-    from .design_beyond import design_beyond  # the project's own controllers, SPEC section 4
 
     bey = design_beyond(cfg, ad, bd)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,

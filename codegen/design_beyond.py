@@ -16,29 +16,18 @@ from dataclasses import dataclass
 
 import control
 import numpy as np
-
-from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, LqiParams, OuterParams
-
-from .config import BeyondConfig, Config, noise_sigma
-from .errors import DesignError
+from ddtrack.codegen.config import BeyondConfig, Config, noise_sigma
+from ddtrack.codegen.errors import DesignError
+from ddtrack.codegen.lq import augment, check_weight
+from ddtrack.firmware.params import (
+    ESTIMATOR_EXTERNAL,
+    ESTIMATOR_ODOMETRY,
+    LqiParams,
+    OuterParams,
+)
 
 N_AUG = 6  # [w_r, w_l, I_r, I_l, s_r, s_l]
 ESTIMATOR_CODES = {"odometry": ESTIMATOR_ODOMETRY, "external": ESTIMATOR_EXTERNAL}
-
-
-def augment(ad: np.ndarray, bd: np.ndarray, ts: float) -> tuple[np.ndarray, np.ndarray]:
-    """Error model with integral states, in the firmware's coordinates.
-
-    With eps = X - X_d (constant reference) and sigma = -s:
-    [eps; sigma](k+1) = [[Ad, 0], [Ts C, I]] [eps; sigma](k) + [Bd; 0] dU,
-    C = [I2, 0] picks the wheel speeds. dU = -K [eps; sigma] = K [X_d - X; s],
-    which is the firmware's law with the same K.
-    """
-    n, m = bd.shape
-    c = np.hstack([np.eye(m), np.zeros((m, n - m))])
-    aa = np.block([[ad, np.zeros((n, m))], [ts * c, np.eye(m)]])
-    ba = np.vstack([bd, np.zeros((m, m))])
-    return aa, ba
 
 
 def check_augmented_controllable(aa: np.ndarray, ba: np.ndarray) -> None:
@@ -55,10 +44,9 @@ def design_lqi(ad: np.ndarray, bd: np.ndarray, ts: float, q: np.ndarray, r: np.n
     Raises DesignError for bad weights, an augmented model that is not controllable (a plant
     zero at z = 1 makes the integral states unreachable), or no stabilising Riccati solution.
     """
-    from .design import _check_weight
 
-    _check_weight("lqi_Q", q, strict=False, section="beyond")
-    _check_weight("lqi_R", r, strict=True, section="beyond")
+    check_weight("lqi_Q", q, strict=False, section="beyond")
+    check_weight("lqi_R", r, strict=True, section="beyond")
     aa, ba = augment(ad, bd, ts)
     check_augmented_controllable(aa, ba)
     m = bd.shape[1]

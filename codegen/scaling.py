@@ -20,13 +20,22 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
-
-from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
-from firmware_py.flc import FlcWheel, output_grid
-from firmware_py.params import (FirmwareParams, FixedParams, FlcParams, FlcQParams, LqiQParams, LqrQParams,
-                                OuterQParams, PidQParams, QFormat, RefGenQParams)
-
-from .errors import DesignError
+from ddtrack.codegen.errors import DesignError
+from ddtrack.codegen.lq import augment
+from ddtrack.firmware.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
+from ddtrack.firmware.flc import FlcWheel, output_grid
+from ddtrack.firmware.params import (
+    FirmwareParams,
+    FixedParams,
+    FlcParams,
+    FlcQParams,
+    LqiQParams,
+    LqrQParams,
+    OuterQParams,
+    PidQParams,
+    QFormat,
+    RefGenQParams,
+)
 
 RANGE_MARGIN = 2.0  # admissible speed / current = margin x (no-load speed, stall current) at v_sat
 POSITION_RANGE = 128.0  # admissible |x|, |y| of desired poses [m]
@@ -287,7 +296,6 @@ def design_lqi(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
 
     The integral format is the finest int32 format holding s_max. Its increment rnd(ts e) and the
     sum s + ds stay int64 (headroom proved for any int32 error and state), then clamp to s_max."""
-    from .design_beyond import augment
 
     p = fw.lqi
     k = np.array(p.k, dtype=float).reshape(2, 6)

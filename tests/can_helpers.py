@@ -5,9 +5,8 @@ import os
 from pathlib import Path
 
 import can
-
-from hil import can_codec as cc
-from hil.can_run import RunSpec, build_context, read_log, run_virtual
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can.run import RunSpec, build_context, read_log, run_virtual
 
 IN_VM = os.environ.get("DDTRACK_IN_VM") == "1"
 # Scheduling slack allowed on top of a stated bound: this host, and the TCG VM (software emulation,

@@ -6,21 +6,21 @@ import pytest
 
 @pytest.fixture(scope="session")
 def cfg():
-    from codegen import config
+    from ddtrack.codegen import config
 
     return config.load()
 
 
 @pytest.fixture(scope="session")
 def cal_design(cfg):
-    from codegen.design import design
+    from ddtrack.codegen.design import design
 
     return design(cfg.robot_set("calibrated"))
 
 
 @pytest.fixture(scope="session")
 def printed_design(cfg):
-    from codegen.design import design
+    from ddtrack.codegen.design import design
 
     return design(cfg)
 
@@ -35,7 +35,7 @@ def c_build_root(tmp_path_factory):
 @pytest.fixture(scope="session")
 def c_lib(cal_design, c_build_root):
     """The C firmware for the calibrated design, UBSan build, loaded with ctypes."""
-    from codegen import cbuild
+    from ddtrack.codegen.cbuild import build as cbuild
 
     return cbuild.load(cal_design.firmware, "undefined", c_build_root)
 
@@ -43,7 +43,7 @@ def c_lib(cal_design, c_build_root):
 @pytest.fixture(scope="session")
 def py(cal_design):
     """The Python fixed-point firmware behind the vector-replay interface."""
-    from codegen.cfirmware import PyBackend
+    from ddtrack.codegen.cbuild.bindings import PyBackend
 
     return PyBackend(cal_design.firmware)
 
@@ -51,6 +51,6 @@ def py(cal_design):
 @pytest.fixture(scope="session")
 def cb(c_lib):
     """The C firmware behind the same interface."""
-    from codegen.cfirmware import CBackend
+    from ddtrack.codegen.cbuild.bindings import CBackend
 
     return CBackend(c_lib)

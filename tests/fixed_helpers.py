@@ -6,13 +6,12 @@ import random
 import tracemalloc
 
 import pytest
+from ddtrack.codegen.cbuild import vectors as cvectors
+from ddtrack.codegen.cbuild.bindings import replay
+from ddtrack.firmware import Measurement, Pose, WheelRef
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN
 from hypothesis import HealthCheck
 from hypothesis import strategies as st
-
-from codegen import cvectors
-from codegen.cfirmware import replay
-from firmware_py import Measurement, Pose, WheelRef
-from firmware_py.fixed import INT32_MAX, INT32_MIN
 
 SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 unit = st.floats(-1.0, 1.0, allow_nan=False)  # a signal as a fraction of its design range

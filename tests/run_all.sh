@@ -2,7 +2,7 @@
 # Install what the tests need and run the whole suite: the README's test command, and CI's.
 #
 #   1. Debian packages: the Cortex-M cross compiler (cross-build tests) and, for the vcan
-#      tests on a kernel without CAN, what the VM needs (hil/vm.py installs those itself).
+#      tests on a kernel without CAN, what the VM needs (hil/can/vm.py installs those itself).
 #   2. ddtrack with its test extras (pip, editable).
 #   3. pytest on the host; the vcan-marked tests need SocketCAN: where this kernel has it
 #      they run in step 3 directly, otherwise step 4 runs them inside the VM (`ddtrack hil vm`).
@@ -28,8 +28,8 @@ if python3 -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, sock
 else
     python3 -m pytest -q -m "not vcan" "$@"
     if python3 -m pytest -q -m vcan --collect-only >/dev/null 2>&1; then
-        echo "run_all: this kernel has no SocketCAN; running the vcan tests in a VM (hil/vm.py)"
-        python3 -m hil.vm -- python3 -m pytest -q -p no:cacheprovider -m vcan "$@"
+        echo "run_all: this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py)"
+        python3 -m ddtrack.hil.can.vm -- python3 -m pytest -q -p no:cacheprovider -m vcan "$@"
     else
         echo "run_all: no vcan-marked tests collected"
     fi

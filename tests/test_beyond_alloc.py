@@ -5,12 +5,11 @@ import random
 from dataclasses import replace
 
 import pytest
+from ddtrack.codegen import config, design
+from ddtrack.firmware import Measurement, make_controller
+from ddtrack.firmware.params import ESTIMATOR_EXTERNAL
+from ddtrack.firmware.tracker import Tracker
 from test_fixed_alloc import MS, POSES, RS, _net_after
-
-from codegen import config, design
-from firmware_py import Measurement, make_controller
-from firmware_py.params import ESTIMATOR_EXTERNAL
-from firmware_py.tracker import Tracker
 
 
 @pytest.fixture(scope="module")

@@ -7,14 +7,14 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from codegen import config
-from codegen.design import design
-from codegen.errors import ParamError
-from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
-from hil import beyond, loop, report, scenarios
-from hil.cli import main
-from hil.reproduce import Row, Task
+from ddtrack.codegen import config
+from ddtrack.codegen.design import design
+from ddtrack.codegen.errors import ParamError
+from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
+from ddtrack.hil.cli.main import main
+from ddtrack.hil.sim import loop, scenarios
+from ddtrack.hil.studies import beyond, report
+from ddtrack.hil.studies.reproduce import Row, Task
 
 CFG = config.load().robot_set("calibrated")
 QUIET = replace(CFG, scenario=replace(CFG.scenario, noise_power=0.0, s_duration=4.0))

@@ -7,14 +7,14 @@ from dataclasses import replace
 import control
 import numpy as np
 import pytest
-
-from codegen import config
-from codegen.design import design
-from codegen.design_beyond import augment, design_lqi, random_walk_gain
-from codegen.errors import DesignError, ParamError
-from firmware_py import make_controller
-from firmware_py.lqi import LqiController
-from firmware_py.signals import STATUS_OK, STATUS_SATURATED, Measurement, WheelRef
+from ddtrack.codegen import config
+from ddtrack.codegen.design import design
+from ddtrack.codegen.design_beyond import design_lqi, random_walk_gain
+from ddtrack.codegen.errors import DesignError, ParamError
+from ddtrack.codegen.lq import augment
+from ddtrack.firmware import make_controller
+from ddtrack.firmware.lqi import LqiController
+from ddtrack.firmware.signals import STATUS_OK, STATUS_SATURATED, Measurement, WheelRef
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def d():
 
 def _disturbed_model(robot, ts):
     """Exact ZOH of the motor model with the load torques as a second input (D = tauL / J)."""
-    from codegen.design import motor_matrices
+    from ddtrack.codegen.design import motor_matrices
 
     a, b = motor_matrices(robot)
     e = np.array([[-1.0 / robot.J, 0.0], [0.0, -1.0 / robot.J], [0.0, 0.0], [0.0, 0.0]])
@@ -180,7 +180,7 @@ def test_beyond_section_is_required_and_strict():
 
 
 def test_a_bad_lqi_weight_is_a_one_line_cli_error(tmp_path, capsys):
-    from hil.cli import main
+    from ddtrack.hil.cli.main import main
 
     text = config.defaults_text().replace("lqi_R = [[1.0, 0.0], [0.0, 1.0]]", "lqi_R = [[0.0, 0.0], [0.0, 1.0]]")
     f = tmp_path / "p.toml"
@@ -191,8 +191,8 @@ def test_a_bad_lqi_weight_is_a_one_line_cli_error(tmp_path, capsys):
 
 def test_noise_effort_rate_of_the_design_report_matches_the_firmware(d):
     """The design report's (N m)^2 per second from measurement noise, against the firmware in a noisy run."""
-    from codegen.config import noise_sigma
-    from codegen.design_beyond import wheel_loop_facts
+    from ddtrack.codegen.config import noise_sigma
+    from ddtrack.codegen.design_beyond import wheel_loop_facts
 
     cfg = d.config
     k = d.beyond.k_lqi

@@ -5,12 +5,11 @@ import math
 from dataclasses import replace
 
 import pytest
+from ddtrack.firmware.outer import PoseEstimator, PoseLaw, sinc, wrap_pi
+from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, OuterParams
+from ddtrack.firmware.signals import Measurement, Pose, WheelRef
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from firmware_py.outer import PoseEstimator, PoseLaw, sinc, wrap_pi
-from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY, OuterParams
-from firmware_py.signals import Measurement, Pose, WheelRef
 
 P = OuterParams(ts=0.01, r=0.0925, d=0.37, kx=2.0, ky=10.0, kth=5.0, dv_max=0.3, domega_max=2.0,
                 dw_max=0.15, estimator=ESTIMATOR_ODOMETRY, l_xy=0.2, l_th=0.25)

@@ -1,4 +1,4 @@
-"""Robustness sweep (hil/sweep.py, `ddtrack sweep`): determinism, the batch plant, end to end."""
+"""Robustness sweep (hil/studies/sweep.py, `ddtrack sweep`): determinism, the batch plant, end to end."""
 from __future__ import annotations
 
 import json
@@ -6,12 +6,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from codegen import config
-from codegen.design import design
-from codegen.errors import ParamError
-from hil import loop, scenarios, sweep
-from hil.cli import main
+from ddtrack.codegen import config
+from ddtrack.codegen.design import design
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.cli.main import main
+from ddtrack.hil.sim import loop, scenarios
+from ddtrack.hil.studies import sweep
 
 # A 3-s S-shape keeps these runs short; the sweep code does not care about the duration.
 CFG = replace(config.load(), scenario=replace(config.load().scenario, s_duration=3.0))

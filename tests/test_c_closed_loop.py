@@ -1,7 +1,7 @@
 """Closed loop: the C firmware drives the Python plant and reproduces the Python fixed-point run exactly.
 
 `CTracker` has the API of `firmware_py.tracker.Tracker` (its reference generator and
-controller step in C); `hil.loop.run_case(..., tracker=...)` runs it against the same plant,
+controller step in C); `ddtrack.hil.sim.loop.run_case(..., tracker=...)` runs it against the same plant,
 noise and metrics code. EM, REM and LEM must be equal as floats, not close: the voltages
 applied at every step are the same numbers.
 """
@@ -9,11 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from codegen.cfirmware import CTracker
-from codegen.config import TESTS, TRAJECTORIES
-from hil import scenarios
-from hil.loop import run_case
+from ddtrack.codegen.cbuild.bindings import CTracker
+from ddtrack.codegen.config import TESTS, TRAJECTORIES
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import run_case
 
 VARIANTS = (("lqr", "exact"), ("pid", "exact"), ("flc", "exact"), ("flc", "lut"))
 

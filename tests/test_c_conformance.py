@@ -2,7 +2,7 @@
 
 The C is built with `gcc -std=c99 -Wall -Wextra -Werror -pedantic` and
 `-fsanitize=undefined -fno-sanitize-recover=all` and loaded with ctypes: any undefined
-behaviour aborts the run. The same vector set (codegen/cvectors.py: MF breakpoints +-2 LSB
+behaviour aborts the run. The same vector set (codegen/cbuild/vectors.py: MF breakpoints +-2 LSB
 on both FLC paths, rounding ties, saturation boundaries, extremes, random sequences) also
 runs through a `-fsanitize=address,undefined` build in a subprocess with the ASan runtime
 preloaded. Hypothesis adds input sequences and start states per controller, the reference
@@ -15,15 +15,25 @@ import subprocess
 import sys
 
 import pytest
+from ddtrack.codegen import cgen
+from ddtrack.codegen.cbuild import build as cbuild
+from ddtrack.codegen.cbuild import vectors as cvectors
+from ddtrack.codegen.cbuild.bindings import (
+    CBackend,
+    CFirmwareError,
+    CLib,
+    PyBackend,
+    make_controller,
+    make_refgen,
+    replay,
+)
+from ddtrack.firmware import Measurement, Pose, WheelRef
+from ddtrack.firmware import make_controller as py_controller
+from ddtrack.firmware import make_refgen as py_refgen
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
+from fixed_helpers import SETTINGS, assert_conform, i32
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen import cbuild, cgen, cvectors
-from codegen.cfirmware import CBackend, CFirmwareError, CLib, PyBackend, make_controller, make_refgen, replay
-from firmware_py import Measurement, Pose, WheelRef
-from firmware_py import make_controller as py_controller, make_refgen as py_refgen
-from firmware_py.fixed import INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
-from fixed_helpers import SETTINGS, assert_conform, i32
 
 CONTROLLERS = ("lqr", "pid", "flc_exact", "flc_lut")
 
@@ -66,7 +76,7 @@ def test_vector_set_reaches_what_it_claims(cal_design, cal_vectors, py):
             assert any(o[wheel] == lim for o in outs) and any(o[wheel] == inner for o in outs)
     fq = q.flc
     one = 1 << fq.mu_frac
-    from firmware_py.flc_fixed import term_pos
+    from ddtrack.firmware.flc_fixed import term_pos
 
     for lut in (False, True):
         scale, shift = (fq.lut_e_scale, fq.lut_e_shift) if lut else (fq.e_scale, fq.e_shift)
@@ -85,7 +95,7 @@ def test_vector_set_under_address_sanitizer(cal_design, cal_vectors, py, c_build
     lib = cbuild.build_host_lib(cal_design.firmware, "address,undefined", c_build_root)
     vec, out = tmp_path / "vectors.json", tmp_path / "out.json"
     vec.write_text(json.dumps(cal_vectors))
-    res = subprocess.run([sys.executable, "-m", "codegen.cbuild", "replay", str(lib), str(vec), str(out)],
+    res = subprocess.run([sys.executable, "-m", "ddtrack.codegen.cbuild.build", "replay", str(lib), str(vec), str(out)],
                          env=cbuild.sanitizer_env("address,undefined"), capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr[-3000:]
     got = json.loads(out.read_text())
@@ -102,7 +112,7 @@ def test_vector_set_under_address_sanitizer(cal_design, cal_vectors, py, c_build
 def test_sanitizers_are_live(cal_design, c_build_root, san, kind, finding):
     """A deliberate fault in the test shim aborts the process with the sanitizer's report."""
     lib = cbuild.build_host_lib(cal_design.firmware, san, c_build_root)
-    res = subprocess.run([sys.executable, "-m", "codegen.cbuild", "fault", str(lib), kind],
+    res = subprocess.run([sys.executable, "-m", "ddtrack.codegen.cbuild.build", "fault", str(lib), kind],
                          env=cbuild.sanitizer_env(san), capture_output=True, text=True, timeout=120)
     assert res.returncode != 0 and finding in res.stderr, res.stderr[-2000:]
 
@@ -201,7 +211,7 @@ def test_state_carries_over_and_reset_clears_it(cal_design, c_lib, unit):
     seq = [v for v in vecs if v["unit"] == unit][2]["steps"]  # the tracked-reference style
     kind, path = (unit.split("_") + ["exact"])[:2]
     ctl = make_controller(c_lib, kind, cal_design.firmware, path)
-    from firmware_py.signals import MeasurementQ, WheelRefQ
+    from ddtrack.firmware.signals import MeasurementQ, WheelRefQ
 
     m, r = MeasurementQ(), WheelRefQ()
 
@@ -264,8 +274,8 @@ def test_float_api_refgen(cal_design, c_lib, p):
 
 @pytest.fixture(scope="module")
 def absolute_design(tmp_path_factory):
-    from codegen import config
-    from codegen.design import design
+    from ddtrack.codegen import config
+    from ddtrack.codegen.design import design
 
     text = config.defaults_text()
     assert 'mode = "incremental"' in text

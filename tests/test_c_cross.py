@@ -17,9 +17,19 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
-from codegen import cbuild, cgen
-from codegen.cfirmware import CLib, FlcS, LqiS, LqrS, PidS, PoseEstS, PoseLawS, RefGenS, TrackerS
+from ddtrack.codegen import cgen
+from ddtrack.codegen.cbuild import build as cbuild
+from ddtrack.codegen.cbuild.bindings import (
+    CLib,
+    FlcS,
+    LqiS,
+    LqrS,
+    PidS,
+    PoseEstS,
+    PoseLawS,
+    RefGenS,
+    TrackerS,
+)
 
 C = cbuild.C_EXPORT
 FIXED_HEADERS = ("ddtrack_fixed_params.h", "ddtrack_flc_tables.h", "ddtrack_sin_table.h")

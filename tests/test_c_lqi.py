@@ -1,6 +1,6 @@
 """The C LQI (c_export/src/ddt_lqi.c) equals the Python fixed-point LQI bit for bit; and closed loop.
 
-The shared vector set (codegen/cvectors.py) carries the LQI's edge cases (outputs at the limits
+The shared vector set (codegen/cbuild/vectors.py) carries the LQI's edge cases (outputs at the limits
 with the wheel's own error of either sign and zero: the anti-windup sign test; integral states
 at s_max with increments that reach and cross it; out-of-range and extreme start states;
 rounding ties of rnd(Ts e)); tests/test_c_conformance.py replays the whole set in-process under
@@ -12,20 +12,24 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ddtrack.codegen.cbuild import vectors as cvectors
+from ddtrack.codegen.cbuild.bindings import (
+    CLqi,
+    CTracker,
+    LqiS,
+    make_controller,
+    replay,
+)
+from ddtrack.codegen.config import TESTS, TRAJECTORIES
+from ddtrack.firmware import Measurement, WheelRef
+from ddtrack.firmware import make_controller as py_controller
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN
+from ddtrack.firmware.signals import MeasurementQ, WheelRefQ
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import run_case
+from fixed_helpers import SETTINGS, assert_conform, i32
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen import cvectors
-from codegen.cfirmware import CLqi, CTracker, LqiS, make_controller, replay
-from codegen.config import TESTS, TRAJECTORIES
-from firmware_py import Measurement, WheelRef
-from firmware_py import make_controller as py_controller
-from firmware_py.fixed import INT32_MAX, INT32_MIN
-from firmware_py.signals import MeasurementQ, WheelRefQ
-from hil import scenarios
-from hil.loop import run_case
-from fixed_helpers import SETTINGS, assert_conform, i32
-
 
 
 @pytest.fixture(scope="module")
@@ -174,8 +178,8 @@ def test_c_lqi_tracker_is_not_trivially_the_python_one(cal_design, c_lib):
 def test_c_lqi_saturating_run_equals_python_fixed(cal_design, c_lib, tmp_path):
     """A circle in 2 s instead of 30: the LQI output sits at its limit for tens of samples, so the
     anti-windup sign test decides the integral there; C and Python still agree at every step."""
-    from codegen import config
-    from codegen.design import design
+    from ddtrack.codegen import config
+    from ddtrack.codegen.design import design
 
     f = tmp_path / "fast.toml"
     f.write_text(config.defaults_text().replace("circle_period = 30.0", "circle_period = 2.0"))

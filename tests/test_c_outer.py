@@ -1,6 +1,6 @@
 """The C outer loop (c_export/src/ddt_outer.c) equals the Python fixed-point one bit for bit.
 
-Vector set (codegen/cvectors.py `outer_vectors`: the heading wrap at +-pi, the dth clamp, the
+Vector set (codegen/cbuild/vectors.py `outer_vectors`: the heading wrap at +-pi, the dth clamp, the
 du / dq clamps and the slew limit at their thresholds +-1 LSB, the fix path with has_pose on and
 off, extremes and garbage) and hypothesis sequences with start states, UBSan build in process
 (the shared vector set also runs under ASan in test_c_conformance.py); reset; the float API; and
@@ -11,20 +11,18 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from ddtrack.codegen.cbuild import vectors as cvectors
+from ddtrack.codegen.cbuild.bindings import CPoseEstimator, CPoseLaw, CTracker, replay
+from ddtrack.codegen.config import TESTS, TRAJECTORIES
+from ddtrack.firmware import Measurement, Pose, WheelRef
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN, POS_LIMIT
+from ddtrack.firmware.outer_fixed import PoseEstimatorQ, PoseLawQ
+from ddtrack.firmware.params import ESTIMATOR_EXTERNAL
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import firmware_for, run_case, split_controller
+from fixed_helpers import SETTINGS, assert_conform
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen import cvectors
-from codegen.cfirmware import CPoseEstimator, CPoseLaw, CTracker, replay
-from codegen.config import TESTS, TRAJECTORIES
-from firmware_py import Measurement, Pose, WheelRef
-from firmware_py.fixed import INT32_MAX, INT32_MIN, POS_LIMIT
-from firmware_py.outer_fixed import PoseEstimatorQ, PoseLawQ
-from firmware_py.params import ESTIMATOR_EXTERNAL
-from hil import scenarios
-from hil.loop import firmware_for, run_case, split_controller
-from fixed_helpers import SETTINGS, assert_conform
-
 
 
 @pytest.fixture(scope="module")

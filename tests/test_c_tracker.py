@@ -8,12 +8,18 @@ import ctypes
 
 import numpy as np
 import pytest
-
-from codegen.cfirmware import TRACKER_INVALID, CFirmwareError, CTopTracker, MeasQ, PoseQ_, TrackerS
-from firmware_py.signals import STATUS_FAULT
-from hil import scenarios
-from hil.can_run import truncate
-from hil.loop import firmware_for, run_case, split_controller
+from ddtrack.codegen.cbuild.bindings import (
+    TRACKER_INVALID,
+    CFirmwareError,
+    CTopTracker,
+    MeasQ,
+    PoseQ_,
+    TrackerS,
+)
+from ddtrack.firmware.signals import STATUS_FAULT
+from ddtrack.hil.can.run import truncate
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import firmware_for, run_case, split_controller
 
 CASES = [("lqr", "exact", "circle", 2), ("pid", "exact", "s", 1), ("flc", "exact", "eight", 2),
          ("flc", "lut", "circle", 1), ("lqi", "exact", "s", 2), ("lqr+pose", "exact", "eight", 1),

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import cantools
 import pytest
-
-from hil import can_cexport
+from ddtrack.hil.can import cexport as can_cexport
 
 C_DIR = Path(__file__).resolve().parent.parent / "c_export" / "can"
 CFLAGS = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
@@ -22,7 +21,7 @@ def generated():
 
 def test_golden_header_is_current(generated):
     assert (C_DIR / "ddtrack_can_golden.h").read_text(encoding="utf-8") == generated["ddtrack_can_golden.h"], \
-        "c_export/can/ddtrack_can_golden.h is stale: run python -m hil.can_cexport"
+        "c_export/can/ddtrack_can_golden.h is stale: run python -m ddtrack.hil.can.cexport"
 
 
 def test_generated_pack_unpack_is_current(generated):

@@ -5,13 +5,12 @@ import math
 
 import cantools
 import pytest
+from ddtrack.firmware import Measurement, Voltages
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can import e2e as can_e2e
+from ddtrack.hil.can.codec import Codec
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from firmware_py import Measurement, Voltages
-from hil import can_codec as cc
-from hil import can_e2e
-from hil.can_codec import Codec
 
 p11 = pytest.importorskip("e2e.p11", reason="autosar-e2e (the test oracle) is a test extra: pip install autosar-e2e")
 
@@ -108,8 +107,8 @@ def test_enumerations_match_the_dbc(codec):
 
 
 def test_scenario_id_separates_scenarios(cfg, cal_design):
-    from hil import scenarios
-    from hil.can_run import truncate
+    from ddtrack.hil.can.run import truncate
+    from ddtrack.hil.sim import scenarios
     a = scenarios.build(cal_design.config, "circle", 1)
     ids = {cc.scenario_id(a), cc.scenario_id(scenarios.build(cal_design.config, "circle", 2)),
            cc.scenario_id(scenarios.build(cal_design.config, "s", 1)), cc.scenario_id(truncate(a, 100)),

@@ -3,12 +3,11 @@ from __future__ import annotations
 
 import can
 import pytest
+from ddtrack.hil.can import e2e as can_e2e
+from ddtrack.hil.can.codec import Codec
+from ddtrack.hil.can.e2e import E2EChannel, Receiver, RxClass
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from hil import can_e2e
-from hil.can_codec import Codec
-from hil.can_e2e import E2EChannel, Receiver, RxClass
 
 e2e_crc = pytest.importorskip("e2e.crc", reason="autosar-e2e (the test oracle) is a test extra: pip install autosar-e2e")
 import e2e.p01 as p01  # noqa: E402

@@ -3,14 +3,21 @@ from __future__ import annotations
 
 import can
 import pytest
-
-from can_helpers import SLACK_S, RunSpec, assert_log_complete, build_context, classes, events, virtual_run
-from codegen.errors import ParamError
-from hil import can_codec as cc
-from hil import can_run
-from hil.can_codec import Codec
-from hil.can_e2e import Receiver, RxClass
-from hil.can_faults import FaultInjector, parse_fault
+from can_helpers import (
+    SLACK_S,
+    RunSpec,
+    assert_log_complete,
+    build_context,
+    classes,
+    events,
+    virtual_run,
+)
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can import run as can_run
+from ddtrack.hil.can.codec import Codec
+from ddtrack.hil.can.e2e import Receiver, RxClass
+from ddtrack.hil.can.faults import FaultInjector, parse_fault
 
 WAIT = 0.15  # lockstep wait for a missing frame in these tests [s]
 

@@ -7,12 +7,13 @@ import subprocess
 import sys
 
 import pytest
-
 from can_helpers import RunSpec, assert_log_complete, build_context, virtual_run
-from hil import can_codec as cc
-from hil import can_run, cli, vm
-from hil.can_bus import af_can_reason, bus_config
-from hil.loop import run_case
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can import run as can_run
+from ddtrack.hil.can import vm
+from ddtrack.hil.can.bus import af_can_reason, bus_config
+from ddtrack.hil.cli import main as cli
+from ddtrack.hil.sim.loop import run_case
 
 
 @pytest.mark.parametrize("controller, trajectory, test, steps", [
@@ -141,7 +142,7 @@ def test_cli_errors_are_one_line(capsys, tmp_path, argv, message):
 
 
 def test_cli_refuses_a_period_the_dbc_does_not_have(capsys, tmp_path):
-    from codegen import config
+    from ddtrack.codegen import config
     text = config.defaults_text().replace("Ts = 0.01", "Ts = 0.015")  # N Ts < 2: the design accepts it, the DBC does not
     (tmp_path / "p.toml").write_text(text)
     code, out, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--params", str(tmp_path / "p.toml"),
@@ -182,7 +183,7 @@ def test_bus_config_precedence(tmp_path, monkeypatch):
 
 def test_node_modules_do_not_import_the_design_tooling():
     # A node process must start fast (inside the VM importing python-control takes minutes).
-    code = ("import sys, hil.cmd_hil, hil.can_run, hil.can_nodes; "
+    code = ("import sys, ddtrack.hil.cli.hil, ddtrack.hil.can.run, ddtrack.hil.can.nodes; "
             "bad = [m for m in ('control', 'matplotlib', 'scipy') if m in sys.modules]; print(bad); "
             "sys.exit(1 if bad else 0)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
@@ -206,8 +207,8 @@ def test_fixed_point_and_c_firmware_pass_through(capsys, tmp_path, arith, contro
 def test_design_cache_is_exact_and_keyed(tmp_path, monkeypatch, cfg):
     from dataclasses import replace
 
-    from codegen.design import design
-    from hil import can_design
+    from ddtrack.codegen.design import design
+    from ddtrack.hil.can import design as can_design
     monkeypatch.setenv(can_design.CACHE_ENV, str(tmp_path))
     c = cfg.robot_set("calibrated")
     fresh = can_design.node_design(c)  # computed, then stored
@@ -227,7 +228,7 @@ def test_one_cpu_pins_this_thread_and_its_children_then_restores():
     import os
     import threading
 
-    from hil.can_run import one_cpu
+    from ddtrack.hil.can.run import one_cpu
 
     before = os.sched_getaffinity(0)
     seen = {}
@@ -259,7 +260,7 @@ def test_a_lost_pose_fix_means_dead_reckoning_not_fault(tmp_path):
 def test_pose_frames_round_trip_and_wrap_the_heading():
     import math
 
-    from firmware_py import Measurement
+    from ddtrack.firmware import Measurement
 
     q = cc.Codec()
     m = Measurement()

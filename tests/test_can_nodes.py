@@ -5,16 +5,21 @@ from collections import deque
 
 import can
 import pytest
+from ddtrack.firmware import Measurement
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can.codec import Codec
+from ddtrack.hil.can.e2e import E2EChannel, RxClass
+from ddtrack.hil.can.nodes import (
+    LOCKSTEP,
+    REALTIME,
+    ControllerNode,
+    PlantNode,
+    link_timing,
+)
+from ddtrack.hil.can.run import RunSpec, build_context
+from ddtrack.hil.sim.loop import ControllerSide
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from firmware_py import Measurement
-from hil import can_codec as cc
-from hil.can_codec import Codec
-from hil.can_e2e import E2EChannel, RxClass
-from hil.can_nodes import LOCKSTEP, REALTIME, ControllerNode, PlantNode, link_timing
-from hil.can_run import RunSpec, build_context
-from hil.loop import ControllerSide
 
 P = 0.01
 

@@ -2,8 +2,7 @@
 from __future__ import annotations
 
 import pytest
-
-from hil.can_timing import PeriodMonitor, Samples, report_text
+from ddtrack.hil.can.timing import PeriodMonitor, Samples, report_text
 
 
 def test_regular_frames_have_no_jitter_and_no_miss():

@@ -1,7 +1,7 @@
 """Over a real SocketCAN vcan0, plant and controller as two processes: equality, real time, kill, SIGSTOP.
 
 These need vcan0 (`ip link add dev vcan0 type vcan && ip link set up vcan0`). On a kernel without CAN
-they are skipped here and run inside the VM: `python -m hil.vm -- python -m pytest -m vcan
+they are skipped here and run inside the VM: `python -m ddtrack.hil.can.vm -- python -m pytest -m vcan
 tests/test_can_vcan.py`. Inside the VM (software emulation on shared host cores) timing slack is
 larger; see `can_helpers.SLACK_S` and docs/hil.md.
 """
@@ -14,18 +14,17 @@ from pathlib import Path
 
 import can
 import pytest
-
 from can_helpers import IN_VM, SLACK_S, RunSpec, assert_log_complete, build_context
-from hil import can_codec as cc
-from hil import can_run
-from hil.can_bus import open_bus, vcan_reason
-from hil.can_e2e import Receiver, RxClass
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can import run as can_run
+from ddtrack.hil.can.bus import open_bus, vcan_reason
+from ddtrack.hil.can.e2e import Receiver, RxClass
 
 CHANNEL = os.environ.get("DDTRACK_VCAN", "vcan0")
 _why = vcan_reason(CHANNEL)
 pytestmark = [pytest.mark.vcan,
               pytest.mark.skipif(_why is not None, reason=f"needs SocketCAN {CHANNEL}: {_why or ''}; run these "
-                                                          "inside `python -m hil.vm -- python -m pytest -m vcan`")]
+                                                          "inside `python -m ddtrack.hil.can.vm -- python -m pytest -m vcan`")]
 BUS = {"interface": "socketcan", "channel": CHANNEL}
 # Lockstep wait inside the VM: a frame there can take 100+ ms (TCG), and a wait that short would count
 # it as lost and break the equality the test checks.

@@ -7,11 +7,10 @@ import re
 import subprocess
 
 import pytest
-
-from codegen import cgen
-from codegen.cmd_codegen import DEFAULT_OUT
-from codegen.design import design
-from hil.cli import main
+from ddtrack.codegen import cgen
+from ddtrack.codegen.design import design
+from ddtrack.hil.cli.codegen import DEFAULT_OUT
+from ddtrack.hil.cli.main import main
 
 HEADERS = ("ddtrack_params.h", "ddtrack_fixed_params.h", "ddtrack_flc_tables.h", "ddtrack_sin_table.h")
 
@@ -115,7 +114,7 @@ def test_headers_compile_pedantic(tmp_path, cal_design):
 
 def _bad_params(tmp_path, old, new):
     """The defaults with `old` replaced: a literal, or `key=` for the value of that key."""
-    from codegen import config
+    from ddtrack.codegen import config
 
     text = config.defaults_text()
     if old.endswith("="):

@@ -3,10 +3,9 @@ import subprocess
 import sys
 
 import pytest
-
-from codegen import config
-from codegen.errors import ParamError
-from hil.cli import main
+from ddtrack.codegen import config
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.cli.main import main
 
 
 def _write(tmp_path, text):
@@ -70,7 +69,7 @@ def test_cli_bad_choices_exit_2(capsys, argv, msg):
 
 def test_cli_bad_params_file_exit_2_no_traceback(tmp_path):
     path = _write(tmp_path, _defaults_with("J = 0.015", "J = -1"))
-    proc = subprocess.run([sys.executable, "-m", "hil.cli", "reproduce", "--params", path, "--out", str(tmp_path)],
+    proc = subprocess.run([sys.executable, "-m", "ddtrack.hil.cli", "reproduce", "--params", path, "--out", str(tmp_path)],
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2
     assert proc.stderr.strip() == "ddtrack: error: robot.J = -1: must be > 0"

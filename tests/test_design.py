@@ -4,9 +4,14 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.linalg
-
-from codegen.design import check_controllable, design_lqr, discretize, pid_closed_loop_poles, table_i_rules
-from codegen.errors import DesignError
+from ddtrack.codegen.design import (
+    check_controllable,
+    design_lqr,
+    discretize,
+    pid_closed_loop_poles,
+    table_i_rules,
+)
+from ddtrack.codegen.errors import DesignError
 
 
 def test_discrete_model_is_controllable(cfg, cal_design):

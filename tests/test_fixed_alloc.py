@@ -8,10 +8,9 @@ its step: one leaked object a step would show as >= 240 kB.
 from __future__ import annotations
 
 import pytest
-
-from codegen import config, design
-from firmware_py import make_controller, make_refgen
-from firmware_py.tracker import Tracker
+from ddtrack.codegen import config, design
+from ddtrack.firmware import make_controller, make_refgen
+from ddtrack.firmware.tracker import Tracker
 from fixed_helpers import alloc_inputs, net_allocations
 
 N_STEPS = 10_000

@@ -1,18 +1,33 @@
-"""firmware_py.fixed against an exact model (fractions.Fraction): rounding, ties, saturation."""
+"""ddtrack.firmware.fixed against an exact model (fractions.Fraction): rounding, ties, saturation."""
 from __future__ import annotations
 
 import math
 from fractions import Fraction
 
 import pytest
+from ddtrack.firmware import fixed
+from ddtrack.firmware.fixed import (
+    INT32_MAX,
+    INT32_MIN,
+    INT64_MAX,
+    INT64_MIN,
+    POS_LIMIT,
+    add_sat,
+    angle_to_bam,
+    bam_to_angle,
+    dequantize,
+    div_nearest,
+    mul_shift,
+    quantize,
+    quantize_pos,
+    rshift_round,
+    sat32,
+    sub_sat,
+    wrap_bam,
+)
+from ddtrack.firmware.params import QFormat
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-
-from firmware_py import fixed
-from firmware_py.fixed import (INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT, add_sat, angle_to_bam,
-                               bam_to_angle, dequantize, div_nearest, mul_shift, quantize, quantize_pos,
-                               rshift_round, sat32, sub_sat, wrap_bam)
-from firmware_py.params import QFormat
 
 int32s = st.integers(INT32_MIN, INT32_MAX)
 int64s = st.integers(INT64_MIN // 2, INT64_MAX // 2)  # room for the rounding term, as the design proves

@@ -12,11 +12,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
-from codegen.design import design
-from hil import scenarios
-from hil.loop import run_case
+from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
+from ddtrack.codegen.design import design
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import run_case
 
 TOL = 0.02
 

@@ -10,18 +10,16 @@ import math
 import random
 
 import pytest
+from ddtrack.codegen import scaling
+from ddtrack.firmware import Measurement, Pose, WheelRef, make_controller, make_refgen
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN, dequantize, quantize
+from ddtrack.firmware.flc import FlcWheel
+from ddtrack.firmware.flc_fixed import FlcWheelQ
+from ddtrack.firmware.refgen_fixed import cos_bam, sin_bam
+from ddtrack.firmware.signals import STATUS_SATURATED, MeasurementQ, PoseQ, WheelRefQ
+from fixed_helpers import SETTINGS, input_sequence, ranges, set_inputs, unit
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen import scaling
-from firmware_py import Measurement, Pose, WheelRef, make_controller, make_refgen
-from firmware_py.fixed import INT32_MAX, INT32_MIN, dequantize, quantize
-from firmware_py.flc import FlcWheel
-from firmware_py.flc_fixed import FlcWheelQ
-from firmware_py.refgen_fixed import cos_bam, sin_bam
-from firmware_py.signals import STATUS_SATURATED, MeasurementQ, PoseQ, WheelRefQ
-from fixed_helpers import SETTINGS, input_sequence, ranges, set_inputs, unit
-
 
 
 @pytest.fixture(scope="module")

@@ -6,11 +6,10 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from codegen import scaling
-from codegen.errors import DesignError
-from firmware_py.fixed import INT32_MAX, INT64_MAX, POS_LIMIT, dequantize
-from hil import cli
+from ddtrack.codegen import scaling
+from ddtrack.codegen.errors import DesignError
+from ddtrack.firmware.fixed import INT32_MAX, INT64_MAX, POS_LIMIT, dequantize
+from ddtrack.hil.cli import main as cli
 
 
 @pytest.fixture(scope="module")
@@ -140,7 +139,7 @@ def test_cli_simulate_fixed(capsys):
 
 
 def test_compare_text_summarises_each_family_apart():
-    from hil.cmd_fixed import compare_text
+    from ddtrack.hil.cli.fixed import compare_text
 
     def row(c, f, q, **kw):
         return {"trajectory": "s", "test": 1, "controller": c, "float": f, "fixed": q, **kw}

@@ -2,10 +2,9 @@
 import fuzzylite as fl
 import numpy as np
 import pytest
-
-from codegen.design import table_i_rules
-from firmware_py.flc import FlcWheel, fuzzify
-from firmware_py.params import FUZZY_TERMS, FlcParams
+from ddtrack.codegen.design import table_i_rules
+from ddtrack.firmware.flc import FlcWheel, fuzzify
+from ddtrack.firmware.params import FUZZY_TERMS, FlcParams
 
 
 def params(e_max=2.0, de_max=1.5, out_max=0.3, resolution=100, incremental=False):

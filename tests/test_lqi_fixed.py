@@ -13,19 +13,30 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from ddtrack.codegen import scaling
+from ddtrack.codegen.errors import DesignError
+from ddtrack.codegen.lq import augment
+from ddtrack.firmware import Measurement, WheelRef, make_controller
+from ddtrack.firmware.fixed import INT32_MAX, INT32_MIN, INT64_MAX, dequantize, quantize
+from ddtrack.firmware.lqi_fixed import LqiControllerQ, holds
+from ddtrack.firmware.signals import (
+    STATUS_OK,
+    STATUS_SATURATED,
+    MeasurementQ,
+    WheelRefQ,
+)
+from ddtrack.firmware.tracker import Tracker
+from fixed_helpers import (
+    SETTINGS,
+    alloc_inputs,
+    input_sequence,
+    net_allocations,
+    ranges,
+    set_inputs,
+    unit,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen import scaling
-from codegen.design_beyond import augment
-from codegen.errors import DesignError
-from firmware_py import Measurement, WheelRef, make_controller
-from firmware_py.fixed import INT32_MAX, INT32_MIN, INT64_MAX, dequantize, quantize
-from firmware_py.lqi_fixed import LqiControllerQ, holds
-from firmware_py.signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, WheelRefQ
-from firmware_py.tracker import Tracker
-from fixed_helpers import SETTINGS, alloc_inputs, input_sequence, net_allocations, ranges, set_inputs, unit
-
 
 
 @pytest.fixture(scope="module")
@@ -405,7 +416,7 @@ def test_a_leak_in_the_lqi_would_be_seen(d):
 
 
 def test_cli_simulate_fixed_lqi(capsys):
-    from hil import cli
+    from ddtrack.hil.cli import main as cli
 
     assert cli.main(["simulate", "--arith", "fixed", "--controller", "lqi", "--trajectory", "s", "--test", "1"]) == 0
     assert "lqi (fixed)" in capsys.readouterr().out

@@ -1,11 +1,10 @@
 """LQR law: exact per-step values, feedforward holds the steady state, saturation."""
 import numpy as np
 import pytest
-
-from firmware_py.lqr import LqrController
-from firmware_py.params import LqrParams
-from firmware_py.signals import STATUS_OK, STATUS_SATURATED, Measurement, WheelRef
-from hil.plant import Plant
+from ddtrack.firmware.lqr import LqrController
+from ddtrack.firmware.params import LqrParams
+from ddtrack.firmware.signals import STATUS_OK, STATUS_SATURATED, Measurement, WheelRef
+from ddtrack.hil.sim.plant import Plant
 
 
 def test_exact_values_and_sign(cal_design):

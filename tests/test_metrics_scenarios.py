@@ -3,8 +3,7 @@ import math
 
 import numpy as np
 import pytest
-
-from hil import metrics, scenarios
+from ddtrack.hil.sim import metrics, scenarios
 
 
 def test_em_constant_offset_and_wrapping():
@@ -60,7 +59,7 @@ def test_noise_is_seeded_shared_and_scaled(cfg):
 
 
 def test_bad_trajectory_and_test(cfg):
-    from codegen.errors import ParamError
+    from ddtrack.codegen.errors import ParamError
     with pytest.raises(ParamError, match="trajectory"):
         scenarios.build(cfg, "square", 1)
     with pytest.raises(ParamError, match="test"):

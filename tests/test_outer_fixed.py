@@ -15,21 +15,28 @@ import random
 
 import numpy as np
 import pytest
+from ddtrack.codegen.config import TESTS, TRAJECTORIES
+from ddtrack.firmware import Measurement, Pose, WheelRef
+from ddtrack.firmware.fixed import (
+    INT32_MAX,
+    INT32_MIN,
+    POS_LIMIT,
+    angle_to_bam,
+    bam_to_angle,
+    dequantize,
+    quantize,
+    quantize_pos,
+)
+from ddtrack.firmware.outer import PoseEstimator, PoseLaw, wrap_pi
+from ddtrack.firmware.outer_fixed import PoseEstimatorQ, PoseLawQ, mul_q30_pos
+from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
+from ddtrack.firmware.signals import MeasurementQ, PoseQ, WheelRefQ
+from ddtrack.firmware.tracker import Tracker
+from ddtrack.hil.sim import scenarios
+from ddtrack.hil.sim.loop import run_case
+from fixed_helpers import SETTINGS, net_allocations
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from codegen.config import TESTS, TRAJECTORIES
-from firmware_py import Measurement, Pose, WheelRef
-from firmware_py.fixed import INT32_MAX, INT32_MIN, POS_LIMIT, angle_to_bam, bam_to_angle, dequantize, quantize, \
-    quantize_pos
-from firmware_py.outer import PoseEstimator, PoseLaw, wrap_pi
-from firmware_py.outer_fixed import PoseEstimatorQ, PoseLawQ, mul_q30_pos
-from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
-from firmware_py.signals import MeasurementQ, PoseQ, WheelRefQ
-from firmware_py.tracker import Tracker
-from hil import scenarios
-from hil.loop import run_case
-from fixed_helpers import SETTINGS, net_allocations
 
 TOL = 0.02
 
@@ -341,7 +348,7 @@ def test_step_is_step_q_between_quantize_and_dequantize(d, oq):
 def test_tracker_reset_replays_exactly(d, kind):
     sc = scenarios.build(d.config, "s", 1)
     a = run_case(d, sc, kind + "+pose+ext", "fixed")
-    tr = Tracker(__import__("hil.loop", fromlist=["firmware_for"]).firmware_for(d.firmware, ESTIMATOR_EXTERNAL),
+    tr = Tracker(__import__("ddtrack.hil.sim.loop", fromlist=["firmware_for"]).firmware_for(d.firmware, ESTIMATOR_EXTERNAL),
                  kind, "fixed", outer=True)
     b = run_case(d, sc, kind + "+pose+ext", "fixed", tracker=tr)
     tr.reset()
@@ -361,7 +368,7 @@ def test_fixed_outer_needs_fixed_outer_params(d):
 
 @pytest.mark.parametrize("kind", ["lqr", "flc", "lqi"])
 def test_tracker_with_outer_loop_step_is_allocation_free(d, kind):
-    from hil.loop import firmware_for
+    from ddtrack.hil.sim.loop import firmware_for
 
     tr = Tracker(firmware_for(d.firmware, ESTIMATOR_EXTERNAL), kind, "fixed", outer=True)
     rnd = random.Random(0)
@@ -442,8 +449,8 @@ def test_fixed_outer_loop_follows_the_float_one_along_a_flc_run(d, oq):
 
 
 def test_simulate_runs_the_fixed_outer_loop(tmp_path, capsys):
-    from codegen import config
-    from hil.cli import main
+    from ddtrack.codegen import config
+    from ddtrack.hil.cli.main import main
 
     f = tmp_path / "p.toml"
     f.write_text(config.defaults_text().replace("s_duration = 10.0", "s_duration = 2.0"))

@@ -9,9 +9,8 @@ import math
 import numpy as np
 import pytest
 import sympy as sp
+from ddtrack.hil.sim import scenarios
 from scipy.integrate import quad
-
-from hil import scenarios
 
 t = sp.symbols("t", real=True)
 # SPEC section 3, as printed there (circle: diameter 4 m, one lap in 30 s from (2, 0)).

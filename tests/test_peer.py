@@ -1,8 +1,7 @@
 """The whole closed loop against the same loop built independently with python-control."""
 import numpy as np
 import pytest
-
-from hil import loop, peer, scenarios
+from ddtrack.hil.sim import loop, peer, scenarios
 
 
 @pytest.mark.parametrize("kind, trajectory, test", [("lqr", "eight", 2), ("pid", "s", 2), ("pid", "circle", 1)])

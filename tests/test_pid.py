@@ -2,11 +2,10 @@
 import control
 import numpy as np
 import pytest
-
-from codegen.design import pid_transfer
-from firmware_py.params import PidParams
-from firmware_py.pid import PidController, PidWheel
-from firmware_py.signals import Measurement, WheelRef
+from ddtrack.codegen.design import pid_transfer
+from ddtrack.firmware.params import PidParams
+from ddtrack.firmware.pid import PidController, PidWheel
+from ddtrack.firmware.signals import Measurement, WheelRef
 
 PAPER = PidParams(kp=0.07425, ki=1.06889, kd=0.00125, n=100.0, ts=0.01, u_min=-1e9, u_max=1e9)
 

@@ -4,14 +4,13 @@ import math
 import control
 import numpy as np
 import pytest
+from ddtrack.codegen.design import motor_matrices
+from ddtrack.hil.sim.plant import Plant, no_torque, torque_test2
 from scipy.integrate import solve_ivp
-
-from codegen.design import motor_matrices
-from hil.plant import Plant, no_torque, torque_test2
 
 
 def rhs_from_spec(robot, v, load):
-    """SPEC section 1, written independently of hil.plant."""
+    """SPEC section 1, written independently of ddtrack.hil.sim.plant."""
     def f(t, s):
         x, y, th, wr, wl, ir, il = s
         tr, tl = load(t)

@@ -2,11 +2,10 @@
 import math
 
 import numpy as np
+from ddtrack.firmware import Pose, RefGen
+from ddtrack.firmware.params import RefGenParams
 from hypothesis import given, settings
 from hypothesis import strategies as st
-
-from firmware_py import Pose, RefGen
-from firmware_py.params import RefGenParams
 
 P = RefGenParams(ts=0.01, r=0.0925, d=0.37)
 finite = st.floats(-10, 10, allow_nan=False)
@@ -45,7 +44,7 @@ def test_closed_form_eq21_22(v, om, th):
 
 
 def test_circle_reference_converges_to_path_speeds(cfg):
-    from hil.scenarios import build
+    from ddtrack.hil.sim.scenarios import build
     sc = build(cfg, "circle", 1)
     rg = RefGen(RefGenParams(ts=sc.ts, r=cfg.robot.r, d=cfg.robot.d))
     vel = math.pi * cfg.scenario.circle_diameter / cfg.scenario.circle_period

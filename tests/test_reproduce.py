@@ -2,9 +2,9 @@
 import json
 
 import numpy as np
-
-from hil import loop, reproduce, scenarios
-from hil.cli import main
+from ddtrack.hil.cli.main import main
+from ddtrack.hil.sim import loop, scenarios
+from ddtrack.hil.studies import reproduce
 
 
 def test_closed_loop_without_noise_tracks_closely(cal_design):

@@ -1,5 +1,5 @@
 """FLC universe grid search: ranks by the sum of EM and can tell a bad universe from a good one."""
-from hil import tune
+from ddtrack.hil.studies import tune
 
 
 def test_tune_ranks_points(cfg, monkeypatch):

@@ -1,4 +1,4 @@
-"""Tests of hil.vm.
+"""Tests of ddtrack.hil.can.vm.
 
 Everything except the ``vmboot`` test runs on the host without booting a VM.
 The ``vmboot`` test boots the real VM (~15-25 s per boot, TCG) and only runs
@@ -16,8 +16,7 @@ import sys
 import textwrap
 
 import pytest
-
-from hil import vm
+from ddtrack.hil.can import vm
 
 TRICKY = ["python3", "-c", "print('a b')", "two words", 'dq"uote', "sq'uote",
           "$HOME", "`id`", "a;b&&c|d", "", "back\\slash", "new\nline", "*"]

@@ -3,7 +3,7 @@
  * @brief AUTOSAR E2E profile 11 (both Data ID bytes) for the ddtrack HIL frames,
  *        and the sender-side saturating signal conversion.
  *
- * Mirrors hil/can_e2e.py and hil/can_codec.py operation for operation:
+ * Mirrors hil/can/e2e.py and hil/can/codec.py operation for operation:
  * byte 0 = CRC-8 SAE J1850 (poly 0x1D) over Data ID low, Data ID high and
  * bytes 1..len-1; low nibble of byte 1 = alive counter 0..14.
  * No heap, no global state; all state lives in caller-owned structs.
@@ -21,7 +21,7 @@ extern "C" {
 
 #define DDTRACK_E2E_COUNTER_MODULO (15u)
 
-/** Receiver classification of one frame (hil/can_e2e.py RxClass, same values). */
+/** Receiver classification of one frame (hil/can/e2e.py RxClass, same values). */
 typedef enum {
     DDTRACK_RX_OK = 0,             /**< next counter, or the first valid frame */
     DDTRACK_RX_REPEATED = 1,       /**< same counter again: no new data */

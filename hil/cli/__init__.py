@@ -1,0 +1,1 @@
+"""The `ddtrack` command line: `main.py` builds the parser, every other module is one command."""

@@ -1,0 +1,5 @@
+import sys
+
+from ddtrack.hil.cli.main import main
+
+sys.exit(main())

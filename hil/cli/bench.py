@@ -1,0 +1,33 @@
+"""`ddtrack bench`: speed, step cost and footprint against peers, written to docs/benchmarks.md."""
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+
+from ddtrack.hil.studies import bench
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bench", help="measure speed, cost and footprint; write docs/benchmarks.md")
+    p.add_argument("--repeat", type=int, default=3, help="timing repeats, best kept (default 3)")
+    p.add_argument("--out", default="docs/benchmarks.md", help="markdown report (default docs/benchmarks.md)")
+    p.add_argument("--quick", action="store_true", help="fewer repeats and shorter HIL runs")
+    p.set_defaults(func=cmd_bench)
+
+
+def cmd_bench(args) -> int:
+    repeat = 1 if args.quick else args.repeat
+    t0 = time.perf_counter()
+    sections = [bench.sim_speed(repeat), bench.alloc_per_step(), bench.peak_rss_reproduce()]
+    for fn in bench.EXTRA_SECTIONS.values():
+        sections.append(fn(args))
+    cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}")
+    body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); bench.machine: {bench.machine()}.",
+            "Timings are the best of the repeats; every ratio is between numbers of this one run.", ""]
+    for s in sections:
+        body += [f"## {s.title}", ""] + s.lines + [""]
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text("\n".join(body), encoding="utf-8")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0

@@ -1,0 +1,35 @@
+"""`ddtrack fixed`: the fixed-point design (Q formats, headroom, quantized gains, bounds)."""
+from __future__ import annotations
+
+import json
+
+from ddtrack.codegen import config as config_mod
+from ddtrack.codegen.design import design
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.studies.fixed import compare, compare_text, facts, text
+from ddtrack.hil.studies.reproduce import PARAM_SETS
+
+
+def register(sub) -> None:
+    p = sub.add_parser("fixed", help="print the fixed-point scaling: Q formats, headroom proofs, gains, error bounds")
+    p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
+    p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
+    p.add_argument("--no-lut-bound", action="store_true", help="skip the LUT bound (its verification takes seconds)")
+    p.add_argument("--json", action="store_true", help="print JSON instead of text")
+    p.add_argument("--compare", action="store_true",
+                   help="also run the 18 cases, and the LQI and the outer-loop controllers on the 6 rows, in float, "
+                        "fixed and fixed with the FLC LUT, and print the EM differences")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes for --compare (default: one per core)")
+    p.set_defaults(func=cmd_fixed)
+
+
+def cmd_fixed(args) -> int:
+    cfg = config_mod.load(args.params)
+    if args.param_set not in PARAM_SETS:
+        raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
+    d = design(cfg.robot_set(args.param_set))
+    f = facts(d, lut=not args.no_lut_bound)
+    if args.compare:
+        f["em"] = compare(cfg, args.param_set, args.jobs)
+    print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else ""))
+    return 0

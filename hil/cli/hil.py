@@ -1,0 +1,294 @@
+"""`ddtrack hil ...`: the CAN HIL link (plant, controller, run, replay, vm). See docs/hil.md."""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.can import codec as cc
+from ddtrack.hil.can import run as can_run
+from ddtrack.hil.can import vm
+from ddtrack.hil.can.bus import LinkError, bus_config
+from ddtrack.hil.can.nodes import LOCKSTEP, MODES, REALTIME
+from ddtrack.hil.can.run import RunSpec
+
+
+def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
+    g = p.add_argument_group("scenario (both processes must get the same)")
+    d = (lambda v: v) if defaults else (lambda v: None)
+    g.add_argument("--params", metavar="FILE", help="parameter file (TOML); see `ddtrack params`")
+    g.add_argument("--set", dest="param_set", default=d("calibrated"), help="'calibrated' (default) or 'printed'")
+    g.add_argument("--controller", default=d("lqr"), help=f"one of {', '.join(CONTROLLERS)} or lqi, each optionally +pose or +pose+odo (outer pose loop on odometry) (default lqr)")
+    g.add_argument("--arith", choices=can_run.HIL_ARITHMETICS, default=d("float"),
+                   help="the controller's firmware: Python float (default), Python fixed point, or c: the C firmware "
+                        "of c_export/ built for this design (gcc) and run through ctypes")
+    g.add_argument("--trajectory", default=d("circle"), help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
+    g.add_argument("--test", default=d("1"), help="1 (no load torque, default) or 2 (the paper's load torques)")
+    g.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
+    g.add_argument("--steps", type=int, help="run only the first N samples of the scenario")
+
+
+def _bus_args(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("bus (python-can configuration; default socketcan on vcan0)")
+    g.add_argument("--interface", help="python-can interface (else CAN_INTERFACE, can.conf, or socketcan)")
+    g.add_argument("--channel", help="channel (else CAN_CHANNEL, can.conf, or vcan0)")
+    g.add_argument("--can-config", metavar="FILE", help="python-can config file to read")
+    g.add_argument("--can-context", metavar="SECTION", help="section of the config file (python-can context)")
+
+
+def _timing_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
+    g = p.add_argument_group("timing")
+    g.add_argument("--mode", choices=MODES, default=REALTIME if defaults else None,
+                   help="realtime: 10 ms wall clock (default); lockstep: the plant waits for every command")
+    g.add_argument("--cmd-timeout", type=float, metavar="S", help="plant: zero voltage after S s without a command "
+                                                                   "(default 0.05)")
+    g.add_argument("--lockstep-wait", type=float, metavar="S",
+                   help="lockstep: longest wait for one frame before it counts as missing (default 0.25)")
+    g.add_argument("--peer-timeout", type=float, metavar="S",
+                   help="abort after S s without a valid frame from the peer (default 2, lockstep max(2, 8 x wait))")
+    g.add_argument("--start-timeout", type=float, metavar="S", help="wait S s for the peer to start (default 60)")
+    g.add_argument("--rt-priority", type=int, metavar="N", help="run the node threads under SCHED_FIFO priority N "
+                                                                 "(1..99; needs root or CAP_SYS_NICE)")
+
+
+def register(sub) -> None:
+    top = sub.add_parser("hil", help="CAN HIL link: plant and controller processes over python-can")
+    hs = top.add_subparsers(dest="hil_command", required=True, parser_class=type(top))
+
+    p = hs.add_parser("plant", help="the plant simulator process")
+    _scenario_args(p)
+    _bus_args(p)
+    _timing_args(p)
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="fault on the plant's frames")
+    p.add_argument("--out", default="out/hil", metavar="DIR", help="log and summary folder (default out/hil)")
+    p.set_defaults(func=cmd_plant)
+
+    p = hs.add_parser("controller", help="the controller (firmware) process")
+    _scenario_args(p)
+    _bus_args(p)
+    _timing_args(p)
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="fault on the controller's frames")
+    p.add_argument("--out", default="out/hil", metavar="DIR", help="log and summary folder (default out/hil)")
+    p.set_defaults(func=cmd_controller)
+
+    p = hs.add_parser("run", help="start plant and controller, run a scenario, report EM/REM/LEM and timing")
+    _scenario_args(p)
+    _bus_args(p)
+    _timing_args(p)
+    p.add_argument("--plant-fault", action="append", default=[], metavar="SPEC", help="fault on the plant's frames")
+    p.add_argument("--controller-fault", action="append", default=[], metavar="SPEC",
+                   help="fault on the controller's frames")
+    p.add_argument("--out", default="out/hil", metavar="DIR", help="logs and summaries (default out/hil)")
+    p.set_defaults(func=cmd_run)
+
+    p = hs.add_parser("replay", help="feed a recorded log's plant frames to the controller again")
+    p.add_argument("log", metavar="LOG", help="candump log of a run (plant.log or controller.log)")
+    p.add_argument("--summary", metavar="JSON", help="the run's summary (default: controller.json or plant.json "
+                                                     "beside LOG); gives the scenario and timing")
+    _scenario_args(p, defaults=False)
+    _timing_args(p, defaults=False)
+    p.set_defaults(func=cmd_replay)
+
+    p = hs.add_parser("vm", help="run CMD inside a small VM that has a real vcan0 (for hosts without CAN)")
+    vm.add_arguments(p)
+    p.set_defaults(func=vm.run_from_args)
+
+
+# -- helpers ----------------------------------------------------------------------------------------------------
+
+def _spec(args) -> RunSpec:
+    try:
+        test = int(args.test)
+    except (TypeError, ValueError):
+        raise ParamError("--test", args.test, "must be 1 or 2") from None
+    return RunSpec(trajectory=args.trajectory, test=test, controller=args.controller, arith=args.arith,
+                   param_set=args.param_set, params=args.params, start=args.start, steps=args.steps)
+
+
+def _timing_kw(args) -> dict:
+    return {"cmd_timeout": args.cmd_timeout, "lockstep_wait": args.lockstep_wait,
+            "peer_timeout": args.peer_timeout, "start_timeout": args.start_timeout}
+
+
+def _context(args):
+    return can_run.build_context(_spec(args), args.mode, rt_priority=args.rt_priority, **_timing_kw(args))
+
+
+def _bus(args) -> dict:
+    return bus_config(args.interface, args.channel, args.can_config, args.can_context)
+
+
+def _out(args) -> Path:
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    return out
+
+
+def _single_process_bus(cfg: dict, role: str) -> None:
+    if cfg.get("interface") == "virtual":
+        raise ParamError("--interface", "virtual", f"a virtual bus only connects buses inside one process; use "
+                                                   f"`ddtrack hil run --interface virtual` (the plant then runs in a "
+                                                   f"thread), or socketcan for a separate {role} process")
+
+
+def _node_line(role: str, s: dict) -> str:
+    n = s["node"]
+    if role == "plant":
+        m = n.get("metrics") or {}
+        extra = (f"EM {m.get('EM', float('nan')):.6g}  REM {m.get('REM', float('nan')):.6g}  "
+                 f"LEM {m.get('LEM', float('nan')):.6g}; SAFE entries {n['safe_entries']}, "
+                 f"command deadline misses {n['timing']['command_deadline_misses']}")
+    else:
+        extra = f"faults {n['faults']}, commands {n['commands_sent']} ({n['zero_commands']} zero)"
+    inv = sum(v for k, v in n["rx_totals"].items() if k in ("BAD_CRC", "WRONG_DLC", "WRONG_SEQUENCE"))
+    return (f"{role} {n['result'] or '?'}: {n['steps']} of {n['n_steps']} samples; {extra}; rx invalid {inv}, "
+            f"unknown ID {n['rx_totals']['UNKNOWN_ID']}")
+
+
+# -- commands ---------------------------------------------------------------------------------------------------
+
+def _one_node(args, role: str, process) -> int:
+    """Run one node (`plant` or `controller`) in this process and report it."""
+    ctx = _context(args)
+    cfg = _bus(args)
+    _single_process_bus(cfg, role)
+    with can_run.frozen_gc():
+        s = process(ctx, cfg, _out(args), args.fault)
+    print(_node_line(role, s))
+    print(can_run.timing_text(role, s))
+    err = can_run.exit_error(s, role)
+    if err:
+        raise LinkError(err)
+    return 0
+
+
+def cmd_plant(args) -> int:
+    return _one_node(args, "plant", can_run.plant_process)
+
+
+def cmd_controller(args) -> int:
+    return _one_node(args, "controller", can_run.controller_process)
+
+
+def cmd_run(args) -> int:
+    ctx = _context(args)
+    cfg = _bus(args)
+    out = _out(args)
+    for f in args.plant_fault:
+        can_run.parse_fault(f, ctx.codec, cc.PLANT_TX)
+    for f in args.controller_fault:
+        can_run.parse_fault(f, ctx.codec, cc.CTRL_TX)
+    sc, spec = ctx.scenario, ctx.spec
+    if cfg.get("interface") == "virtual":
+        res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
+        where = "virtual bus; the plant runs in a thread of this process" + (
+            "" if res.get("cpu") is None else f", both threads on CPU {res['cpu']}")
+    else:
+        where = "two processes"
+        res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
+                                    args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
+    p, c = res.get("plant"), res.get("controller")
+    chan = f"{cfg.get('interface')} {(p or c or {}).get('channel', cfg.get('channel'))}"
+    print(f"ddtrack hil run: {spec.controller} ({spec.arith}) on {sc.name}, {spec.param_set} set, "
+          f"{sc.n_steps} samples, {ctx.timing.mode} over {chan} ({where})")
+    summary = {"plant": p, "controller": c, "where": where}
+    if p and (p["node"].get("metrics")):
+        m = p["node"]["metrics"]
+        line = f"  EM {m['EM']:.6g}  REM {m['REM']:.6g}  LEM {m['LEM']:.6g}"
+        if ctx.timing.mode == LOCKSTEP and p["node"]["result"] == "DONE":
+            ref = can_run.inprocess_reference(ctx).metrics.as_dict()
+            same = ref == m
+            summary["inprocess_same_quantization"] = ref
+            summary["identical_to_inprocess"] = same
+            ref_name = "in-process Python fixed point" if spec.arith == "c" else "in-process"
+            line += f"   ({ref_name}, same CAN quantization: {'identical' if same else 'DIFFERENT: ' + str(ref)})"
+        print(line)
+        cps = p["node"].get("cycles_per_s")
+        if cps:
+            print(f"  {p['node']['steps']} cycles in {p['node']['duration_s']:.2f} s: {cps:.0f} cycles/s")
+    for role, s in (("plant", p), ("controller", c)):
+        if s:
+            print("  " + _node_line(role, s))
+    text = "\n\n".join(can_run.timing_text(r, s) for r, s in (("plant", p), ("controller", c)) if s)
+    (out / "timing.txt").write_text(text + "\n", encoding="utf-8")
+    can_run.write_json(out / "summary.json", summary)
+    print(text)
+    print(f"wrote {out}/: plant.log, controller.log (candump), plant.json, controller.json, summary.json, timing.txt")
+    errors = [e for e in (can_run.exit_error(p, "plant"), can_run.exit_error(c, "controller")) if e]
+    if errors:
+        for role in ("plant", "controller"):
+            if res.get(f"{role}_console"):
+                print(f"--- {role} output ---\n{res[f'{role}_console']}")
+        raise LinkError("; ".join(errors))
+    return 0
+
+
+def cmd_replay(args) -> int:
+    log = Path(args.log)
+    if not log.is_file():
+        raise ParamError("LOG", str(log), "no such file")
+    summ_path = Path(args.summary) if args.summary else next(
+        (log.parent / n for n in ("controller.json", "plant.json") if (log.parent / n).is_file()), None)
+    base: dict = {}
+    link: dict = {}
+    if summ_path is not None:
+        try:
+            s = json.loads(summ_path.read_text(encoding="utf-8"))
+            base = s["scenario"]
+            link = s["node"]["link"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise ParamError("--summary", str(summ_path), f"not a ddtrack hil summary ({exc})") from None
+    pick = lambda name, default=None: getattr(args, name) if getattr(args, name) is not None else base.get(name, default)
+    spec = RunSpec(trajectory=pick("trajectory", "circle"), test=int(pick("test", 1)),
+                   controller=pick("controller", "lqr"), arith=pick("arith", "float"),
+                   param_set=pick("param_set", "calibrated"), params=pick("params"), start=pick("start"),
+                   steps=pick("steps"))
+    mode = args.mode or link.get("mode", REALTIME)
+    kw = {k: (v if v is not None else link.get(k)) for k, v in _timing_kw(args).items()}
+    ctx = can_run.build_context(spec, mode, **kw)
+    r = can_run.replay(ctx, log)
+    c = r["controller"]
+    print(f"ddtrack hil replay: {log} ({r['frames']} frames, {r['plant_frames_fed']} from the plant fed to a fresh "
+          f"{spec.controller} controller, {mode})")
+    if r["broken_lines"]:
+        print(f"  {len(r['broken_lines'])} line(s) do not parse and were skipped: {r['broken_lines'][:5]}")
+    print(f"  controller {c['result'] or 'still running at the end of the log'}: {c['steps']} steps, "
+          f"{c['faults']} faults, {c['zero_commands']} zero commands")
+    for e in c["events"]:
+        if e["event"] in ("FAULT", "RECOVER", "ABORT"):
+            print(f"    {e['event']} at step {e['k']}: {e.get('reason', '')}")
+    tot = {k: v for k, v in c["rx_totals"].items() if v}
+    print(f"  receiver classes: {tot}")
+    if r["commands_recorded"]:
+        verdict = ("identical to the recording" if r["identical"] else
+                   f"DIFFERENT from the recording from command {r['first_difference']} on")
+        print(f"  {r['commands_replayed']} commands replayed, {r['commands_recorded']} recorded: {verdict}")
+        return 0 if r["identical"] else 1
+    print(f"  {r['commands_replayed']} commands (the log holds no recorded commands to compare with)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    """`python -m ddtrack.hil.cli.hil ...` = `ddtrack hil ...` without loading the other commands (and their imports)."""
+    import sys
+
+    from ddtrack.codegen.errors import DdtrackError
+    from ddtrack.hil.cli.main import _Parser
+
+    parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
+    register(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    args = parser.parse_args(["hil", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return int(args.func(args) or 0)
+    except DdtrackError as exc:
+        print(f"ddtrack: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("ddtrack: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
