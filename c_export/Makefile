@@ -23,7 +23,7 @@ ARM_SIZE := $(ARM_PREFIX)size
 ARM_NM   := $(ARM_PREFIX)nm
 ARM_OBJDUMP := $(ARM_PREFIX)objdump
 
-SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_lqi.c src/ddt_outer.c src/ddt_tracker.c src/ddt_params_id.c
+SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_lqi.c src/ddt_lqg.c src/ddt_outer.c src/ddt_tracker.c src/ddt_params_id.c
 HDRS     := $(wildcard include/*.h) $(GEN)/ddtrack_fixed_params.h $(GEN)/ddtrack_flc_tables.h $(GEN)/ddtrack_sin_table.h
 WARN     := -std=c99 -Wall -Wextra -Werror -pedantic
 # What MCU projects commonly add; the firmware is clean under it (the test shim is built with WARN only).

@@ -286,6 +286,8 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.coef("DDT_PID_INTEG_MAX", pq.integ_max, pq.integ_frac, None, "design bound on |I| (not used by the step)")
 
     _lqi_section(o, params, fx, f_w, f_i, f_v)
+    for which in ("lqg", "lqgi"):
+        _lqg_section(o, params, fx, which, f_w, f_i, f_v)
 
     o.text("\n/* FLC: position on the term axis pos = clamp(rnd((x + OFF) * SCALE >> SHIFT)), 1.0 = DDT_FLC_ONE */\n")
     fp = params.flc
@@ -350,6 +352,60 @@ def _lqi_section(o: _Fixed, params: FirmwareParams, fx: FixedParams, f_w: int, f
     o.coef("DDT_LQI_TS", lq.ts, lq.ts_shift + lq.integ_frac - f_w, lp.ts, "Ts [s]")
     o.count("DDT_LQI_TS_SHIFT", lq.ts_shift, "e_w (speed) * TS -> integral format")
     o.coef("DDT_LQI_S_MAX", lq.s_max, lq.integ_frac, lp.s_max, "integral-state limit [rad]")
+def _lqg_section(o: _Fixed, params: FirmwareParams, fx: FixedParams, which: str, f_w: int, f_i: int,
+                 f_v: int) -> None:
+    """The LQG constants (ddt_lqg.c): estimator rows, the law on the estimate (docs/beyond.md section 8)."""
+    lq, lp = getattr(fx, which), getattr(params, which)
+    if lq is None or lp is None:
+        raise CodegenError(f"these parameters carry no {which} design (float and fixed-point): ddt_lqg.c needs one "
+                           "(build them with codegen.design.design)")
+    if (lq.speed_frac, lq.current_frac, lq.volt_frac) != (f_w, f_i, f_v) or lq.integral != lp.integral \
+            or lq.integral != (which == "lqgi"):
+        raise CodegenError(f"{which}: formats or the integral flag differ from the firmware's")
+    P = f"DDT_{which.upper()}"
+    f_t = lq.torque_frac
+    o.text(f"\n/* {which.upper()}: estimator rows x_j = sat32(rnd(E_j . [w, I, tau, u, y_w, y_i] >> EST_SHIFT_j)), then\n"
+           f" * acc = c_ff w_d + c_tau tau + K [X_d - X{'; s' if lq.integral else ''}] in int64, "
+           "u = clamp(rnd(acc >> ACC_SHIFT)) */\n")
+    o.count(f"{P}_TORQUE_FRAC", f_t, "load-torque estimate [N m]", hi=63)
+    design = [list(lp.est.f[3 * j:3 * j + 3]) + [lp.est.g[j]] + list(lp.est.m[2 * j:2 * j + 2]) for j in range(3)]
+    f_in = (f_w, f_i, f_t, f_v, f_w, f_i)
+    f_out = (f_w, f_i, f_t)
+    what = ("F w", "F I", "F tau", "g u", "M w_meas", "M I_meas")
+    for j in range(3):
+        acc = lq.est_acc_frac[j]
+        if lq.est_shift[j] != acc - f_out[j]:
+            raise CodegenError(f"{which} estimator row {j}: shift {lq.est_shift[j]} must be acc frac - state frac")
+        for c in range(6):
+            o.coef(f"{P}_E{j}{c}", lq.est[6 * j + c], acc - f_in[c], design[j][c], f"row {'wIt'[j]}: {what[c]}")
+        o.count(f"{P}_EST_SHIFT{j}", lq.est_shift[j])
+    o.coef(f"{P}_I_PER_W", lq.i_per_w, lq.id_acc_frac - f_w, lp.i_per_w, "B/km [A s/rad]")
+    o.coef(f"{P}_I_PER_TAU", lq.i_per_tau, lq.id_acc_frac - f_t, lp.i_per_tau, "1/km [A/N m]")
+    if lq.id_shift != lq.id_acc_frac - f_i:
+        raise CodegenError(f"{which}: id_shift must be id_acc_frac - current frac")
+    o.count(f"{P}_ID_SHIFT", lq.id_shift)
+    if lq.acc_shift != lq.acc_frac - f_v:
+        raise CodegenError(f"{which}: acc_shift must be acc_frac - volt frac")
+    o.count(f"{P}_ACC_FRAC", lq.acc_frac, "", hi=63)
+    o.count(f"{P}_ACC_SHIFT", lq.acc_shift)
+    o.coef(f"{P}_C_FF", lq.c_ff, lq.acc_frac - f_w, lp.u_per_w, "kb + Ra B/km [V s/rad]")
+    o.coef(f"{P}_C_TAU", lq.c_tau, lq.acc_frac - f_t, lp.u_per_tau, "Ra / km [V/N m]")
+    n = 6 if lq.integral else 4
+    if len(lq.k) != 2 * n or len(lp.k) != 2 * n:
+        raise CodegenError(f"{which} gain has {len(lq.k)} entries, must be 2x{n}")
+    units = ("V s/rad", "V s/rad", "V/A", "V/A", "V/rad", "V/rad")
+    for i, (kq, kf) in enumerate(zip(lq.k, lp.k)):
+        col = i % n
+        frac = lq.acc_frac - (f_w if col < 2 else (f_i if col < 4 else lq.integ_frac))
+        o.coef(f"{P}_K{i // n}{col}", kq, frac, kf, f"K[{i // n}][{col}] [{units[col]}]")
+    o.coef(f"{P}_U_MAX", lq.u_max, f_v, lp.u_max, "output limit [V]")
+    if lq.integral:
+        o.count(f"{P}_INTEG_FRAC", lq.integ_frac, "integral states s_r, s_l [rad]", hi=63)
+        o.coef(f"{P}_TS", lq.ts, lq.ts_shift + lq.integ_frac - f_w, lp.ts, "Ts [s]")
+        o.count(f"{P}_TS_SHIFT", lq.ts_shift, "e_w (speed) * TS -> integral format")
+        o.coef(f"{P}_S_MAX", lq.s_max, lq.integ_frac, lp.s_max, "integral-state limit [rad]")
+
+
 def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
     """The outer loop's constants (ddt_outer.c); wheel-speed units u = v / r, q = d omega / 2r."""
     oq, op, rg = fx.outer, params.outer, fx.refgen

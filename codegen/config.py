@@ -93,6 +93,16 @@ class BeyondConfig:
     estimator: str
     ext_sigma_xy: float
     ext_sigma_theta: float
+    # LQG (lqg, lqgi): the wheel estimator's noise model and the weights of the laws on the estimate
+    kf_sigma_w: float  # wheel-speed measurement noise the filter assumes [rad/s]
+    kf_sigma_i: float  # current measurement noise the filter assumes [A]
+    kf_q_w: float  # process noise on the speed equation, std per period [rad/s]
+    kf_q_i: float  # process noise on the current equation, std per period [A]
+    kf_q_tau: float  # load-torque random walk, std of its step per period [N m]
+    lqg_Q: tuple[tuple[float, ...], ...]  # 4x4 on [w_r, w_l, I_r, I_l] (lqg)
+    lqg_R: tuple[tuple[float, ...], ...]  # 2x2
+    lqgi_Q: tuple[tuple[float, ...], ...]  # 6x6 on [w_r, w_l, I_r, I_l, s_r, s_l] (lqgi)
+    lqgi_R: tuple[tuple[float, ...], ...]  # 2x2
 
 
 @dataclass(frozen=True)
@@ -157,6 +167,12 @@ def _beyond(t: dict) -> BeyondConfig:
         estimator=t["estimator"],
         ext_sigma_xy=_number(sec, "ext_sigma_xy", t["ext_sigma_xy"], _POS),
         ext_sigma_theta=_number(sec, "ext_sigma_theta", t["ext_sigma_theta"], _POS),
+        kf_sigma_w=_number(sec, "kf_sigma_w", t["kf_sigma_w"], _POS),
+        kf_sigma_i=_number(sec, "kf_sigma_i", t["kf_sigma_i"], _POS),
+        kf_q_w=_number(sec, "kf_q_w", t["kf_q_w"], _NONNEG), kf_q_i=_number(sec, "kf_q_i", t["kf_q_i"], _NONNEG),
+        kf_q_tau=_number(sec, "kf_q_tau", t["kf_q_tau"], _NONNEG),
+        lqg_Q=_matrix(sec, "lqg_Q", t["lqg_Q"], 4), lqg_R=_matrix(sec, "lqg_R", t["lqg_R"], 2),
+        lqgi_Q=_matrix(sec, "lqgi_Q", t["lqgi_Q"], 6), lqgi_R=_matrix(sec, "lqgi_R", t["lqgi_R"], 2),
     )
 
 

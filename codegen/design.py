@@ -17,7 +17,7 @@ from ddtrack.codegen.design_beyond import (  # the project's own controllers, SP
     design_beyond,
 )
 from ddtrack.codegen.errors import DesignError
-from ddtrack.codegen.lq import check_weight
+from ddtrack.codegen.lq import check_controllable, check_weight, design_lqr  # noqa: F401 (re-exported)
 from ddtrack.codegen.scaling import ScalingReport, scale
 from ddtrack.firmware.params import (
     FirmwareParams,
@@ -64,36 +64,6 @@ def discretize(robot: RobotConfig, ts: float) -> tuple[np.ndarray, np.ndarray]:
     a, b = motor_matrices(robot)
     sysd = control.c2d(control.ss(a, b, np.eye(4), np.zeros((4, 2))), ts, "zoh")
     return np.asarray(sysd.A), np.asarray(sysd.B)
-
-
-def check_controllable(ad: np.ndarray, bd: np.ndarray) -> None:
-    n = ad.shape[0]
-    ctrb = control.ctrb(ad, bd)
-    rank = np.linalg.matrix_rank(ctrb)
-    if rank < n:
-        raise DesignError(f"discrete model is not controllable: rank [Bd, Ad Bd, ...] = {rank} < {n}; "
-                          "no LQR gain exists for it")
-
-
-def design_lqr(ad: np.ndarray, bd: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """K of U = -K X minimising sum X'QX + U'RU; cross-checked against scipy's DARE."""
-    check_weight("Q", q, strict=False)
-    check_weight("R", r, strict=True)
-    check_controllable(ad, bd)
-    try:
-        k, p, _ = control.dlqr(ad, bd, q, r)
-    except Exception as exc:  # python-control raises several types for a bad problem
-        raise DesignError(f"discrete Riccati equation has no stabilising solution ({exc})") from None
-    k = np.asarray(k)
-    p_ref = scipy.linalg.solve_discrete_are(ad, bd, q, r)
-    resid = ad.T @ p @ ad - p + q - ad.T @ p @ bd @ np.linalg.solve(r + bd.T @ p @ bd, bd.T @ p @ ad)
-    scale = max(1.0, np.abs(p).max())
-    if np.abs(resid).max() > 1e-8 * scale or not np.allclose(p, p_ref, rtol=1e-8, atol=1e-10 * scale):
-        raise DesignError("Riccati solution failed its residual check against scipy")
-    rho = max(abs(np.linalg.eigvals(ad - bd @ k)))
-    if not rho < 1.0:
-        raise DesignError(f"LQR closed loop is not stable (spectral radius {rho:.6f})")
-    return k
 
 
 def pid_transfer(pid: PidParams) -> control.TransferFunction:
@@ -156,7 +126,7 @@ def design(cfg: Config) -> Design:
 
     bey = design_beyond(cfg, ad, bd)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,
-                        lqi=bey.lqi, outer=bey.outer)
+                        lqi=bey.lqi, outer=bey.outer, lqg=bey.lqg, lqgi=bey.lqgi)
     fixed, scaling = scale(cfg, fw, ad, bd)
     fw = replace(fw, fixed=fixed)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,

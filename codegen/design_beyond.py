@@ -18,10 +18,12 @@ import control
 import numpy as np
 from ddtrack.codegen.config import BeyondConfig, Config, noise_sigma
 from ddtrack.codegen.errors import DesignError
-from ddtrack.codegen.lq import augment, check_weight
+from ddtrack.codegen.design_lqg import EstimatorDesign, design_estimator, lqg_params
+from ddtrack.codegen.lq import augment, check_weight, design_lqr
 from ddtrack.firmware.params import (
     ESTIMATOR_EXTERNAL,
     ESTIMATOR_ODOMETRY,
+    LqgParams,
     LqiParams,
     OuterParams,
 )
@@ -38,22 +40,23 @@ def check_augmented_controllable(aa: np.ndarray, ba: np.ndarray) -> None:
                           "the wheel-speed model has a zero at z = 1 or is itself uncontrollable")
 
 
-def design_lqi(ad: np.ndarray, bd: np.ndarray, ts: float, q: np.ndarray, r: np.ndarray) -> np.ndarray:
+def design_lqi(ad: np.ndarray, bd: np.ndarray, ts: float, q: np.ndarray, r: np.ndarray,
+               names: tuple[str, str] = ("lqi_Q", "lqi_R")) -> np.ndarray:
     """K (m x (n+m)) of dU = -K [eps; sigma] minimising sum x'Qx + dU'R dU on the augmented model.
 
     Raises DesignError for bad weights, an augmented model that is not controllable (a plant
     zero at z = 1 makes the integral states unreachable), or no stabilising Riccati solution.
     """
 
-    check_weight("lqi_Q", q, strict=False, section="beyond")
-    check_weight("lqi_R", r, strict=True, section="beyond")
+    check_weight(names[0], q, strict=False, section="beyond")
+    check_weight(names[1], r, strict=True, section="beyond")
     aa, ba = augment(ad, bd, ts)
     check_augmented_controllable(aa, ba)
     m = bd.shape[1]
     if q.shape != (bd.shape[0] + m, bd.shape[0] + m):
-        raise DesignError(f"beyond.lqi_Q must be {bd.shape[0] + m}x{bd.shape[0] + m}, got {q.shape[0]}x{q.shape[1]}")
+        raise DesignError(f"beyond.{names[0]} must be {bd.shape[0] + m}x{bd.shape[0] + m}, got {q.shape[0]}x{q.shape[1]}")
     if np.all(np.diag(q)[-m:] == 0.0):
-        raise DesignError("beyond.lqi_Q: the integral states carry no weight; the LQI would be the LQR")
+        raise DesignError(f"beyond.{names[0]}: the integral states carry no weight; the LQI would be the LQR")
     try:
         k, _, _ = control.dlqr(aa, ba, q, r)
     except Exception as exc:  # python-control raises several types for a bad problem
@@ -105,6 +108,11 @@ class BeyondDesign:
     ba: np.ndarray
     lqi_poles: np.ndarray
     odometry: OdometryNoise
+    estimator: EstimatorDesign | None = None  # the LQG wheel estimator (design_lqg)
+    lqg: LqgParams | None = None
+    lqgi: LqgParams | None = None
+    k_lqg: np.ndarray | None = None  # 2x4
+    k_lqgi: np.ndarray | None = None  # 2x6
 
     def outer_poles(self, cfg: Config, v_d: float, omega_d: float) -> np.ndarray:
         return np.linalg.eigvals(outer_error_matrix(cfg.beyond, v_d, omega_d))
@@ -128,8 +136,16 @@ def design_beyond(cfg: Config, ad: np.ndarray, bd: np.ndarray) -> BeyondDesign:
         l_xy = l_th = 0.0
     outer = OuterParams(ts=ts, r=robot.r, d=robot.d, kx=b.kx, ky=b.ky, kth=b.kth, dv_max=b.dv_max,
                         domega_max=b.domega_max, dw_max=b.wheel_accel_max * ts, estimator=ESTIMATOR_CODES[b.estimator], l_xy=l_xy, l_th=l_th)
+    # LQG: the wheel estimator and the two laws on it (design_lqg)
+    est = design_estimator(robot, ts, b)
+    k_g = design_lqr(ad, bd, np.array(b.lqg_Q, dtype=float), np.array(b.lqg_R, dtype=float),
+                     names=("lqg_Q", "lqg_R"), section="beyond")
+    k_gi = design_lqi(ad, bd, ts, np.array(b.lqgi_Q, dtype=float), np.array(b.lqgi_R, dtype=float),
+                      names=("lqgi_Q", "lqgi_R"))
+    u_max = cfg.control.u_max
     return BeyondDesign(lqi=lqi, outer=outer, k_lqi=k, aa=aa, ba=ba, lqi_poles=np.linalg.eigvals(aa - ba @ k),
-                        odometry=odo)
+                        odometry=odo, estimator=est, lqg=lqg_params(robot, ts, u_max, est, k_g, False),
+                        lqgi=lqg_params(robot, ts, u_max, est, k_gi, True), k_lqg=k_g, k_lqgi=k_gi)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,7 @@ from ddtrack.firmware.params import (
     FixedParams,
     FlcParams,
     FlcQParams,
+    LqgQParams,
     LqiQParams,
     LqrQParams,
     OuterQParams,
@@ -121,6 +122,7 @@ class ScalingReport:
     flc_d_min: float
     notes: tuple[str, ...] = field(default=())
     lqi: "LqiScaling | None" = None  # the quantized LQI gain and its loop (None: no LQI design)
+    lqg: "dict | None" = None  # 'lqg', 'lqgi' -> LqgScaling (None: no LQG design)
 
 
 # ---- formats and coefficients -----------------------------------------------------------------
@@ -787,6 +789,12 @@ def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: Signa
     out_p, out_b, out_h, out_f = None, None, [], []
     if fw.outer is not None:
         out_p, out_b, out_h, out_f = design_outer(fw, rg, f_w, rg_p, trig_err)
+    lqg_p, lqg_b, lqg_facts = {}, {}, {}
+    for which in ("lqg", "lqgi"):
+        if getattr(fw, which) is not None:
+            lqg_p[which], lqg_b[which], h_, f_, lqg_facts[which] = design_lqg(fw, rg, f_w, f_i, f_v, ad, bd, which)
+            out_h = out_h + h_
+            out_f = out_f + [f for f in f_ if f.name != "lqgi torque"]
     formats = (QFormat("speed", f_w), QFormat("current", f_i), QFormat("volt", f_v), *rg_f, *pid_f, *flc_f,
                QFormat("lqr accumulator", lqr_p.acc_frac, 64), QFormat("pid accumulator", pid_p.acc_frac, 64), *lqi_f,
                *out_f)
@@ -794,12 +802,208 @@ def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: Signa
     bad = [h.name for h in headroom if not h.holds]
     if bad:
         raise DesignError(f"fixed-point scaling: no int64 headroom for {', '.join(bad)}")
-    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p, lqi=lqi_p, outer=out_p)
+    fx = FixedParams(formats=formats, refgen=rg_p, lqr=lqr_p, pid=pid_p, flc=flc_p, lqi=lqi_p, outer=out_p,
+                     lqg=lqg_p.get("lqg"), lqgi=lqg_p.get("lqgi"))
     bounds = {"refgen": rg_b, "lqr": lqr_b, "pid": pid_b, "flc": flc_b}
     if lqi_b is not None:
         bounds["lqi"] = lqi_b
+    bounds.update(lqg_b)
     if out_b is not None:
         bounds.update({"outer_est_xy": out_b.est_xy, "outer_est_theta": out_b.est_theta, "outer_law": out_b.law})
     report = ScalingReport(ranges=rg, formats=formats, headroom=headroom, k=k, k_q=k_q, rho=rho, rho_q=rho_q,
-                           pid_gains_q=pid_gains, bounds=bounds, trig_error=trig_err, flc_d_min=d_min, lqi=lqi_facts)
+                           pid_gains_q=pid_gains, bounds=bounds, trig_error=trig_err, flc_d_min=d_min, lqi=lqi_facts,
+                           lqg=lqg_facts or None)
     return fx, report
+
+
+# ---- LQG (lqg, lqgi) -------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SeqBound:
+    """|fixed - float| of each output after n steps, from the componentwise error recursion
+    e(n) <= G e(n-1) + d (G >= 0 entrywise, so the bound only grows), out(n) <= H e(n-1) + d_u."""
+
+    g: np.ndarray
+    d: np.ndarray
+    h: np.ndarray
+    d_u: float
+    unit: str
+    note: str = ""
+
+    def at(self, n: int) -> float:
+        e = np.zeros(len(self.d))
+        for _ in range(max(0, n - 1)):
+            e = self.g @ e + self.d
+        return float(np.max(self.h @ e) + self.d_u)
+
+    @property
+    def rho(self) -> float:
+        return float(max(abs(np.linalg.eigvals(self.g))))
+
+    @property
+    def limit(self) -> float:
+        """The bound for every n (inf if it grows without limit)."""
+        if not self.rho < 1.0:
+            return math.inf
+        e = np.linalg.solve(np.eye(len(self.d)) - self.g, self.d)
+        return float(np.max(self.h @ e) + self.d_u)
+
+
+@dataclass(frozen=True)
+class LqgScaling:
+    """The quantized estimator and law, and the loops they give."""
+
+    f_q: np.ndarray  # the estimator's F, g, M as the fixed filter applies them
+    g_q: np.ndarray
+    m_q: np.ndarray
+    rho_est: float  # spectral radius of F
+    rho_est_q: float  # ... of F_q
+    k: np.ndarray
+    k_q: np.ndarray
+    torque_range: float  # admissible |tau^| [N m]
+
+
+def _row_acc(name: str, vals: list[float], fracs: list[int], f_out: int) -> tuple[list[int], int, int, int]:
+    """One int64 row sum(v_c x_c), x_c in Q.fracs[c], rounded into Q.f_out: (coefs, acc_frac, shift, worst)."""
+    f_acc = min(coef_frac(v) + f for v, f in zip(vals, fracs))
+    while True:
+        cq = [q(v, f_acc - f) for v, f in zip(vals, fracs)]
+        shift = f_acc - f_out
+        worst = sum(abs(c) for c in cq) * (1 << 31) + ((1 << (shift - 1)) if shift > 0 else 0)
+        if worst <= INT64_MAX and shift >= 0:
+            return cq, f_acc, shift, worst
+        if shift < 0:
+            raise DesignError(f"fixed-point scaling: {name} needs an accumulator fraction {f_acc} below its "
+                              f"output format's {f_out}: too large for the fixed-point formats")
+        f_acc -= 1
+
+
+def design_lqg(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: int, ad, bd, which: str = "lqg"):
+    """LQG: per wheel three estimator rows (int64 each), then the LQR or LQI row on the estimate.
+
+    The torque format holds km x the admissible current (the largest torque the motor can make).
+    The bound follows the estimator's and the law's errors through the loop they form (the
+    estimate reads the controller's own previous output) componentwise: SeqBound."""
+    p = getattr(fw, which)
+    e = p.est
+    f_m, g_m, m_m = (np.array(e.f).reshape(3, 3), np.array(e.g).reshape(3, 1), np.array(e.m).reshape(3, 2))
+    t_range = rg.current / p.i_per_tau  # km x admissible current
+    f_t = frac_for(t_range)
+    fr_in = [f_w, f_i, f_t, f_v, f_w, f_i]
+    fr_out = [f_w, f_i, f_t]
+    est, est_acc, est_shift, heads = [], [], [], []
+    coefs = np.hstack([f_m, g_m, m_m])
+    for j in range(3):
+        cq, fa, sh, worst = _row_acc(f"{which} estimator row {j}", list(coefs[j]), fr_in, fr_out[j])
+        est += cq
+        est_acc.append(fa)
+        est_shift.append(sh)
+        heads.append(Headroom(f"{which} estimator row {('w', 'I', 'tau')[j]}", worst))
+    coefs_q = np.array([est[6 * j + c] * 2.0 ** -(est_acc[j] - fr_in[c]) for j in range(3) for c in range(6)]
+                       ).reshape(3, 6)
+    f_q = coefs_q[:, :3]
+    rho_e = float(max(abs(np.linalg.eigvals(f_m))))
+    rho_eq = float(max(abs(np.linalg.eigvals(f_q))))
+    if not rho_eq < 1.0:
+        raise DesignError(f"quantized {which} estimator is not stable (spectral radius {rho_eq:.6f})")
+    (ipw, ipt), f_id, id_shift, id_worst = _row_acc(f"{which} I_d", [p.i_per_w, p.i_per_tau], [f_w, f_t], f_i)
+    heads.append(Headroom(f"{which} I_d = i_per_w w_d + i_per_tau tau (+ rounding)", id_worst))
+    n = 6 if p.integral else 4
+    k = np.array(p.k, dtype=float).reshape(2, n)
+    f_s = frac_for(p.s_max) if p.integral else 0
+    col_frac = [f_w, f_w, f_i, f_i] + ([f_s, f_s] if p.integral else [])
+    ts_q = ts_shift = s_max_q = 0
+    f_ts = 0
+    if p.integral:
+        if not (math.isfinite(p.s_max) and p.s_max > 0.0):
+            raise DesignError(f"fixed-point scaling: {which} integral limit s_max = {p.s_max!r} must be finite and > 0")
+        ts_q, ts_shift, f_ts = product(f"control.Ts ({which} integral)", p.ts, f_w, f_s)
+        s_max_q = q(p.s_max, f_s, f"{which} s_max")
+    rows_q, accs, worsts = [], [], []
+    # both rows share one accumulator fraction (c_ff, c_tau shared)
+    vals = [[p.u_per_w, p.u_per_tau] + list(k[r]) for r in range(2)]
+    fr = [f_w, f_t] + col_frac
+    f_acc = min(min(coef_frac(v) + f for v, f in zip(vals[r], fr)) for r in range(2))
+    while True:
+        rq = [[q(v, f_acc - f) for v, f in zip(vals[r], fr)] for r in range(2)]
+        shift = f_acc - f_v
+        worst = max(sum(abs(c) for c in rq[r]) for r in range(2)) * (1 << 31) + ((1 << (shift - 1)) if shift > 0 else 0)
+        if shift < 0:
+            raise DesignError(f"fixed-point scaling: the {which} gain (max |K| = {np.abs(k).max():.6g}) needs an "
+                              f"accumulator fraction {f_acc} below the volt format's {f_v}")
+        if worst <= INT64_MAX:
+            break
+        f_acc -= 1
+    heads.append(Headroom(f"{which} accumulator", worst))
+    c_ff, c_tau = rq[0][0], rq[0][1]
+    kq = rq[0][2:] + rq[1][2:]
+    k_q = np.array([kq[i] * 2.0 ** -(f_acc - col_frac[i % n]) for i in range(2 * n)]).reshape(2, n)
+    if p.integral:
+        ts_e = abs(ts_q) * (1 << 31) + ((1 << (ts_shift - 1)) if ts_shift > 0 else 0)
+        heads += [Headroom(f"{which} Ts e (+ rounding)", ts_e),
+                  Headroom(f"{which} integral update s + ds", (1 << 31) + (ts_e >> ts_shift))]
+    params = LqgQParams(speed_frac=f_w, current_frac=f_i, volt_frac=f_v, torque_frac=f_t, est=tuple(est),
+                        est_acc_frac=tuple(est_acc), est_shift=tuple(est_shift), i_per_w=ipw, i_per_tau=ipt,
+                        id_shift=id_shift, id_acc_frac=f_id, c_ff=c_ff, c_tau=c_tau, k=tuple(kq), acc_frac=f_acc,
+                        acc_shift=shift, u_max=q(p.u_max, f_v, "control.u_max"), integral=p.integral,
+                        integ_frac=f_s, ts=ts_q, ts_shift=ts_shift, s_max=s_max_q)
+    # ---- bound. Error state per wheel [w^, I^, tau^] (+ s with the integral), both wheels.
+    # Ranges: |w^| <= speed, |I^| <= current, |tau^| <= torque range, |u| <= u_max, |y| admissible.
+    rng = [rg.speed, rg.current, t_range, p.u_max, rg.speed, rg.current]
+    d_in = [0.0, 0.0, 0.0, 0.0, _half(f_w), _half(f_i)]  # the measurement's quantization
+    d_est = np.zeros(3)
+    for j in range(3):
+        for c in range(6):
+            d_est[j] += abs(coefs[j, c] - coefs_q[j, c]) * rng[c] + abs(coefs_q[j, c]) * d_in[c]
+        d_est[j] += _half(fr_out[j]) + FLOAT_SLACK
+    ns = 3 + (1 if p.integral else 0)  # error states per wheel
+    dim = 2 * ns
+    # I_d error: |ipw_q| half(f_w) (the reference's quantization) + coefficient errors + |ipt_q| e_tau + half
+    ipw_r, ipt_r = ipw * 2.0 ** -(f_id - f_w), ipt * 2.0 ** -(f_id - f_t)
+    d_id = abs(ipw_r) * _half(f_w) + abs(p.i_per_w - ipw_r) * rg.speed + abs(p.i_per_tau - ipt_r) * t_range + _half(f_i)
+    cff_r, ctau_r = c_ff * 2.0 ** -(f_acc - f_w), c_tau * 2.0 ** -(f_acc - f_t)
+    # output row r: u error <= d_u + sum over error states of h[r] e
+    h = np.zeros((2, dim))
+    d_u = 0.0
+    for r in range(2):
+        du = abs(cff_r) * _half(f_w) + abs(p.u_per_w - cff_r) * rg.speed + abs(p.u_per_tau - ctau_r) * t_range
+        du += _half(f_v) + _err(p.u_max, params.u_max, f_v) + FLOAT_SLACK
+        for wheel in range(2):
+            o = ns * wheel
+            kw, ki = abs(k_q[r, wheel]), abs(k_q[r, 2 + wheel])
+            h[r, o + 0] += kw  # e_w = w_d - w^
+            h[r, o + 1] += ki  # e_i = I_d - I^
+            h[r, o + 2] += ki * abs(ipt_r) + (abs(ctau_r) if wheel == r else 0.0)
+            du += kw * _half(f_w) + ki * d_id
+            du += abs(k[r, wheel] - k_q[r, wheel]) * 2.0 * rg.speed
+            du += abs(k[r, 2 + wheel] - k_q[r, 2 + wheel]) * (p.i_per_w * rg.speed + rg.current + rg.current)
+            if p.integral:
+                h[r, o + 3] += abs(k_q[r, 4 + wheel])
+                du += abs(k[r, 4 + wheel] - k_q[r, 4 + wheel]) * p.s_max
+        d_u = max(d_u, du)
+    g_mat = np.zeros((dim, dim))
+    d_vec = np.zeros(dim)
+    hu = h.max(axis=0)  # either output's error, per error state (both rows bounded by the larger)
+    for wheel in range(2):
+        o = ns * wheel
+        g_mat[o:o + 3, o:o + 3] = np.abs(f_q)
+        # the previous output's error enters through g: |g_q| (hu e + d_u)
+        g_mat[o:o + 3, :] += np.abs(coefs_q[:, 3:4]) @ hu[None, :]
+        d_vec[o:o + 3] = d_est + np.abs(coefs_q[:, 3]) * d_u
+        if p.integral:
+            ts_r = ts_q * 2.0 ** -f_ts
+            g_mat[o + 3, o + 3] = 1.0
+            g_mat[o + 3, o + 0] += abs(ts_r)  # e_w's error through w^
+            d_vec[o + 3] = abs(ts_r) * _half(f_w) + abs(p.ts - ts_r) * 2.0 * rg.speed + _half(f_s) \
+                + _err(p.s_max, s_max_q, f_s)
+    # the estimate of step n is read after its own update: out(n) <= H (G e(n-1) + d) + d_u
+    bound = SeqBound(g=g_mat, d=d_vec, h=h @ g_mat, d_u=d_u + float(np.max(h @ d_vec)), unit="V",
+                     note="per output, float and fixed from the same start; the estimate reads the previous output, "
+                          "so the errors of the filter and the law are followed through their loop. Excludes steps "
+                          "whose float output lies within the bound of a limit (anti-windup decision)")
+    formats = [QFormat(f"{which} torque", f_t), QFormat(f"{which} accumulator", f_acc, 64)]
+    if p.integral:
+        formats.insert(1, QFormat(f"{which} integral", f_s))
+    facts = LqgScaling(f_q=f_q, g_q=coefs_q[:, 3], m_q=coefs_q[:, 4:], rho_est=rho_e, rho_est_q=rho_eq, k=k, k_q=k_q,
+                       torque_range=t_range)
+    return params, bound, heads, formats, facts

@@ -9,6 +9,8 @@ from __future__ import annotations
 from .flc import FlcController
 from .flc_fixed import FLC_PATHS, FlcControllerQ
 from .lqi import LqiController
+from .lqg import LqgController
+from .lqg_fixed import LqgControllerQ
 from .lqi_fixed import LqiControllerQ
 from .lqr_fixed import LqrControllerQ
 from .pid_fixed import PidControllerQ
@@ -19,7 +21,7 @@ from .pid import PidController
 from .refgen import RefGen
 from .signals import Measurement, Pose, Voltages, WheelRef
 
-CONTROLLER_KINDS = ("lqr", "pid", "flc", "lqi")  # lqi: the project's own (SPEC section 4)
+CONTROLLER_KINDS = ("lqr", "pid", "flc", "lqi", "lqg", "lqgi")  # lqi, lqg, lqgi: the project's own (SPEC section 4)
 ARITHMETICS = ("float", "fixed")
 
 
@@ -31,7 +33,7 @@ def _fixed(params: FirmwareParams):
 
 
 def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc_path: str = "exact"):
-    """The wheel-speed controller `kind` ('lqr', 'pid', 'flc' or 'lqi') in `arith` ('float' or 'fixed').
+    """The wheel-speed controller `kind` (one of CONTROLLER_KINDS) in `arith` ('float' or 'fixed').
 
     `flc_path` picks the fixed FLC's evaluation: 'exact' (Mamdani inference and
     centroid) or 'lut' (the control-surface table, bilinear); the float FLC is
@@ -50,6 +52,11 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
             if fx.lqi is None:
                 raise ValueError("controller = 'lqi': these fixed-point parameters carry no LQI scaling")
             return LqiControllerQ(fx.lqi)
+        if kind in ("lqg", "lqgi"):
+            pq = fx.lqg if kind == "lqg" else fx.lqgi
+            if pq is None:
+                raise ValueError(f"controller = {kind!r}: these fixed-point parameters carry no LQG scaling")
+            return LqgControllerQ(pq)
         if kind == "lqr":
             return LqrControllerQ(fx.lqr)
         if kind == "pid":
@@ -67,6 +74,11 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
         if params.lqi is None:
             raise ValueError("controller = 'lqi': these firmware parameters carry no LQI gains")
         return LqiController(params.lqi)
+    if kind in ("lqg", "lqgi"):
+        p = params.lqg if kind == "lqg" else params.lqgi
+        if p is None:
+            raise ValueError(f"controller = {kind!r}: these firmware parameters carry no LQG design")
+        return LqgController(p)
     raise ValueError(f"controller = {kind!r}: must be one of {', '.join(CONTROLLER_KINDS)}")
 
 

@@ -72,6 +72,40 @@ class LqiParams:
     s_max: float  # integral-state limit [rad], symmetric: the integral alone can ask for at most u_max
 
 
+@dataclass(frozen=True, slots=True)
+class WheelEstimatorParams:
+    """Steady-state Kalman filter of one wheel's motor, x = [w, I, tauL] (both wheels share it).
+
+    x(k) = F x(k-1) + g u(k-1) + M y(k), y = [w_meas, I_meas], u = the voltage applied last period
+    (after saturation): the predict-correct filter x_p = A x + b u, x = x_p + M (y - C x_p) written
+    as one affine map, F = (I - M C) A, g = (I - M C) b.
+    """
+
+    f: tuple[float, ...]  # 3x3, row-major
+    g: tuple[float, ...]  # 3
+    m: tuple[float, ...]  # 3x2, row-major
+
+
+@dataclass(frozen=True, slots=True)
+class LqgParams:
+    """LQR (integral=False) or LQI (integral=True) on the wheel estimates (the project's own).
+
+    U = U_d + K [w_d - w^, I_d - I^ (, s)], I_d = (B w_d + tau^) / km, U_d = kb w_d + Ra I_d;
+    with the integral, s(k+1) = sat(s(k) + Ts (w_d - w^), s_max) and the LQI's anti-windup.
+    """
+
+    est: WheelEstimatorParams
+    k: tuple[float, ...]  # 2x4 (LQR) or 2x6 (LQI), row-major, on [e_wr, e_wl, e_ir, e_il(, s_r, s_l)]
+    i_per_w: float  # B / km [A s/rad]
+    u_per_w: float  # kb + Ra B / km [V s/rad]
+    i_per_tau: float  # 1 / km [A / N m]: the estimated load torque's steady-state current
+    u_per_tau: float  # Ra / km [V / N m]
+    integral: bool
+    ts: float  # control period [s]
+    u_max: float  # output limit [V], symmetric
+    s_max: float  # integral-state limit [rad] (integral only; 0 otherwise)
+
+
 # Pose estimator options of the outer loop.
 ESTIMATOR_ODOMETRY = 0  # dead reckoning from the measured wheel speeds
 ESTIMATOR_EXTERNAL = 1  # odometry corrected by an external pose fix each period
@@ -111,6 +145,8 @@ class FirmwareParams:
     fixed: "FixedParams | None" = None  # from codegen.scaling; None: float firmware only
     lqi: LqiParams | None = None  # the project's own controllers (SPEC section 4)
     outer: OuterParams | None = None
+    lqg: LqgParams | None = None  # LQR on the wheel estimates (lqg)
+    lqgi: LqgParams | None = None  # LQI on the wheel estimates (lqgi)
 
 
 # ---- fixed point -------------------------------------------------------------------------------
@@ -205,6 +241,36 @@ class LqiQParams:
     ts: int  # control period Ts
     ts_shift: int  # e (speed) * ts -> integ
     s_max: int  # integral-state limit (integ format)
+
+
+@dataclass(frozen=True, slots=True)
+class LqgQParams:
+    """Fixed LQG (lqg or lqgi, firmware_py/lqg_fixed.py): per wheel the estimator rows
+    x_j = sat32(rnd(est[j] . [w, I, tau, u, y_w, y_i] >> est_shift[j])) in int64, then the law
+    (LQR row or LQI row) on the estimate, the estimated torque in the feedforward."""
+
+    speed_frac: int
+    current_frac: int
+    volt_frac: int
+    torque_frac: int  # the load-torque estimate [N m]
+    est: tuple[int, ...]  # 3x6 row-major: rows w, I, tau; columns w, I, tau (F), u (g), y_w, y_i (M)
+    est_acc_frac: tuple[int, ...]  # per row: the accumulator fraction
+    est_shift: tuple[int, ...]  # per row: accumulator -> the state's format
+    i_per_w: int  # I_d = sat32(rnd((i_per_w w_d + i_per_tau tau) >> id_shift))
+    i_per_tau: int
+    id_shift: int
+    id_acc_frac: int
+    c_ff: int  # u_per_w, frac acc_frac - speed_frac
+    c_tau: int  # u_per_tau, frac acc_frac - torque_frac
+    k: tuple[int, ...]  # 2x4 or 2x6 row-major, columns as the LQR's (LQI's)
+    acc_frac: int
+    acc_shift: int  # accumulator -> volt
+    u_max: int  # volt
+    integral: bool
+    integ_frac: int  # the integral states (integral only)
+    ts: int  # Ts, e (speed) * ts -> integ (integral only)
+    ts_shift: int
+    s_max: int  # integral-state limit (integ format; integral only)
 
 
 @dataclass(frozen=True, slots=True)
@@ -319,6 +385,8 @@ class FixedParams:
     flc: FlcQParams
     lqi: LqiQParams | None = None  # None: parameters without an LQI design
     outer: OuterQParams | None = None  # the pose-tracking outer loop (None: no outer-loop gains)
+    lqg: LqgQParams | None = None  # LQG controllers (None: no LQG design)
+    lqgi: LqgQParams | None = None
 
     def format(self, name: str) -> QFormat:
         for f in self.formats:

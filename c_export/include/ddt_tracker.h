@@ -10,6 +10,7 @@
 #define DDT_TRACKER_H
 
 #include "ddt_flc.h"
+#include "ddt_lqg.h"
 #include "ddt_lqi.h"
 #include "ddt_lqr.h"
 #include "ddt_outer.h"
@@ -23,6 +24,8 @@ enum {
     DDT_CTL_FLC_EXACT = 2,
     DDT_CTL_FLC_LUT = 3,
     DDT_CTL_LQI = 4,
+    DDT_CTL_LQG = 5,
+    DDT_CTL_LQGI = 6,
     DDT_CTL_INVALID = 255 /* init got an unknown kind: every step answers zero volts, status FAULT */
 };
 
@@ -35,6 +38,7 @@ typedef struct {
         ddt_pid_t pid;
         ddt_flc_t flc;
         ddt_lqi_t lqi;
+        ddt_lqg_t lqg; /* lqg and lqgi */
     } ctl;
     ddt_pose_est_t est;
     ddt_pose_law_t law;

@@ -3,6 +3,7 @@
 #define DDTRACK_H
 
 #include "ddt_flc.h"
+#include "ddt_lqg.h"
 #include "ddt_lqi.h"
 #include "ddt_lqr.h"
 #include "ddt_outer.h"

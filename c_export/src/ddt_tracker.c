@@ -3,7 +3,7 @@
 
 void ddt_tracker_init(ddt_tracker_t *s, uint8_t kind, uint8_t outer, uint8_t estimator)
 {
-    s->kind = kind <= DDT_CTL_LQI ? kind : (uint8_t)DDT_CTL_INVALID;
+    s->kind = kind <= DDT_CTL_LQGI ? kind : (uint8_t)DDT_CTL_INVALID;
     s->outer = outer ? 1u : 0u;
     ddt_pose_est_init(&s->est, estimator);
     ddt_tracker_reset(s);
@@ -25,6 +25,10 @@ void ddt_tracker_reset(ddt_tracker_t *s)
         break;
     case DDT_CTL_LQI:
         ddt_lqi_reset(&s->ctl.lqi);
+        break;
+    case DDT_CTL_LQG:
+    case DDT_CTL_LQGI:
+        ddt_lqg_reset(&s->ctl.lqg);
         break;
     default:
         break;
@@ -59,6 +63,10 @@ const ddt_volt_q_t *ddt_tracker_step(ddt_tracker_t *s, const ddt_meas_q_t *m, co
         return ddt_flc_step_lut(&s->ctl.flc, m, r);
     case DDT_CTL_LQI:
         return ddt_lqi_step(&s->ctl.lqi, m, r);
+    case DDT_CTL_LQG:
+        return ddt_lqg_step(&s->ctl.lqg, m, r);
+    case DDT_CTL_LQGI:
+        return ddt_lqgi_step(&s->ctl.lqg, m, r);
     default:
         return &s->fault_out;
     }

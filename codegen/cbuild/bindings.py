@@ -33,6 +33,7 @@ from math import isfinite
 from ddtrack.codegen.errors import DdtrackError
 from ddtrack.firmware import fixed as fx
 from ddtrack.firmware.flc_fixed import FlcControllerQ
+from ddtrack.firmware.lqg_fixed import LqgControllerQ
 from ddtrack.firmware.lqi_fixed import LqiControllerQ
 from ddtrack.firmware.lqr_fixed import LqrControllerQ
 from ddtrack.firmware.outer_fixed import PoseEstimatorQ, PoseLawQ
@@ -96,6 +97,14 @@ class FlcS(Structure):
 
 class LqiS(Structure):
     _fields_ = [("s_r", c_int32), ("s_l", c_int32), ("out", VoltQ)]
+class LqgS(Structure):
+    _fields_ = [("w_r", c_int32), ("i_r", c_int32), ("t_r", c_int32), ("w_l", c_int32), ("i_l", c_int32),
+                ("t_l", c_int32), ("s_r", c_int32), ("s_l", c_int32), ("out", VoltQ)]
+
+
+LQG_STATE = ("w_r", "i_r", "t_r", "w_l", "i_l", "t_l", "s_r", "s_l")  # the vectors' state order
+
+
 class PoseEstS(Structure):
     _fields_ = [("pose", PoseQ_), ("w_r_prev", c_int32), ("w_l_prev", c_int32), ("primed", c_uint8),
                 ("has_fix", c_uint8), ("external", c_uint8)]
@@ -106,7 +115,7 @@ class PoseLawS(Structure):
 
 
 class CtlU(Union):
-    _fields_ = [("lqr", LqrS), ("pid", PidS), ("flc", FlcS), ("lqi", LqiS)]
+    _fields_ = [("lqr", LqrS), ("pid", PidS), ("flc", FlcS), ("lqi", LqiS), ("lqg", LqgS)]
 
 
 class TrackerS(Structure):
@@ -115,7 +124,8 @@ class TrackerS(Structure):
 
 
 # ddt_tracker.h DDT_CTL_*: the inner controller of the C top level.
-TRACKER_KINDS = {("lqr", "exact"): 0, ("pid", "exact"): 1, ("flc", "exact"): 2, ("flc", "lut"): 3, ("lqi", "exact"): 4}
+TRACKER_KINDS = {("lqr", "exact"): 0, ("pid", "exact"): 1, ("flc", "exact"): 2, ("flc", "lut"): 3, ("lqi", "exact"): 4,
+                 ("lqg", "exact"): 5, ("lqgi", "exact"): 6}
 TRACKER_INVALID = 255
 
 
@@ -152,6 +162,10 @@ _API = {
     "ddt_lqi_init": (None, [POINTER(LqiS)]),
     "ddt_lqi_reset": (None, [POINTER(LqiS)]),
     "ddt_lqi_step": (POINTER(VoltQ), [POINTER(LqiS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_lqg_init": (None, [POINTER(LqgS)]),
+    "ddt_lqg_reset": (None, [POINTER(LqgS)]),
+    "ddt_lqg_step": (POINTER(VoltQ), [POINTER(LqgS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
+    "ddt_lqgi_step": (POINTER(VoltQ), [POINTER(LqgS), POINTER(MeasQ), POINTER(WheelRefQ_)]),
     "ddt_pose_est_init": (None, [POINTER(PoseEstS), c_uint8]),
     "ddt_pose_est_reset": (None, [POINTER(PoseEstS), POINTER(PoseQ_)]),
     "ddt_pose_est_step": (POINTER(PoseQ_), [POINTER(PoseEstS), POINTER(MeasQ), POINTER(PoseQ_)]),
@@ -300,6 +314,24 @@ class CLqi(_CController, LqiControllerQ):
         return out
 
 
+class CLqg(_CController, LqgControllerQ):
+    __slots__ = _C_SLOTS
+
+    def __init__(self, lib: CLib, q) -> None:
+        LqgControllerQ.__init__(self, q)
+        self._c_setup(lib, LqgS(), lib.lqg_init, lib.lqg_reset, lib.lqgi_step if q.integral else lib.lqg_step)
+
+    def reset(self) -> None:
+        _CController.reset(self)
+        LqgControllerQ.reset(self)
+
+    def step_q(self, m: MeasurementQ, r: WheelRefQ):
+        out = _CController.step_q(self, m, r)
+        for f in LQG_STATE:  # the estimate and the integral states, readable as the Python controller's
+            setattr(self, f, getattr(self.s, f))
+        return out
+
+
 class CPid(_CController, PidControllerQ):
     __slots__ = _C_SLOTS
 
@@ -404,7 +436,12 @@ def make_controller(lib: CLib, kind: str, params: FirmwareParams, flc_path: str 
         if q.lqi is None:
             raise CFirmwareError("controller = 'lqi': these parameters carry no fixed-point LQI scaling")
         return CLqi(lib, q.lqi)
-    raise CFirmwareError(f"controller = {kind!r}: must be one of lqr, pid, flc, lqi")
+    if kind in ("lqg", "lqgi"):
+        pq = q.lqg if kind == "lqg" else q.lqgi
+        if pq is None:
+            raise CFirmwareError(f"controller = {kind!r}: these parameters carry no fixed-point LQG scaling")
+        return CLqg(lib, pq)
+    raise CFirmwareError(f"controller = {kind!r}: must be one of lqr, pid, flc, lqi, lqg, lqgi")
 
 
 def make_refgen(lib: CLib, params: FirmwareParams) -> CRefGen:
@@ -458,6 +495,8 @@ class CTopTracker:
                                  f"{', '.join(f'{k}/{p}' for k, p in TRACKER_KINDS)}")
         if kind == "lqi" and fq.lqi is None:
             raise CFirmwareError("controller = 'lqi': these parameters carry no fixed-point LQI scaling")
+        if kind in ("lqg", "lqgi") and getattr(fq, kind) is None:
+            raise CFirmwareError(f"controller = {kind!r}: these parameters carry no fixed-point LQG scaling")
         external = False
         if outer:
             if fq.outer is None or params.outer is None:
@@ -523,7 +562,9 @@ class CTopTracker:
 # gives (w_r, w_l); functions take their arguments and give (value,). The LQI's state is
 # [s_r, s_l] (start state and after each step).
 
-CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut", "lqi")
+CONTROLLER_UNITS = ("lqr", "pid", "flc_exact", "flc_lut", "lqi", "lqg", "lqgi")
+# The LQG's state is LQG_STATE (w_r, i_r, t_r, w_l, i_l, t_l, s_r, s_l) plus the previous output (v_r, v_l),
+# start state and after each step.
 FUNCTION_UNITS = ("sin", "cos", "infer_exact", "infer_lut")
 HELPER_UNITS = ("sat32", "rshift_round", "mul_shift", "div_nearest", "wrap_bam", "lshift")
 # Outer loop. Estimator steps take (w_r, w_l, has_fix, x_f, y_f, th_f) and give (x, y, theta, primed,
@@ -560,6 +601,9 @@ class PyBackend:
         self.ctl = {"lqr": py_make("lqr", params, "fixed"), "pid": py_make("pid", params, "fixed"),
                     "flc_exact": py_make("flc", params, "fixed", "exact"),
                     "flc_lut": py_make("flc", params, "fixed", "lut"), "lqi": py_make("lqi", params, "fixed")}
+        for kind in ("lqg", "lqgi"):
+            if getattr(self.fixed, kind) is not None:
+                self.ctl[kind] = py_make(kind, params, "fixed")
         self.refgen = py_refgen(params, "fixed")
         q = self.fixed
         self._wheel = {"exact": self.ctl["flc_exact"].right, "lut": self.ctl["flc_lut"].right}
@@ -630,6 +674,8 @@ class PyBackend:
         ctl.reset()
         if unit == "lqi":
             return _run_lqi(ctl, vec, ctl.step_q, MeasurementQ(), WheelRefQ())
+        if unit in ("lqg", "lqgi"):
+            return _run_lqg(ctl, ctl.out_q, vec, ctl.step_q, MeasurementQ(), WheelRefQ())
         fields = _wheel_fields(unit)
         if vec.get("state"):
             st = vec["state"]
@@ -654,13 +700,14 @@ class CBackend:
 
     def __init__(self, lib: CLib) -> None:
         self.lib = lib
-        self.states = {"lqr": LqrS(), "pid": PidS(), "flc_exact": FlcS(), "flc_lut": FlcS(), "lqi": LqiS()}
+        self.states = {"lqr": LqrS(), "pid": PidS(), "flc_exact": FlcS(), "flc_lut": FlcS(), "lqi": LqiS(),
+                       "lqg": LqgS(), "lqgi": LqgS()}
         self.steps = {"lqr": lib.lqr_step, "pid": lib.pid_step, "flc_exact": lib.flc_step_exact,
-                      "flc_lut": lib.flc_step_lut, "lqi": lib.lqi_step}
+                      "flc_lut": lib.flc_step_lut, "lqi": lib.lqi_step, "lqg": lib.lqg_step, "lqgi": lib.lqgi_step}
         self.resets = {"lqr": lib.lqr_reset, "pid": lib.pid_reset, "flc_exact": lib.flc_reset,
-                       "flc_lut": lib.flc_reset, "lqi": lib.lqi_reset}
+                       "flc_lut": lib.flc_reset, "lqi": lib.lqi_reset, "lqg": lib.lqg_reset, "lqgi": lib.lqg_reset}
         self.inits = {"lqr": lib.lqr_init, "pid": lib.pid_init, "flc_exact": lib.flc_init, "flc_lut": lib.flc_init,
-                      "lqi": lib.lqi_init}
+                      "lqi": lib.lqi_init, "lqg": lib.lqg_init, "lqgi": lib.lqg_init}
         for unit, s in self.states.items():
             self.inits[unit](byref(s))
         self.rg = RefGenS()
@@ -728,6 +775,10 @@ class CBackend:
         if unit == "lqi":
             step = self.steps[unit]
             return _run_lqi(s, vec, lambda m, r: step(byref(s), byref(m), byref(r)).contents, MeasQ(), WheelRefQ_())
+        if unit in ("lqg", "lqgi"):
+            step = self.steps[unit]
+            return _run_lqg(s, s.out, vec, lambda m, r: step(byref(s), byref(m), byref(r)).contents, MeasQ(),
+                            WheelRefQ_())
         fields = _wheel_fields(unit)
         if vec.get("state"):
             st = vec["state"]
@@ -758,6 +809,21 @@ def _run_lqi(state, vec: dict, step, m, r) -> list[list[int]]:
         o = step(m, r)
         out.append([o.v_r, o.v_l, o.status, state.s_r, state.s_l])
     return out
+
+
+def _run_lqg(state, out, vec: dict, step, m, r) -> list[list[int]]:
+    """Both backends: `state` has LQG_STATE's fields and `out` the previous output (v_r, v_l)."""
+    if vec.get("state"):
+        st = vec["state"]
+        for f, v in zip(LQG_STATE, st):
+            setattr(state, f, v)
+        out.v_r, out.v_l = st[8], st[9]
+    rows = []
+    for a in vec["steps"]:
+        m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
+        o = step(m, r)
+        rows.append([o.v_r, o.v_l, o.status] + [getattr(state, f) for f in LQG_STATE])
+    return rows
 
 
 def replay(backend, vectors: list[dict]) -> list[list[list[int]]]:

@@ -26,7 +26,8 @@ from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.reproduce import Row, Task, _design, fmt
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
-                      "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")
+                      "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext",
+                      "lqg", "lqgi", "lqg+pose", "lqgi+pose", "lqg+pose+ext", "lqgi+pose+ext")
 EM_FACTOR = 0.1  # target: EM <= EM_FACTOR * the paper's best EM in the row
 
 
