@@ -819,37 +819,6 @@ def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: Signa
 # ---- LQG (lqg, lqgi) -------------------------------------------------------------------------------
 
 @dataclass(frozen=True)
-class SeqBound:
-    """|fixed - float| of each output after n steps, from the componentwise error recursion
-    e(n) <= G e(n-1) + d (G >= 0 entrywise, so the bound only grows), out(n) <= H e(n-1) + d_u."""
-
-    g: np.ndarray
-    d: np.ndarray
-    h: np.ndarray
-    d_u: float
-    unit: str
-    note: str = ""
-
-    def at(self, n: int) -> float:
-        e = np.zeros(len(self.d))
-        for _ in range(max(0, n - 1)):
-            e = self.g @ e + self.d
-        return float(np.max(self.h @ e) + self.d_u)
-
-    @property
-    def rho(self) -> float:
-        return float(max(abs(np.linalg.eigvals(self.g))))
-
-    @property
-    def limit(self) -> float:
-        """The bound for every n (inf if it grows without limit)."""
-        if not self.rho < 1.0:
-            return math.inf
-        e = np.linalg.solve(np.eye(len(self.d)) - self.g, self.d)
-        return float(np.max(self.h @ e) + self.d_u)
-
-
-@dataclass(frozen=True)
 class LqgScaling:
     """The quantized estimator and law, and the loops they give."""
 
@@ -861,6 +830,8 @@ class LqgScaling:
     k: np.ndarray
     k_q: np.ndarray
     torque_range: float  # admissible |tau^| [N m]
+    d_est: tuple[float, ...]  # one-step error bound of the estimate [w rad/s, I A, tau N m] from the same state
+    d_s: float  # ... of an integral state [rad] (0 without the integral)
 
 
 def _row_acc(name: str, vals: list[float], fracs: list[int], f_out: int) -> tuple[list[int], int, int, int]:
@@ -981,29 +952,29 @@ def design_lqg(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
                 h[r, o + 3] += abs(k_q[r, 4 + wheel])
                 du += abs(k[r, 4 + wheel] - k_q[r, 4 + wheel]) * p.s_max
         d_u = max(d_u, du)
-    g_mat = np.zeros((dim, dim))
+    # One step from the same state (estimate, integral states, previous output): the estimate's
+    # error is d_est (coefficients x ranges, the measurement's quantization, rounding), the
+    # integral's d_s, and the output's d_u plus the law's gains on those.
     d_vec = np.zeros(dim)
-    hu = h.max(axis=0)  # either output's error, per error state (both rows bounded by the larger)
     for wheel in range(2):
         o = ns * wheel
-        g_mat[o:o + 3, o:o + 3] = np.abs(f_q)
-        # the previous output's error enters through g: |g_q| (hu e + d_u)
-        g_mat[o:o + 3, :] += np.abs(coefs_q[:, 3:4]) @ hu[None, :]
-        d_vec[o:o + 3] = d_est + np.abs(coefs_q[:, 3]) * d_u
+        d_vec[o:o + 3] = d_est
         if p.integral:
             ts_r = ts_q * 2.0 ** -f_ts
-            g_mat[o + 3, o + 3] = 1.0
-            g_mat[o + 3, o + 0] += abs(ts_r)  # e_w's error through w^
-            d_vec[o + 3] = abs(ts_r) * _half(f_w) + abs(p.ts - ts_r) * 2.0 * rg.speed + _half(f_s) \
+            d_vec[o + 3] = abs(ts_r) * (_half(f_w) + d_est[0]) + abs(p.ts - ts_r) * 2.0 * rg.speed + _half(f_s) \
                 + _err(p.s_max, s_max_q, f_s)
-    # the estimate of step n is read after its own update: out(n) <= H (G e(n-1) + d) + d_u
-    bound = SeqBound(g=g_mat, d=d_vec, h=h @ g_mat, d_u=d_u + float(np.max(h @ d_vec)), unit="V",
-                     note="per output, float and fixed from the same start; the estimate reads the previous output, "
-                          "so the errors of the filter and the law are followed through their loop. Excludes steps "
-                          "whose float output lies within the bound of a limit (anti-windup decision)")
+    h_now = h.copy()
+    if p.integral:  # the output reads the integral states before their update
+        for wheel in range(2):
+            h_now[:, ns * wheel + 3] = 0.0
+    bound = Bound(d_u + float(np.max(h_now @ d_vec)), 0.0, "V",
+                  "per output, one step from the same state (estimate, integral states and previous output). "
+                  "Excludes steps whose float output lies within the bound of a limit (anti-windup decision)")
+    # The next step's integral states differ by at most d_s (their own bound, for the sequence tests).
+    d_s = float(d_vec[3]) if p.integral else 0.0
     formats = [QFormat(f"{which} torque", f_t), QFormat(f"{which} accumulator", f_acc, 64)]
     if p.integral:
         formats.insert(1, QFormat(f"{which} integral", f_s))
     facts = LqgScaling(f_q=f_q, g_q=coefs_q[:, 3], m_q=coefs_q[:, 4:], rho_est=rho_e, rho_est_q=rho_eq, k=k, k_q=k_q,
-                       torque_range=t_range)
+                       torque_range=t_range, d_est=tuple(float(x) for x in d_est), d_s=d_s)
     return params, bound, heads, formats, facts

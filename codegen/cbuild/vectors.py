@@ -445,6 +445,7 @@ def vector_set(params: FirmwareParams, seed: int = 0, with_helpers: bool = True)
     vecs = flc_vectors(params) + controller_vectors(params, seed) + refgen_vectors(params, seed)
     vecs += random_sequences(params, seed)
     vecs += outer_vectors(params, seed)
+    vecs += lqg_vectors(params, seed)
     if with_helpers:
         vecs += helper_vectors(seed)
     return vecs
@@ -574,4 +575,68 @@ def outer_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
                   rnd.randint(-(1 << 55), 1 << 55), rnd.randint(-(1 << 55), 1 << 55), rnd.getrandbits(32)]
                  for _ in range(300)]
         vecs.append({"unit": ("pose_est_odo", "pose_est_ext")[k % 2], "state": None, "steps": steps})
+    return vecs
+
+
+# ---- LQG ------------------------------------------------------------------------------------------------
+
+def lqg_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
+    """LQG edge cases per design (lqg, lqgi); state = (w_r, i_r, t_r, w_l, i_l, t_l, s_r, s_l, v_r, v_l):
+
+    - rounding ties of every estimator row (one input alone, the rest zero), and of I_d;
+    - start states at the int32 extremes and at +-s_max +-1 (every row saturates; the integral is
+      brought back), previous outputs at +-u_max and beyond;
+    - outputs driven into both limits with the wheel's own speed error of both signs (the
+      anti-windup sign test), found by scanning the estimate of the wheel speed;
+    - seeded random sequences: free int32 draws, admissible random walks, a tracked reference."""
+    rnd = random.Random(seed)
+    vecs = []
+    for unit in ("lqg", "lqgi"):
+        q = getattr(params.fixed, unit)
+        if q is None:
+            continue
+        c, sh = q.est, q.est_shift
+        # ties: the measured speed (column 4) and current (column 5) alone, from a zero state
+        for j in range(3):
+            for col, pos in ((4, 0), (5, 2)):
+                for x in tie_inputs(c[6 * j + col], sh[j], 0, 4) + tie_inputs(c[6 * j + col], sh[j], 1 << 26, 4):
+                    step = [0] * 6
+                    step[pos], step[pos + 1] = x, -x
+                    vecs.append({"unit": unit, "state": [0] * 10, "steps": [step]})
+        for x in tie_inputs(q.i_per_w, q.id_shift, 0, 6) + tie_inputs(q.i_per_w, q.id_shift, 1 << 27, 6):
+            vecs.append({"unit": unit, "state": [0] * 10, "steps": [[0, 0, 0, 0, x, -x]]})
+        smax = q.s_max if q.integral else 0
+        ext = list(EXTREMES32)
+        for _ in range(12):
+            st = [rnd.choice(ext) for _ in range(6)] + ([rnd.choice((smax + 1, -smax - 1, smax, -smax, INT32_MAX,
+                                                                     INT32_MIN)) for _ in range(2)] if q.integral
+                                                       else [0, 0])
+            st += [rnd.choice((q.u_max, -q.u_max, q.u_max + 1, INT32_MAX, INT32_MIN, 0)) for _ in range(2)]
+            steps = [[rnd.choice(ext) for _ in range(6)] for _ in range(6)]
+            vecs.append({"unit": unit, "state": st, "steps": steps})
+        # limits: the estimate of each wheel's speed far from the reference, both signs, with integral
+        # states near the limit of the same and of the other sign
+        for sign_e in (1, -1):
+            for sign_s in (1, -1):
+                for mag in (1 << 24, 1 << 27, 1 << 30):
+                    st = [sign_e * mag, 0, 0, -sign_e * mag, 0, 0, sign_s * smax, -sign_s * smax, 0, 0]
+                    steps = [[sign_e * mag, -sign_e * mag, 0, 0, 0, 0], [0, 0, 0, 0, sign_e * mag, sign_e * mag]]
+                    vecs.append({"unit": unit, "state": st, "steps": steps})
+        # sequences
+        w_lim = 1 << 30
+        e_scale = 1 << 20  # 0.5 rad/s of measurement noise
+        for k in range(6):
+            style = ("free", "walk", "track")[k % 3]
+            steps, w = [], [0] * 6
+            for t in range(400):
+                if style == "free":
+                    w = [rnd.randint(INT32_MIN, INT32_MAX) for _ in range(6)]
+                elif style == "walk":
+                    w = [max(-w_lim, min(w_lim, x + int(rnd.gauss(0, 1 << 22)))) for x in w]
+                else:
+                    ref = int(w_lim / 30 * math.sin(t / 40.0))
+                    w = [ref + int(rnd.gauss(0, e_scale)), -ref + int(rnd.gauss(0, e_scale)),
+                         int(rnd.gauss(0, 1 << 24)), int(rnd.gauss(0, 1 << 24)), ref, -ref]
+                steps.append(w)
+            vecs.append({"unit": unit, "state": None, "steps": _steps6(steps)})
     return vecs
