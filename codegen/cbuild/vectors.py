@@ -614,6 +614,11 @@ def lqg_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
             st += [rnd.choice((q.u_max, -q.u_max, q.u_max + 1, INT32_MAX, INT32_MIN, 0)) for _ in range(2)]
             steps = [[rnd.choice(ext) for _ in range(6)] for _ in range(6)]
             vecs.append({"unit": unit, "state": st, "steps": steps})
+        # every estimator row into both int32 limits: old state, previous output and measurement at the corners
+        for bits in range(64):
+            sg = [INT32_MAX if bits >> b & 1 else INT32_MIN for b in range(6)]  # w, I, tau, u, y_w, y_i
+            st = [sg[0], sg[1], sg[2], sg[0], sg[1], sg[2], 0, 0, sg[3], sg[3]]
+            vecs.append({"unit": unit, "state": st, "steps": [[sg[4], sg[4], sg[5], sg[5], 0, 0]]})
         # limits: the estimate of each wheel's speed far from the reference, both signs, with integral
         # states near the limit of the same and of the other sign
         for sign_e in (1, -1):
