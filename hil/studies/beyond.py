@@ -53,6 +53,14 @@ EVIDENCE = (
     ("beyond:noise=variance", (("scenario", "noise_convention", "variance"),), ("lqi+pose", "lqi+pose+ext"),
      _ALL_ROWS),
     ("beyond:stiff gains", STIFF, ("lqi+pose+ext",), _ALL_ROWS),
+    # LQG: what the estimator removes and what it cannot (docs/beyond.md section 8)
+    ("beyond:lqg perfect fix", (("beyond", "ext_sigma_xy", 1e-6), ("beyond", "ext_sigma_theta", 1e-6)),
+     ("lqg+pose+ext", "lqgi+pose+ext"), _ROWS_CIRCLE),
+    ("beyond:lqg torque walk x5", (("beyond", "kf_q_tau", 0.05),), ("lqg+pose+ext", "lqgi+pose+ext"), _ALL_ROWS),
+    ("beyond:lqg slew 60", (("beyond", "wheel_accel_max", 60.0),), ("lqgi+pose+ext",), _ALL_ROWS),
+    ("beyond:lqg kth 20", (("beyond", "kth", 20.0),), ("lqgi+pose+ext",), _ROWS_CIRCLE),
+    ("beyond:lqg noise=variance", (("scenario", "noise_convention", "variance"), ("beyond", "kf_sigma_w", 0.0387),
+                                   ("beyond", "kf_sigma_i", 0.0387)), ("lqgi+pose+ext",), _ALL_ROWS),
     ("beyond:stiff, variance, 1 mrad",
      STIFF + (("scenario", "noise_convention", "variance"), ("beyond", "ext_sigma_theta", 1e-3)),
      ("lqi+pose+ext",), _ALL_ROWS),
@@ -154,6 +162,18 @@ def design_text(d: Design, cfg: Config) -> str:
              f"  external-fix filter gains (steady-state Kalman, wheel noise {b.odometry.sigma_w:.4g} rad/s, fix "
              f"{cfg.beyond.ext_sigma_xy * 1e3:g} mm / {cfg.beyond.ext_sigma_theta * 1e3:g} mrad): l_xy {o.l_xy:.4f}, "
              f"l_th {o.l_th:.4f}"]
+    e = b.estimator
+    if e is not None:
+        c = cfg.beyond
+        lines += [f"  LQG wheel estimator (per wheel, [w, I, tauL], observability rank {e.obsv_rank}; noise sigma "
+                  f"{c.kf_sigma_w:g} rad/s, {c.kf_sigma_i:g} A; process std {c.kf_q_w:g} rad/s, {c.kf_q_i:g} A, "
+                  f"{c.kf_q_tau:g} N m per period): M = "
+                  + np.array2string(e.m, precision=4, suppress_small=True).replace("\n", ""),
+                  f"    estimator poles |z| = " + ", ".join(f"{abs(z):.4f}" for z in e.poles)
+                  + f"; a-posteriori std of the speed estimate {np.sqrt(e.p_post[0, 0]):.4f} rad/s (measurement "
+                  f"{c.kf_sigma_w:g}), of the torque {np.sqrt(e.p_post[2, 2]):.4f} N m",
+                  f"    lqg K row r = {np.array2string(b.k_lqg[0], precision=4)}, lqgi K row r = "
+                  f"{np.array2string(b.k_lqgi[0], precision=4)}"]
     for tr in TRAJECTORIES:
         sc = scenarios.build(d.config, tr, 1)
         dz = np.diff(sc.zd, axis=0)
