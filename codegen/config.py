@@ -97,6 +97,11 @@ class BeyondConfig:
 
 @dataclass(frozen=True)
 class Config:
+    """The whole parameter file, validated and frozen: one section record per TOML table.
+
+    `robot_set('calibrated')` gives the SPEC's calibrated robot (`ddtrack.load_params` does it by default).
+    """
+
     robot: RobotConfig
     calibrated: tuple[tuple[str, float], ...]  # (robot field, value) for the calibrated set
     control: ControlConfig

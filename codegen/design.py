@@ -116,6 +116,9 @@ def pid_closed_loop_poles(robot: RobotConfig, pid: PidParams) -> np.ndarray:
     return np.asarray(control.poles(loop))
 
 
+_STATES = ("w_r", "w_l", "I_r", "I_l")
+
+
 @dataclass(frozen=True)
 class Design:
     """The frozen firmware parameters plus the design facts the report shows."""
@@ -133,6 +136,29 @@ class Design:
     @property
     def pid_stable(self) -> bool:
         return bool(np.max(np.abs(self.pid_poles)) < 1.0)
+
+    @property
+    def wheel_model(self) -> control.StateSpace:
+        """The discrete wheel pair (ZOH, Ts): states w_r, w_l, I_r, I_l; inputs V_r, V_l; outputs the states."""
+        return control.ss(self.ad, self.bd, np.eye(4), np.zeros((4, 2)), self.config.control.Ts,
+                          states=list(_STATES), inputs=["V_r", "V_l"], outputs=list(_STATES), name="wheels")
+
+    @property
+    def lqr_closed_loop(self) -> control.StateSpace:
+        """The LQR wheel loop without saturation, U = U_d + K (X_d - X) with U_d = kb w_d + Ra I_d:
+        inputs X_d = (w_rd, w_ld, I_rd, I_ld), outputs X."""
+        rb = self.config.robot
+        ff = np.array([[rb.kb, 0.0, rb.Ra, 0.0], [0.0, rb.kb, 0.0, rb.Ra]])
+        return control.ss(self.ad - self.bd @ self.k, self.bd @ (self.k + ff), np.eye(4), np.zeros((4, 4)),
+                          self.config.control.Ts, states=list(_STATES), inputs=[s + "_d" for s in _STATES],
+                          outputs=list(_STATES), name="lqr_loop")
+
+    @property
+    def pid_closed_loop(self) -> control.StateSpace:
+        """One wheel's PID loop without saturation: w_d -> w (the loop whose poles are `pid_poles`)."""
+        loop = control.feedback(pid_transfer(self.firmware.pid) * wheel_plant_tf(self.config.robot,
+                                                                                  self.config.control.Ts), 1)
+        return control.ss(loop, inputs=["w_d"], outputs=["w"], name="pid_loop")
 
 
 def design(cfg: Config) -> Design:

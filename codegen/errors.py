@@ -7,6 +7,11 @@ class DdtrackError(Exception):
 
 
 class ParamError(DdtrackError, ValueError):
+    """A parameter (file field, command-line option, input file) is missing, malformed or out of range.
+
+    Attributes `field`, `value` and `reason`; the message names all three.
+    """
+
     def __init__(self, field: str, value: object, reason: str) -> None:
         self.field = field
         self.value = value

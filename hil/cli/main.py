@@ -16,6 +16,16 @@ COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
     "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep"))
 
 
+def package_version() -> str:
+    """The installed distribution's version (`ddtrack.__version__`)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ddtrack")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse's own errors, same format and status
         self.print_usage(sys.stderr)
@@ -25,6 +35,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"ddtrack {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
