@@ -24,7 +24,7 @@ from ddtrack.hil.sim.loop import firmware_for, run_case, split_controller
 CASES = [("lqr", "exact", "circle", 2), ("pid", "exact", "s", 1), ("flc", "exact", "eight", 2),
          ("flc", "lut", "circle", 1), ("lqi", "exact", "s", 2), ("lqr+pose", "exact", "eight", 1),
          ("pid+pose+ext", "exact", "circle", 2), ("flc+pose+ext", "lut", "s", 2), ("lqi+pose+ext", "exact", "eight", 2),
-         ("lqi+pose+odo", "exact", "s", 1)]
+         ("lqi+pose+odo", "exact", "s", 1), ("lqg", "exact", "eight", 1), ("lqgi+pose+ext", "exact", "circle", 1)]
 
 
 @pytest.mark.parametrize("controller, path, trajectory, test", CASES)

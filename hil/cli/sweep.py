@@ -13,7 +13,7 @@ from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.studies import sweep
 
-DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
+DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext,lqg+pose+ext,lqgi+pose+ext"
 
 
 def register(sub) -> None:

@@ -172,6 +172,9 @@ def design_text(d: Design, cfg: Config) -> str:
                   f"    estimator poles |z| = " + ", ".join(f"{abs(z):.4f}" for z in e.poles)
                   + f"; a-posteriori std of the speed estimate {np.sqrt(e.p_post[0, 0]):.4f} rad/s (measurement "
                   f"{c.kf_sigma_w:g}), of the torque {np.sqrt(e.p_post[2, 2]):.4f} N m",
+                  "    at low frequency the estimate cannot beat the sensors: the speed estimate's error takes "
+                  f"{dc_noise(e, c):.4f} rad/s of white noise's worth of the measurement noise at DC (the "
+                  f"measurement alone {c.kf_sigma_w:g}; this is what drives the heading's random walk)",
                   f"    lqg K row r = {np.array2string(b.k_lqg[0], precision=4)}, lqgi K row r = "
                   f"{np.array2string(b.k_lqgi[0], precision=4)}"]
     for tr in TRAJECTORIES:
@@ -183,6 +186,13 @@ def design_text(d: Design, cfg: Config) -> str:
         lines.append(f"  linearised outer-loop poles at the {TRAJECTORY_NAMES[tr]}'s mean v_d {v:.3f} m/s, "
                      f"omega_d {om:.3f} rad/s: " + ", ".join(f"{p.real:.3f}{p.imag:+.3f}j" for p in poles))
     return "\n".join(lines)
+
+
+def dc_noise(e, c) -> float:
+    """The white-noise sigma equivalent at DC of the speed estimate's error from the measurement
+    noise: e(k) = F e(k-1) - M v(k) has the DC gain -(I - F)^-1 M."""
+    g = np.linalg.solve(np.eye(3) - e.f, e.m)[0]
+    return float(np.hypot(g[0] * c.kf_sigma_w, g[1] * c.kf_sigma_i))
 
 
 def _wheel_facts_lines(d: Design, cfg: Config) -> list[str]:
@@ -292,6 +302,9 @@ def summary_text(rows: list[Row]) -> str:
         if ok_em:
             b = min(ok_em, key=lambda r: r.rem + r.lem)
             why.append(f"lowest effort within the EM target {b.rem + b.lem:.3g} ({b.task.controller}) vs {eff_t:.3g}")
+        start = start_share(best_em)
+        if start is not None:
+            why.append(f"of its EM, {start:.4g} is made in the first {START_WINDOW:g} s (the start from rest)")
         out.append(f"  [MISSED]   {name}: " + "; ".join(why))
     # Evidence: what limits the circle (and whatever else is missed).
     missed = [k for k, c in v.items() if not c]
@@ -312,6 +325,20 @@ def summary_text(rows: list[Row]) -> str:
                 out.append(f"  {name.split(':', 1)[1]:22s}: " + "; ".join(parts))
         out.append("  (* = both targets met under that assumption)")
     return "\n".join(out)
+
+
+START_WINDOW = 2.0  # [s]: the start from rest, for the "why" of a missed row
+
+
+def start_share(r: Row) -> float | None:
+    """The part of a run's EM made in its first START_WINDOW seconds (None without a record)."""
+    rec = r.record
+    if rec is None:
+        return None
+    e = rec["zd"] - rec["pose"]
+    err = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2 + metrics.wrap_angle(e[:, 2]) ** 2)
+    ts = float(rec["t"][1] - rec["t"][0])
+    return float(np.sum(err[rec["t"] < START_WINDOW - 1e-9]) * ts)
 
 
 def drift_text(drift: list[Drift]) -> str:

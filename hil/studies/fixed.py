@@ -90,7 +90,8 @@ def _em_case(task: tuple) -> tuple:
 
 
 # The project's own controllers compared too: the LQI and the outer loop (odometry, external fix).
-BEYOND = ("lqi", "lqr+pose", "pid+pose", "lqi+pose", "flc+pose", "lqi+pose+ext")
+BEYOND = ("lqi", "lqr+pose", "pid+pose", "lqi+pose", "flc+pose", "lqi+pose+ext", "lqg", "lqgi", "lqg+pose+ext",
+          "lqgi+pose+ext")
 
 
 def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
@@ -124,6 +125,9 @@ def compare_text(rows: list[dict]) -> str:
     lqi = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"] == "lqi"]
     if lqi:
         out.append(f"LQI: largest |EM_fixed / EM_float - 1| = {max(lqi):.2e}.")
+    lqg = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"].startswith("lqg")]
+    if lqg:
+        out.append(f"LQG (lqg, lqgi, with and without the outer loop): largest |EM_fixed / EM_float - 1| = {max(lqg):.2e}.")
     outer = [abs(r["fixed"] / r["float"] - 1) for r in rows if "+pose" in r["controller"]
              and not r["controller"].startswith("flc")]
     flc_outer = [abs(r["fixed"] / r["float"] - 1) for r in rows if r["controller"].startswith("flc+pose")]
