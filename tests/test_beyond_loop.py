@@ -30,7 +30,8 @@ def test_controller_names():
     assert loop.split_controller("lqi+pose") == ("lqi", True, None)
     assert loop.split_controller("pid+pose+ext") == ("pid", True, ESTIMATOR_EXTERNAL)
     assert loop.split_controller("flc+pose+odo") == ("flc", True, ESTIMATOR_ODOMETRY)
-    for bad in ("lqg", "lqr+ext", "lqr+pose+gps", "pose", "lqr+pose+ext+ext", ""):
+    assert loop.split_controller("lqgi+pose+ext") == ("lqgi", True, ESTIMATOR_EXTERNAL)
+    for bad in ("lqx", "lqr+ext", "lqr+pose+gps", "pose", "lqr+pose+ext+ext", ""):
         with pytest.raises(ParamError, match="controller"):
             loop.split_controller(bad)
     assert all(loop.split_controller(c)[0] for c in beyond.BEYOND_CONTROLLERS)
