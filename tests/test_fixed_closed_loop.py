@@ -4,7 +4,7 @@ The criterion is the issue's: |EM_fixed / EM_float - 1| <= 2 % on every case. It
 because the FLC universes are tuned for a robust loop (`ddtrack tune-flc` rejects
 universes where the fixed and float EMs differ by more than 0.5 %: a loop that chaotic
 could not be carried to an MCU). `test_chaotic_universe_is_detected` keeps the reason
-visible: at the narrower universes it rejected, the same comparison fails.
+visible: at a narrower universe of its grid, the same comparison fails.
 """
 from __future__ import annotations
 
@@ -40,9 +40,10 @@ def test_fixed_em_within_2_percent_of_float(cal_design, trajectory, test):
 
 
 def test_chaotic_universe_is_detected(cal_design):
-    """At e_max = de_max = 0.5 (rejected by tune-flc) 8 / Test 2 differs by far more than 2 %."""
+    """At e_max = de_max = 0.25 (in tune-flc's grid; the noise drives the FLC from shoulder to shoulder)
+    8 / Test 2 differs by far more than 2 % (measured -8.8 %)."""
     cfg = cal_design.config
-    cfg = replace(cfg, flc=replace(cfg.flc, e_max=0.5, de_max=0.5))
+    cfg = replace(cfg, flc=replace(cfg.flc, e_max=0.25, de_max=0.25))
     d = design(cfg)
     sc = scenarios.build(cfg, "eight", 2)
     assert abs(_em(d, sc, "flc", "fixed") / _em(d, sc, "flc", "float") - 1.0) > TOL
