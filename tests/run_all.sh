@@ -1,36 +1,94 @@
 #!/usr/bin/env bash
 # Install what the tests need and run the whole suite: the README's test command, and CI's.
 #
-#   1. Debian packages: the Cortex-M cross compiler (cross-build tests) and, for the vcan
-#      tests on a kernel without CAN, what the VM needs (hil/can/vm.py installs those itself).
-#   2. ddtrack with its test extras (pip, editable).
-#   3. pytest on the host; the vcan-marked tests need SocketCAN: where this kernel has it
-#      they run in step 3 directly, otherwise step 4 runs them inside the VM (`ddtrack hil vm`).
-set -euo pipefail
+#   bash tests/run_all.sh [--no-vm] [PYTEST ARGS...]      (DDTRACK_NO_VM=1 = --no-vm)
+#
+#   1. Debian packages (as root): the Cortex-M cross compiler (cross-build tests); python3-venv if needed.
+#   2. A Python environment: the active virtual environment if there is one, else .venv here
+#      (created on first use; DDTRACK_VENV=DIR to put it elsewhere). PEP 668 systems (Debian 12)
+#      refuse pip outside one. ddtrack goes in editable, with its test extras.
+#   3. Host stage: pytest on the host (all tests where this kernel has SocketCAN, else all but vcan).
+#   4. VM stage: where the kernel has no CAN, the vcan-marked tests inside a small VM
+#      (`ddtrack hil vm`, hil/can/vm.py) with the same interpreter. Setting it up needs root.
+#
+# The last line is the combined verdict of both stages; the exit status is 0 only if no stage failed.
+set -uo pipefail
 cd "$(dirname "$0")/.."
 
+no_vm=${DDTRACK_NO_VM:-0}
+args=()
+for a in "$@"; do
+    if [ "$a" = "--no-vm" ]; then no_vm=1; else args+=("$a"); fi
+done
+say() { echo "run_all: $*"; }
+is_root() { [ "$(id -u)" = 0 ]; }
+
+# -- 1. Debian packages ----------------------------------------------------------------------------------
+in_venv=$(python3 -c 'import sys; print(int(sys.prefix != sys.base_prefix))')
 apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi)
 missing=()
-for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+if command -v dpkg >/dev/null; then
+    for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
+fi
 if [ ${#missing[@]} -gt 0 ]; then
-    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
-        echo "run_all: installing ${missing[*]}"
-        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null
+    if is_root && command -v apt-get >/dev/null; then
+        say "installing ${missing[*]}"
+        apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${missing[@]}" >/dev/null \
+            || { say "FAILED: apt-get install ${missing[*]}"; exit 1; }
     else
-        echo "run_all: missing Debian packages ${missing[*]} (not root: the tests that need them will skip)"
+        say "missing Debian packages ${missing[*]} (not root: the tests that need them will skip)"
     fi
 fi
 
-python3 -m pip install -q --disable-pip-version-check -e '.[test]'
-
-if python3 -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' 2>/dev/null; then
-    python3 -m pytest -q "$@"
+# -- 2. Python environment -------------------------------------------------------------------------------
+if [ "$in_venv" = 1 ]; then
+    py=$(python3 -c 'import sys; print(sys.executable)')
+    say "using the active virtual environment ($py)"
 else
-    python3 -m pytest -q -m "not vcan" "$@"
-    if python3 -m pytest -q -m vcan --collect-only >/dev/null 2>&1; then
-        echo "run_all: this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py)"
-        python3 -m ddtrack.hil.can.vm -- python3 -m pytest -q -p no:cacheprovider -m vcan "$@"
+    venv=${DDTRACK_VENV:-.venv}
+    if [ ! -x "$venv/bin/python" ]; then
+        say "creating the virtual environment $venv (python3 -m venv)"
+        if ! python3 -m venv "$venv" >/dev/null 2>&1; then
+            rm -rf "$venv"
+            # Debian's system python makes venvs only with python3-venv (ensurepip's wheels)
+            if is_root && command -v apt-get >/dev/null; then
+                say "installing python3-venv"
+                apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-venv >/dev/null
+            fi
+            python3 -m venv "$venv" || { say "FAILED: python3 -m venv $venv (Debian/Ubuntu: apt install python3-venv)"; exit 1; }
+        fi
+    fi
+    py=$(cd "$venv/bin" && pwd)/python
+    say "using $py (activate it with: . $venv/bin/activate)"
+fi
+"$py" -m pip install -q --disable-pip-version-check -e '.[test]' || { say "FAILED: pip install -e '.[test]'"; exit 1; }
+
+# -- 3. host stage, 4. VM stage --------------------------------------------------------------------------
+host=FAILED vm=
+if "$py" -c 'import socket; socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()' 2>/dev/null; then
+    "$py" -m pytest -q ${args[@]+"${args[@]}"} && host=passed
+    vm="not needed (this kernel has SocketCAN: the vcan tests ran in the host stage)"
+else
+    "$py" -m pytest -q -m "not vcan" ${args[@]+"${args[@]}"} && host=passed
+    how="to run it: as root, bash tests/run_all.sh (it sets the VM up once; later runs need no root if the VM is set up)"
+    if [ "$no_vm" = 1 ]; then
+        vm="SKIPPED (--no-vm / DDTRACK_NO_VM=1)"
+        say "VM stage skipped (--no-vm / DDTRACK_NO_VM=1): the vcan tests did not run; $how"
+    elif ! "$py" -m pytest -q -m vcan --collect-only ${args[@]+"${args[@]}"} >/dev/null 2>&1; then
+        vm="not needed (no vcan-marked tests selected)"
+    elif ! is_root && ! reason=$("$py" -m ddtrack.hil.can.vm --setup-only --quiet 2>&1); then
+        vm="SKIPPED (not root)"
+        say "VM stage skipped: not root, and the VM is not set up (${reason##*error: }); the vcan tests did not run; $how"
     else
-        echo "run_all: no vcan-marked tests collected"
+        say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py)"
+        if "$py" -m ddtrack.hil.can.vm -- "$py" -m pytest -q -p no:cacheprovider -m vcan ${args[@]+"${args[@]}"}; then
+            vm=passed
+        else
+            vm="FAILED (exit $?)"
+        fi
     fi
 fi
+
+if [ "$host" = passed ] && [[ "$vm" != FAILED* ]]; then verdict=PASS; rc=0; else verdict=FAIL; rc=1; fi
+say "$verdict: host stage $host; VM stage $vm"
+exit $rc

@@ -74,6 +74,7 @@ def cmd_reproduce(args) -> int:
         written.append(out / "beyond.json")
     if not args.no_figures:
         written += report.figures(rows, out / "figures")
+        written += report.flc_figures(designs["calibrated"].firmware.flc, out / "figures")
         if args.beyond:
             written += report.figures(beyond.main_rows(brows), out / "figures")
             written += beyond.comparison_figures(rows, brows, out / "figures")

@@ -9,7 +9,7 @@ import numpy as np
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
 from ddtrack.hil.cli.common import check_choice, common_options, parse_start
-from ddtrack.hil.studies import beyond, reproduce
+from ddtrack.hil.studies import beyond, report, reproduce
 
 
 def register(sub) -> None:
@@ -21,7 +21,8 @@ def register(sub) -> None:
     p.add_argument("--test", required=True, help="1 (no load torque) or 2 (the paper's load torques)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
     p.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
-    p.add_argument("--out", metavar="DIR", help="also write the time series (CSV) and a figure here")
+    p.add_argument("--out", metavar="DIR", help="also write the time series (CSV), the metrics (JSON) and the figure (PNG: path, wheel speeds, "
+                        "torques) into DIR")
     p.set_defaults(func=cmd_simulate)
 
 
@@ -37,8 +38,8 @@ def cmd_simulate(args) -> int:
     row = reproduce.run_task((cfg, task))
     dt = time.perf_counter() - t0
     d = row.as_dict()
-    print(f"{task.label} ({args.arith}): EM {row.em:.6g}  REM {row.rem:.6g}  LEM {row.lem:.6g}  "
-          f"chatter {row.chatter:.4g}  final error {row.final_error:.4g} m"
+    print(f"{task.label} ({args.arith}): EM {row.em:.6g} m s  REM {row.rem:.6g}  LEM {row.lem:.6g} N^2 m^2 s  "
+          f"chatter {row.chatter:.4g} N m/s  final error {row.final_error:.4g} m"
           f"{'  DIVERGED' if row.diverged else ''}  ({dt:.2f} s)")
     if "paper_EM" in d:
         print(f"paper: EM {d['paper_EM']}  REM {d['paper_REM']}  LEM {d['paper_LEM']}")
@@ -51,9 +52,13 @@ def cmd_simulate(args) -> int:
         rec = row.record
         cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
                                 rec["torque"]])
-        header = "t,x_d,y_d,theta_d,x,y,theta,w_rd,w_ld,w_r,w_l,v_r,v_l,tau_r,tau_l"
+        header = ("t [s],x_d [m],y_d [m],theta_d [rad],x [m],y [m],theta [rad],w_rd [rad/s],w_ld [rad/s],"
+                  "w_r [rad/s],w_l [rad/s],v_r [V],v_l [V],tau_r [N m],tau_l [N m]")
         name = f"{args.controller}_{args.trajectory}_test{args.test}_{args.param_set}"
         np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
-        (out / f"{name}.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {out / (name + '.csv')} and {out / (name + '.json')}")
+        (out / f"{name}.json").write_text(json.dumps({**d, "units": {k: report.UNITS[k] for k in d if k in report.UNITS}},
+                                                     indent=2) + "\n", encoding="utf-8")
+        by_test = [row if te == task.test else None for te in (1, 2)]
+        report.case_figure(by_test, f"{' '.join(task.label.split())} ({args.arith} firmware)", out / f"{name}.png")
+        print(f"wrote {out / (name + '.csv')}, {out / (name + '.json')} and {out / (name + '.png')}")
     return 0

@@ -11,7 +11,7 @@ from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS
-from ddtrack.hil.studies import sweep
+from ddtrack.hil.studies import report, sweep
 
 DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
 
@@ -60,7 +60,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rows = sweep.csv_rows(res)
     with open(out / "sweep.csv", "w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
+        w.writerow(report.csv_header(rows[0]))  # the names with their units
         w.writerows(rows)
     written = ["sweep.txt", "sweep.json", "sweep.csv"]
     if not args.no_figure:

@@ -23,7 +23,8 @@ from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.sim.loop import ControllerSide, run_case
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import PAPER
-from ddtrack.hil.studies.reproduce import Row, Task, _design, fmt
+from ddtrack.hil.studies.report import DPI, EM_LABEL, UNITS, UNITS_NOTE, num, text_table
+from ddtrack.hil.studies.reproduce import Row, Task, _design
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
                       "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")
@@ -215,11 +216,10 @@ def targets_table(rows: list[Row], paper_rows: list[Row], cfg: Config) -> str:
             em_t, eff_t, best = targets(tr, te)
             pb = _paper_best_reproduced(paper_rows, tr, te)
             rep = f"; best paper controller as reproduced: {pb.task.controller.upper()} EM {pb.em:.4g}" if pb else ""
-            out.append(f"{TRAJECTORY_NAMES[tr]} / Test {te}: EM target {em_t:.4g} (paper best {best.upper()} "
-                       f"{PAPER[(te, tr)][best][0]:g}), REM+LEM target {eff_t:.3g} (following the path exactly "
+            out.append(f"{TRAJECTORY_NAMES[tr]} / Test {te}: EM target {em_t:.4g} m s (paper best {best.upper()} "
+                       f"{PAPER[(te, tr)][best][0]:g}), REM+LEM target {eff_t:.3g} N^2 m^2 s (following the path exactly "
                        f"from a moving start needs {effort_floor(cfg, tr, te):.3g}){rep}")
-            out.append(f"  {'controller':14s} | {'EM':>8s} {'REM':>8s} {'LEM':>8s} {'REM+LEM':>8s} | "
-                       f"{'EM':>4s} {'effort':>6s} | {'chatter':>8s}")
+            body = []
             for c in BEYOND_CONTROLLERS:
                 r = tab.get((tr, te, c))
                 if r is None:
@@ -227,9 +227,14 @@ def targets_table(rows: list[Row], paper_rows: list[Row], cfg: Config) -> str:
                 ok_em, ok_eff = meets(r)
                 flag = "  MEETS TARGET" if ok_em and ok_eff else ""
                 flag += "  DIVERGED" if r.diverged else ""
-                out.append(f"  {c:14s} | {fmt(r.em)} {fmt(r.rem)} {fmt(r.lem)} {fmt(r.rem + r.lem)} | "
-                           f"{'ok' if ok_em else 'no':>4s} {'ok' if ok_eff else 'no':>6s} | {fmt(r.chatter)}{flag}")
+                body.append([c, num(r.em), num(r.rem), num(r.lem), num(r.rem + r.lem), "ok" if ok_em else "no",
+                             "ok" if ok_eff else "no", num(r.chatter), flag])
+            em, eff = UNITS["EM"], UNITS["REM"]
+            out += text_table([["controller", "EM", "REM", "LEM", "REM+LEM", "EM", "effort", "chatter"],
+                               ["", em, eff, eff, eff, "met", "met", UNITS["chatter"]]], body, "<>>>>>>>",
+                              bars=(0, 4, 6), indent="  ")
             out.append("")
+    out.append(UNITS_NOTE)
     return "\n".join(out)
 
 
@@ -343,7 +348,7 @@ def comparison_figures(paper_rows: list[Row], rows: list[Row], out_dir: Path,
                 e = rec["zd"] - rec["pose"]
                 err = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2 + metrics.wrap_angle(e[:, 2]) ** 2)
                 style = "--" if c in CONTROLLERS else "-"
-                ax.semilogy(rec["t"], np.maximum(err, 1e-6), style, lw=1, label=f"{c} (EM {r.em:.3g})")
+                ax.semilogy(rec["t"], np.maximum(err, 1e-6), style, lw=1, label=f"{c} (EM {r.em:.3g} {EM_LABEL})")
             duration = rec["t"][-1] + (rec["t"][1] - rec["t"][0])
             ax.axhline(em_t / duration, color="k", lw=0.8, ls=":", label="mean error at the EM target")
             ax.set_ylim(bottom=1e-4)
@@ -351,10 +356,10 @@ def comparison_figures(paper_rows: list[Row], rows: list[Row], out_dir: Path,
             ax.set_xlabel("t [s]")
             ax.grid(True, which="both", alpha=0.3)
             ax.legend(fontsize=7, loc="lower right")
-        axes[0].set_ylabel("|pose error| (m + rad)")
+        axes[0].set_ylabel("|pose error| [m, with the heading error in rad counted as m]")
         fig.suptitle("Paper controllers (dashed, as reproduced) and the project's own (solid)")
         p = out_dir / f"beyond_{tr}.png"
-        fig.savefig(p, dpi=80)
+        fig.savefig(p, dpi=DPI)
         plt.close(fig)
         paths.append(p)
     return paths
