@@ -9,7 +9,7 @@ import subprocess
 import pytest
 from ddtrack.codegen import cgen
 from ddtrack.codegen.design import design
-from ddtrack.hil.cli.codegen import DEFAULT_OUT
+from ddtrack.hil.cli.codegen import COMMITTED
 from ddtrack.hil.cli.main import main
 
 HEADERS = ("ddtrack_params.h", "ddtrack_fixed_params.h", "ddtrack_flc_tables.h", "ddtrack_sin_table.h")
@@ -21,8 +21,8 @@ def test_output_is_deterministic_and_committed_copy_is_fresh(cfg):
     assert files == again
     assert tuple(files) == HEADERS
     for name, text in files.items():
-        committed = open(f"{DEFAULT_OUT}/{name}", encoding="utf-8").read()
-        assert committed == text, f"{DEFAULT_OUT}/{name} is stale: run `ddtrack codegen`"
+        committed = open(COMMITTED / name, encoding="utf-8").read()
+        assert committed == text, f"{COMMITTED / name} is stale: run `ddtrack codegen --update-committed`"
 
 
 def test_no_timestamp_and_provenance_in_every_header(cal_design):
@@ -149,7 +149,7 @@ def test_bad_input_is_refused_and_leaves_no_output(tmp_path, capsys, old, new, m
     if existing:  # an earlier good run's headers stay exactly as they were
         out.mkdir()
         for name in HEADERS:
-            (out / name).write_bytes(open(f"{DEFAULT_OUT}/{name}", "rb").read())
+            (out / name).write_bytes(open(COMMITTED / name, "rb").read())
     before = _snapshot(out)
     assert main(["codegen", "--params", str(params), "--out", str(out)]) == 2
     err = capsys.readouterr().err

@@ -17,6 +17,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -253,6 +254,15 @@ def _port(bus_cfg: dict, out: Path, role: str, injector) -> Port:
         raise LinkError(f"cannot write {out / (role + '.log')}: {exc.strerror}") from exc
 
 
+# watch(role, node) -> stop(): called when a node starts to run, in the node's own process too (set it before
+# the fork); the CLI's live status line. stop() is called when the node ends.
+watch: Callable[[str, object], Callable[[], None]] | None = None
+
+
+def _watch(role: str, node) -> Callable[[], None]:
+    return watch(role, node) if watch is not None else (lambda: None)
+
+
 def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | None = None,
                      clock=time.time) -> None:
     vid = node.codec.specs[cc.VOLTAGE].frame_id
@@ -290,6 +300,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     injector = _injector(ctx, faults, cc.CTRL_TX, cc.VOLTAGE, lambda: open_bus(bus_cfg))
     port = _port(bus_cfg, out, "controller", injector)
     sched = scheduling(ctx)
+    unwatch = _watch("controller", node)
     try:
         with _Signals():
             try:
@@ -297,6 +308,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
             except Terminated as exc:
                 node.finish(time.time(), cc.CTRL_ABORT, f"terminated ({exc})", [])
     finally:
+        unwatch()
         port.close()
         summary = node_summary("controller", ctx, node, port, injector, bus_cfg)
         summary["scheduling"] = sched
@@ -312,6 +324,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     injector = _injector(ctx, faults, cc.PLANT_TX, cc.SPEED, lambda: open_bus(bus_cfg))
     port = _port(bus_cfg, out, "plant", injector)
     sched = scheduling(ctx)
+    unwatch = _watch("plant", node)
     try:
         with _Signals():
             try:
@@ -321,6 +334,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
             except LinkError:
                 pass  # node.error says why; the summary carries it
     finally:
+        unwatch()
         port.close()
         summary = node_summary("plant", ctx, node, port, injector, bus_cfg, in_thread=in_thread)
         summary["scheduling"] = sched

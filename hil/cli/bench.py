@@ -1,33 +1,48 @@
-"""`ddtrack bench`: speed, step cost and footprint against peers, written to docs/benchmarks.md."""
+"""`ddtrack bench`: speed, step cost and footprint against peers, written to out/benchmarks.md
+(docs/benchmarks.md, the committed copy, only with --update-docs)."""
 from __future__ import annotations
 
-import sys
 import time
 from pathlib import Path
 
+from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.cli.common import note
 from ddtrack.hil.studies import bench
+
+DEFAULT_OUT = "out/benchmarks.md"
+DOCS = "docs/benchmarks.md"  # committed; relative to the repository root, where the command runs
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="measure speed, cost and footprint; write docs/benchmarks.md")
+    p = sub.add_parser("bench", help=f"measure speed, cost and footprint; write {DEFAULT_OUT}")
     p.add_argument("--repeat", type=int, default=3, help="timing repeats, best kept (default 3)")
-    p.add_argument("--out", default="docs/benchmarks.md", help="markdown report (default docs/benchmarks.md)")
+    p.add_argument("--out", metavar="FILE", help=f"markdown report (default {DEFAULT_OUT})")
+    p.add_argument("--update-docs", action="store_true",
+                   help=f"write the committed {DOCS} instead (run from the repository root; commit the result)")
     p.add_argument("--quick", action="store_true", help="fewer repeats and shorter HIL runs")
     p.set_defaults(func=cmd_bench)
 
 
 def cmd_bench(args) -> int:
+    if args.update_docs and args.out is not None:
+        raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
+    out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
     repeat = 1 if args.quick else args.repeat
     t0 = time.perf_counter()
-    sections = [bench.sim_speed(repeat), bench.alloc_per_step(), bench.peak_rss_reproduce()]
-    for fn in bench.EXTRA_SECTIONS.values():
-        sections.append(fn(args))
-    cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}")
+    steps = [("simulation speed", lambda: bench.sim_speed(repeat)), ("allocations per step", bench.alloc_per_step),
+             ("peak memory of reproduce", bench.peak_rss_reproduce)]
+    steps += [(name, lambda fn=fn: fn(args)) for name, fn in bench.EXTRA_SECTIONS.items()]
+    sections = []
+    for i, (name, fn) in enumerate(steps, 1):
+        note(args, f"ddtrack bench: [{i}/{len(steps)}] {name} ({time.perf_counter() - t0:.0f} s so far)")
+        sections.append(fn())
+    cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}") + (
+        " --update-docs" if args.update_docs else "")
     body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); bench.machine: {bench.machine()}.",
             "Timings are the best of the repeats; every ratio is between numbers of this one run.", ""]
     for s in sections:
         body += [f"## {s.title}", ""] + s.lines + [""]
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text("\n".join(body), encoding="utf-8")
-    print(f"wrote {args.out}", file=sys.stderr)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text("\n".join(body), encoding="utf-8")
+    note(args, f"wrote {out}")
     return 0

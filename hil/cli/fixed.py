@@ -6,6 +6,7 @@ import json
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.cli.common import counter, note
 from ddtrack.hil.studies.fixed import compare, compare_text, facts, text
 from ddtrack.hil.studies.reproduce import PARAM_SETS
 
@@ -28,8 +29,10 @@ def cmd_fixed(args) -> int:
     if args.param_set not in PARAM_SETS:
         raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
     d = design(cfg.robot_set(args.param_set))
+    if not args.no_lut_bound:
+        note(args, "ddtrack fixed: verifying the FLC LUT error bound")
     f = facts(d, lut=not args.no_lut_bound)
     if args.compare:
-        f["em"] = compare(cfg, args.param_set, args.jobs)
+        f["em"] = compare(cfg, args.param_set, args.jobs, counter(args, "ddtrack fixed --compare:"))
     print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else ""))
     return 0

@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+from contextlib import contextmanager
 from pathlib import Path
 
-from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
+from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
@@ -13,6 +15,7 @@ from ddtrack.hil.can import vm
 from ddtrack.hil.can.bus import LinkError, bus_config
 from ddtrack.hil.can.nodes import LOCKSTEP, MODES, REALTIME
 from ddtrack.hil.can.run import RunSpec
+from ddtrack.hil.cli.common import CONTROLLER_HELP, check_controller, live_line
 
 
 def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
@@ -20,7 +23,7 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     d = (lambda v: v) if defaults else (lambda v: None)
     g.add_argument("--params", metavar="FILE", help="parameter file (TOML); see `ddtrack params`")
     g.add_argument("--set", dest="param_set", default=d("calibrated"), help="'calibrated' (default) or 'printed'")
-    g.add_argument("--controller", default=d("lqr"), help=f"one of {', '.join(CONTROLLERS)} or lqi, each optionally +pose or +pose+odo (outer pose loop on odometry) (default lqr)")
+    g.add_argument("--controller", default=d("lqr"), help=CONTROLLER_HELP + " (default lqr)")
     g.add_argument("--arith", choices=can_run.HIL_ARITHMETICS, default=d("float"),
                    help="the controller's firmware: Python float (default), Python fixed point, or c: the C firmware "
                         "of c_export/ built for this design (gcc) and run through ctypes")
@@ -99,6 +102,7 @@ def register(sub) -> None:
 # -- helpers ----------------------------------------------------------------------------------------------------
 
 def _spec(args) -> RunSpec:
+    check_controller("--controller", args.controller)
     try:
         test = int(args.test)
     except (TypeError, ValueError):
@@ -147,6 +151,35 @@ def _node_line(role: str, s: dict) -> str:
             f"unknown ID {n['rx_totals']['UNKNOWN_ID']}")
 
 
+def _status(role: str, node) -> str:
+    """The live line: where the run is, what went wrong so far, how late the ticks are."""
+    if role == "plant":
+        safe = sum(1 for e in list(node.events) if e["event"] == "SAFE")
+        line = (f"hil plant: cycle {node.k}/{node.n}  SAFE entries {safe}  command misses {node.cmd_misses}  "
+                f"fault commands {node.fault_commands}")
+        late = node.lateness.values
+        if len(late):
+            line += f"  tick lateness {late[-1] * 1e3:.2f} ms (max {max(late) * 1e3:.2f})  overruns {node.overruns}"
+        return line
+    faults = sum(1 for e in list(node.events) if e["event"] == "FAULT")
+    return f"hil controller: cycle {node.steps}/{node.n}  faults {faults}  zero commands {node.zero_commands}"
+
+
+@contextmanager
+def _live(args, role: str):
+    """A live status line on stderr for the node `role` while it runs (in its own process too), unless -q."""
+    if getattr(args, "quiet", False):
+        yield
+        return
+    fd = os.dup(2)  # the forked node processes send their own stderr to a console file
+    can_run.watch = lambda r, node: live_line(lambda: _status(r, node), fd) if r == role else (lambda: None)
+    try:
+        yield
+    finally:
+        can_run.watch = None
+        os.close(fd)
+
+
 # -- commands ---------------------------------------------------------------------------------------------------
 
 def _one_node(args, role: str, process) -> int:
@@ -154,7 +187,7 @@ def _one_node(args, role: str, process) -> int:
     ctx = _context(args)
     cfg = _bus(args)
     _single_process_bus(cfg, role)
-    with can_run.frozen_gc():
+    with can_run.frozen_gc(), _live(args, role):
         s = process(ctx, cfg, _out(args), args.fault)
     print(_node_line(role, s))
     print(can_run.timing_text(role, s))
@@ -182,13 +215,15 @@ def cmd_run(args) -> int:
         can_run.parse_fault(f, ctx.codec, cc.CTRL_TX)
     sc, spec = ctx.scenario, ctx.spec
     if cfg.get("interface") == "virtual":
-        res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
+        with _live(args, "plant"):
+            res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
         where = "virtual bus; the plant runs in a thread of this process" + (
             "" if res.get("cpu") is None else f", both threads on CPU {res['cpu']}")
     else:
         where = "two processes"
-        res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
-                                    args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
+        with _live(args, "plant"):
+            res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
+                                        args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
     p, c = res.get("plant"), res.get("controller")
     chan = f"{cfg.get('interface')} {(p or c or {}).get('channel', cfg.get('channel'))}"
     print(f"ddtrack hil run: {spec.controller} ({spec.arith}) on {sc.name}, {spec.param_set} set, "
@@ -279,6 +314,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
     register(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+    add_quiet(parser)
     args = parser.parse_args(["hil", *(sys.argv[1:] if argv is None else argv)])
     try:
         return int(args.func(args) or 0)

@@ -10,6 +10,7 @@ import importlib
 import sys
 
 from ddtrack.codegen.errors import DdtrackError
+from ddtrack.hil.cli.common import add_quiet
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
@@ -28,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    add_quiet(parser)
     return parser
 
 

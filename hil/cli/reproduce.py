@@ -2,13 +2,12 @@
 from __future__ import annotations
 
 import json
-import sys
 import time
 from pathlib import Path
 
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
-from ddtrack.hil.cli.common import common_options
+from ddtrack.hil.cli.common import common_options, note
 from ddtrack.hil.studies import beyond, report, reproduce
 
 
@@ -21,7 +20,7 @@ def register(sub) -> None:
     p.add_argument("--no-studies", action="store_true", help="skip the sensitivity studies")
     p.add_argument("--beyond", action="store_true",
                    help="also run the project's own controllers (LQI, pose-tracking outer loop) in their own table "
-                        "against the issue-6 targets, with evidence runs and the odometry-drift measurement")
+                        "against the targets of docs/beyond.md, with evidence runs and the odometry-drift measurement")
     p.set_defaults(func=cmd_reproduce)
 
 
@@ -37,8 +36,8 @@ def cmd_reproduce(args) -> int:
         tasks += beyond.beyond_tasks(args.arith, keep_record=not args.no_figures)
         if not args.no_studies:
             tasks += beyond.evidence_tasks(args.arith)
-    print(f"ddtrack reproduce: {len(tasks)} runs ({args.arith} firmware)", file=sys.stderr)
-    all_rows = reproduce.run_tasks(cfg, tasks, args.jobs, reproduce.progress_printer())
+    note(args, f"ddtrack reproduce: {len(tasks)} runs ({args.arith} firmware)")
+    all_rows = reproduce.run_tasks(cfg, tasks, args.jobs, None if args.quiet else reproduce.progress_printer())
     # The paper's tables and checks only ever see the paper's controllers.
     rows = [r for r in all_rows if not beyond.is_beyond(r.task)]
     brows = [r for r in all_rows if beyond.is_beyond(r.task)]
@@ -55,7 +54,7 @@ def cmd_reproduce(args) -> int:
     drift = None
     if args.beyond:
         if not args.no_studies:
-            print("ddtrack reproduce: odometry drift over 16 noise seeds", file=sys.stderr)
+            note(args, "ddtrack reproduce: odometry drift over 16 noise seeds")
             drift = beyond.odometry_drift(cfg, designs["calibrated"], jobs=args.jobs)
         text.append(beyond.design_text(designs["calibrated"], cfg.robot_set("calibrated")))
         text.append(beyond.targets_table(brows, rows, cfg))
@@ -73,10 +72,11 @@ def cmd_reproduce(args) -> int:
                                                     default=report._json_default) + "\n", encoding="utf-8")
         written.append(out / "beyond.json")
     if not args.no_figures:
+        note(args, "ddtrack reproduce: figures")
         written += report.figures(rows, out / "figures")
         written += report.flc_figures(designs["calibrated"].firmware.flc, out / "figures")
         if args.beyond:
             written += report.figures(beyond.main_rows(brows), out / "figures")
             written += beyond.comparison_figures(rows, brows, out / "figures")
-    print(f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
+    note(args, f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s")
     return 0

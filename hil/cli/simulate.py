@@ -7,8 +7,8 @@ from pathlib import Path
 
 import numpy as np
 from ddtrack.codegen import config as config_mod
-from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
-from ddtrack.hil.cli.common import check_choice, common_options, parse_start
+from ddtrack.codegen.config import TRAJECTORIES
+from ddtrack.hil.cli.common import CONTROLLER_HELP, check_choice, check_controller, common_options, parse_start
 from ddtrack.hil.studies import beyond, report, reproduce
 
 
@@ -16,7 +16,7 @@ def register(sub) -> None:
     p = sub.add_parser("simulate", help="run one case and print its metrics")
     common_options(p)
     p.add_argument("--controller", required=True,
-                   help=f"one of {', '.join(CONTROLLERS)} or the project's own: {', '.join(beyond.BEYOND_CONTROLLERS)}")
+                   help=CONTROLLER_HELP)
     p.add_argument("--trajectory", required=True, help=f"one of {', '.join(TRAJECTORIES)}")
     p.add_argument("--test", required=True, help="1 (no load torque) or 2 (the paper's load torques)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
@@ -28,7 +28,7 @@ def register(sub) -> None:
 
 def cmd_simulate(args) -> int:
     cfg = config_mod.load(args.params)
-    check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
+    check_controller("--controller", args.controller)
     check_choice("--trajectory", args.trajectory, TRAJECTORIES)
     check_choice("--test", args.test, ("1", "2"))
     check_choice("--set", args.param_set, reproduce.PARAM_SETS)
@@ -42,10 +42,10 @@ def cmd_simulate(args) -> int:
           f"chatter {row.chatter:.4g} N m/s  final error {row.final_error:.4g} m"
           f"{'  DIVERGED' if row.diverged else ''}  ({dt:.2f} s)")
     if "paper_EM" in d:
-        print(f"paper: EM {d['paper_EM']}  REM {d['paper_REM']}  LEM {d['paper_LEM']}")
+        print(f"paper: EM {d['paper_EM']} m s  REM {d['paper_REM']}  LEM {d['paper_LEM']} N^2 m^2 s")
     else:
         em_t, eff_t, _ = beyond.targets(args.trajectory, int(args.test))
-        print(f"target (docs/beyond.md): EM <= {em_t:.4g}, REM + LEM <= {eff_t:.3g}")
+        print(f"target (docs/beyond.md): EM <= {em_t:.4g} m s, REM + LEM <= {eff_t:.3g} N^2 m^2 s")
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)

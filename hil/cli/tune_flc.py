@@ -10,15 +10,16 @@ from ddtrack.hil.studies.tune import ROBUST_TOL, fixed_deviation, tune
 
 def register(sub) -> None:
     p = sub.add_parser("tune-flc", help="grid search of the FLC universes on the calibrated set")
-    p.add_argument("--params", metavar="FILE")
-    p.add_argument("--mode", default="incremental", choices=("incremental", "absolute"))
-    p.add_argument("--jobs", type=int, default=None)
+    p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
+    p.add_argument("--mode", default="incremental", choices=("incremental", "absolute"),
+                   help="FLC output form: incremental (fuzzy-PI, V(k) = V(k-1) + out; default) or absolute")
+    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.set_defaults(func=cmd_tune)
 
 
 def cmd_tune(args) -> int:
     cfg = config_mod.load(args.params)
-    ranked = tune(cfg, args.mode, args.jobs, progress_printer())
+    ranked = tune(cfg, args.mode, args.jobs, None if args.quiet else progress_printer())
     print(f"FLC ({args.mode}) universes ranked by the sum of EM over the six rows (calibrated set):")
     for score, pt in ranked[:10]:
         print(f"  sum EM {score:9.4f}  " + "  ".join(f"{k} = {v:g}" for k, v in pt.items()))

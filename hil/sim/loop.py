@@ -34,6 +34,13 @@ MeasLink = Callable[[Measurement], None]
 VoltLink = Callable[[Voltages], None]
 
 
+# Every controller name any command accepts (simulate, reproduce --beyond, hil, sweep, fixed --compare):
+# the paper's three and the LQI, each alone or with the outer pose loop on the parameter file's estimate,
+# the external fix (+ext) or odometry (+odo).
+POSE_SUFFIXES = ("", "+pose", "+pose+ext", "+pose+odo")
+CONTROLLER_CHOICES = tuple(k + m for k in CONTROLLER_KINDS for m in POSE_SUFFIXES)
+
+
 def split_controller(name: str) -> tuple[str, bool, int | None]:
     """'lqi+pose+ext' -> ('lqi', True, ESTIMATOR_EXTERNAL): inner kind, outer loop on, pose estimate.
 

@@ -1,4 +1,5 @@
-"""`ddtrack bench`: speed, cost and footprint, measured in one run, written to docs/benchmarks.md.
+"""`ddtrack bench`: speed, cost and footprint, measured in one run, written to out/benchmarks.md (or, with
+`--update-docs`, the committed docs/benchmarks.md).
 
 Timings are the best of `--repeat` runs (the least disturbed by other load on a shared
 machine); ratios are taken between numbers of the same run.

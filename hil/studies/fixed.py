@@ -93,16 +93,26 @@ def _em_case(task: tuple) -> tuple:
 BEYOND = ("lqi", "lqr+pose", "pid+pose", "lqi+pose", "flc+pose", "lqi+pose+ext")
 
 
-def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
-    """EM of every case in float, fixed (exact FLC) and, for the FLC, fixed with the LUT."""
+def compare(cfg, param_set: str, jobs: int | None, progress=None) -> list[dict]:
+    """EM of every case in float, fixed (exact FLC) and, for the FLC, fixed with the LUT.
+
+    `progress(i, n, label)` after each run."""
     tasks = [(cfg, param_set, tr, te, c, a, p) for tr in TRAJECTORIES for te in TESTS for c in CONTROLLERS + BEYOND
              for a, p in (("float", "exact"), ("fixed", "exact"), ("fixed", "lut")) if p == "exact" or c == "flc"]
     jobs = jobs or os.cpu_count() or 1
+    def collect(results) -> list:
+        out = []
+        for r in results:
+            out.append(r)
+            if progress:
+                progress(len(out), len(tasks), f"{r[0]} T{r[1]} {r[2]} {r[3]}")
+        return out
+
     if jobs <= 1:
-        res = list(map(_em_case, tasks))
+        res = collect(map(_em_case, tasks))
     else:
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            res = list(pool.map(_em_case, tasks, chunksize=1))
+            res = collect(pool.map(_em_case, tasks, chunksize=1))
     table: dict = {}
     for tr, te, c, a, em in res:
         table.setdefault((tr, te, c), {})[a] = em
