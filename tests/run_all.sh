@@ -58,6 +58,8 @@ else
             python3 -m venv "$venv" || { say "FAILED: python3 -m venv $venv (Debian/Ubuntu: apt install python3-venv)"; exit 1; }
         fi
     fi
+    # Activated for the rest of this script: the VM tools pip installs (vng calls virtme-run) are found on PATH.
+    . "$venv/bin/activate"
     py=$(cd "$venv/bin" && pwd)/python
     say "using $py (activate it with: . $venv/bin/activate)"
 fi

@@ -99,6 +99,7 @@ def test_sweep_command_end_to_end(tmp_path, capsys):
     assert doc["runs"][0]["results"]["pid"]["EM"] > 0
     assert (out / "sweep_em.png").stat().st_size > 1000
     assert len((out / "sweep.csv").read_text().strip().splitlines()) == 1 + 2 * 2
+    assert "EM [m s]" in (out / "sweep.csv").read_text().splitlines()[0].split(",")
 
 
 def test_sweep_command_bad_input_is_one_line(capsys):

@@ -2,6 +2,7 @@
 import json
 
 import numpy as np
+from PIL import Image
 from ddtrack.hil.cli.main import main
 from ddtrack.hil.sim import loop, scenarios
 from ddtrack.hil.studies import reproduce
@@ -31,6 +32,10 @@ def test_simulate_command(capsys, tmp_path):
     assert "EM" in out and "paper: EM 13.93" in out
     csv = np.loadtxt(tmp_path / "pid_s_test2_calibrated.csv", delimiter=",", skiprows=1)
     assert csv.shape == (1000, 15)
+    head = (tmp_path / "pid_s_test2_calibrated.csv").read_text().splitlines()[0].split(",")
+    assert head[0] == "t [s]" and head[-1] == "tau_l [N m]"
+    with Image.open(tmp_path / "pid_s_test2_calibrated.png") as im:  # the figure --out promises
+        assert im.info["dpi"][0] >= 149.9 and im.size[0] >= 1000
 
 
 def test_reproduce_writes_table_checks_and_files(tmp_path, capsys):
@@ -49,8 +54,15 @@ def test_reproduce_writes_table_checks_and_files(tmp_path, capsys):
     # The unstable printed PID is flagged, not hidden.
     assert all(r["diverged"] for r in rows if r["param_set"] == "printed" and r["controller"] == "pid")
     pngs = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
-    assert len(pngs) == 9 and "lqr_circle.png" in pngs
+    assert len(pngs) == 11 and "lqr_circle.png" in pngs
+    assert {"flc_membership.png", "flc_surface.png"} <= set(pngs)  # the paper's Figs. 6 and 7
+    for name in pngs:
+        with Image.open(tmp_path / "figures" / name) as im:
+            assert im.info["dpi"][0] >= 149.9, name
     assert (tmp_path / "results.csv").read_text().count("\n") == 37
+    head = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
+    assert {"EM [m s]", "REM [N^2 m^2 s]", "LEM [N^2 m^2 s]", "paper_EM [m s]"} <= set(head)
+    assert doc["units"]["REM"] == "N^2 m^2 s"
 
 
 def test_checks_detect_a_violated_claim(cfg):

@@ -18,7 +18,7 @@ from ddtrack.hil.studies.reproduce import Check, Row
 # the position error in m; REM, LEM = sum tau^2 Ts). ASCII: they go into CSV headers and text tables.
 UNITS = {"EM": "m s", "REM": "N^2 m^2 s", "LEM": "N^2 m^2 s", "chatter": "N m/s", "final_error": "m",
          "paper_EM": "m s", "paper_REM": "N^2 m^2 s", "paper_LEM": "N^2 m^2 s"}
-UNITS_NOTE = ("EM = sum sqrt(ex^2 + ey^2 + etheta^2) Ts in m s (the heading error in rad counted as m); "
+UNITS_NOTE = ("Units: EM = sum sqrt(ex^2 + ey^2 + etheta^2) Ts in m s (the heading error in rad counted as m);\n"
               "REM, LEM = sum tau^2 Ts in N^2 m^2 s; chatter = mean |tau(k+1) - tau(k)| / Ts over both wheels in N m/s")
 # The same for figure labels (mathtext).
 EM_LABEL = r"m$\cdot$s"
@@ -82,7 +82,7 @@ def main_table(rows: list[Row], param_set: str, title: str) -> str:
                 body.append([TRAJECTORY_NAMES[tr], str(te), c.upper(), num(r.em), num(p[0]), _ratio(r.em, p[0]),
                              num(r.rem), num(p[1]), _ratio(r.rem, p[1]), num(r.lem), num(p[2]), _ratio(r.lem, p[2]),
                              num(r.chatter)] + (["  DIVERGED"] if r.diverged else []))
-    return "\n".join([title, ""] + text_table(head, body, "<><" + ">" * 10, bars=(2, 5, 8, 11)) + [UNITS_NOTE])
+    return "\n".join([title, ""] + text_table(head, body, "<><" + ">" * 10, bars=(2, 5, 8, 11)) + ["", UNITS_NOTE])
 
 
 def study_table(rows: list[Row]) -> str:
@@ -149,10 +149,10 @@ def _json_default(o):
 DPI = 150  # every PNG the studies write
 
 
-def _heading_arrows(ax, pose: np.ndarray, color: str, n: int = 12) -> None:
+def _heading_arrows(ax, pose: np.ndarray, color: str, length: float, n: int = 12) -> None:
     idx = np.linspace(0, len(pose) - 1, n).astype(int)
     ax.quiver(pose[idx, 0], pose[idx, 1], np.cos(pose[idx, 2]), np.sin(pose[idx, 2]), color=color,
-              angles="xy", scale_units="xy", scale=4.0, width=0.004, zorder=4)
+              angles="xy", scale_units="xy", scale=1.0 / length, width=0.004, zorder=4)
 
 
 def heading_handle(color: str = "r"):
@@ -191,6 +191,16 @@ def _figure(job) -> Path:
 
 
 def case_figure(by_test: list[Row | None], title: str, path: Path) -> Path:
+    """`case_fig` written to `path`."""
+    import matplotlib.pyplot as plt
+
+    fig = case_fig(by_test, title)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def case_fig(by_test: list[Row | None], title: str):
     """Path with heading arrows, wheel speeds, torques; one column per test, every row on one scale."""
     import matplotlib
 
@@ -213,7 +223,7 @@ def case_figure(by_test: list[Row | None], title: str, path: Path) -> Path:
         ax = axes[0, col]
         ax.plot(rec["zd"][:, 0], rec["zd"][:, 1], "b--", lw=1.2, label="desired")
         ax.plot(rec["pose"][:, 0], rec["pose"][:, 1], "k-", lw=1.0, label="actual")
-        _heading_arrows(ax, rec["pose"], "r")
+        _heading_arrows(ax, rec["pose"], "r", 0.06 * 2 * half)  # arrows 6 % of the panel's width
         ax.set_xlim(*path_lim[0])
         ax.set_ylim(*path_lim[1])
         ax.set_aspect("equal", adjustable="box")
@@ -243,9 +253,7 @@ def case_figure(by_test: list[Row | None], title: str, path: Path) -> Path:
         ax.set_title(f"REM {r.rem:.3g} {EFFORT_LABEL}  LEM {r.lem:.3g} {EFFORT_LABEL}")
         ax.legend(loc="best", fontsize=8)
     fig.suptitle(title + f"\nEM in {EM_LABEL} (heading error in rad counted as m); REM, LEM in {EFFORT_LABEL}")
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def flc_figures(p, out_dir: Path, n: int = 61) -> list[Path]:
