@@ -164,6 +164,8 @@ def test_the_help_names_the_same_controllers():
     assert {"ddtrack simulate", "ddtrack hil run", "ddtrack hil plant", "ddtrack sweep"} <= set(helps)
     for where, h in helps.items():
         assert common.CONTROLLER_HELP in h, where
+    for part in ("lqr", "pid", "flc", "lqi", "+pose", "+pose+ext", "+pose+odo"):
+        assert part in common.CONTROLLER_HELP
 
 
 # ---- bench and codegen write into out/ -------------------------------------------------------------------------
@@ -274,3 +276,25 @@ def test_flc_figures(tmp_path, cal_design):
     for p in paths:
         with Image.open(p) as im:
             assert im.info["dpi"][0] >= 149.9 and min(im.size) >= 900
+
+
+def test_hil_run_realtime_has_a_live_line_on_stderr(tmp_path, capfd):
+    argv = ["hil", "run", "--interface", "virtual", "--mode", "realtime", "--steps", "120", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    err = capfd.readouterr().err
+    # The last state, written when the plant ends: cycle, faults, lateness.
+    assert re.search(r"hil plant: cycle 120/120  SAFE entries \d+  command misses \d+  fault commands \d+  "
+                     r"tick lateness [\d.]+ ms \(max [\d.]+\)", err), err
+    assert main(argv + ["-q"]) == 0
+    assert "hil plant:" not in capfd.readouterr().err
+
+
+def test_fixed_compare_reports_progress(monkeypatch, cfg):
+    from ddtrack.hil.studies import fixed
+
+    monkeypatch.setattr(fixed, "_em_case", lambda t: (t[2], t[3], t[4], t[5] if t[6] == "exact" else "lut", 1.0))
+    seen = []
+    rows = fixed.compare(cfg, "calibrated", 1, lambda i, n, text: seen.append((i, n, text)))
+    n = seen[0][1]
+    assert [s[0] for s in seen] == list(range(1, n + 1)) and n == sum(2 + (r["controller"] == "flc") for r in rows)
+    assert seen[-1][2].startswith("eight T2")
