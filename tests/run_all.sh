@@ -9,7 +9,8 @@
 #      refuse pip outside one. ddtrack goes in editable, with its test extras.
 #   3. Host stage: pytest on the host (all tests where this kernel has SocketCAN, else all but vcan).
 #   4. VM stage: where the kernel has no CAN, the vcan-marked tests inside a small VM
-#      (`ddtrack hil vm`, hil/can/vm.py) with the same interpreter. Setting it up needs root.
+#      (`ddtrack hil vm`, hil/can/vm.py) with the same interpreter (the VM sees the host's files, except
+#      /tmp: keep DDTRACK_VENV out of /tmp). Setting it up needs root; DDTRACK_VM_TIMEOUT=S (default 1800).
 #
 # The last line is the combined verdict of both stages; the exit status is 0 only if no stage failed.
 set -uo pipefail
@@ -81,9 +82,13 @@ else
     elif ! is_root && ! reason=$("$py" -m ddtrack.hil.can.vm --setup-only --quiet 2>&1); then
         vm="SKIPPED (not root)"
         say "VM stage skipped: not root, and the VM is not set up (${reason##*error: }); the vcan tests did not run; $how"
+    elif ! is_root && [ ! -w "${DDTRACK_VM_CACHE:-/var/cache/ddtrack-vm}" ]; then
+        vm="SKIPPED (not root)"
+        say "VM stage skipped: not root, and the VM cache ${DDTRACK_VM_CACHE:-/var/cache/ddtrack-vm} is not writable" \
+            "(DDTRACK_VM_CACHE=DIR picks another); the vcan tests did not run; $how"
     else
         say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py)"
-        if "$py" -m ddtrack.hil.can.vm -- "$py" -m pytest -q -p no:cacheprovider -m vcan ${args[@]+"${args[@]}"}; then
+        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- "$py" -m pytest -q -p no:cacheprovider -m vcan ${args[@]+"${args[@]}"}; then
             vm=passed
         else
             vm="FAILED (exit $?)"

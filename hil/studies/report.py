@@ -273,7 +273,8 @@ def flc_figures(p, out_dir: Path, n: int = 61) -> list[Path]:
                  ("output" + (" (increment of the voltage)" if p.incremental else " (voltage)"), p.out_max, out_unit))
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), constrained_layout=True)
     for ax, (label, a, unit) in zip(axes, universes):
-        x = np.linspace(-1.2 * a, 1.2 * a, 1201)
+        # Inputs saturate into the end terms beyond +-a (shoulders); the output universe ends at +-a.
+        x = np.linspace(-a, a, 1201) if ax is axes[2] else np.linspace(-1.2 * a, 1.2 * a, 1201)
         mu = np.zeros((N_TERMS, x.size))
         for k, v in enumerate(x):
             i, hi = fuzzify(float(v), a)
