@@ -106,4 +106,4 @@ def test_sweep_command_bad_input_is_one_line(capsys):
     assert main(["sweep", "--runs", "0", "--out", "/tmp/never"]) == 2
     assert "ddtrack: error: --runs = 0: must be >= 1" in capsys.readouterr().err
     assert main(["sweep", "--controllers", "lqr,foo"]) == 2
-    assert "ddtrack: error: controller = 'foo'" in capsys.readouterr().err
+    assert "ddtrack: error: --controllers = 'foo'" in capsys.readouterr().err  # the option as typed
