@@ -99,10 +99,11 @@ def test_sweep_command_end_to_end(tmp_path, capsys):
     assert doc["runs"][0]["results"]["pid"]["EM"] > 0
     assert (out / "sweep_em.png").stat().st_size > 1000
     assert len((out / "sweep.csv").read_text().strip().splitlines()) == 1 + 2 * 2
+    assert "EM [m s]" in (out / "sweep.csv").read_text().splitlines()[0].split(",")
 
 
 def test_sweep_command_bad_input_is_one_line(capsys):
     assert main(["sweep", "--runs", "0", "--out", "/tmp/never"]) == 2
     assert "ddtrack: error: --runs = 0: must be >= 1" in capsys.readouterr().err
     assert main(["sweep", "--controllers", "lqr,foo"]) == 2
-    assert "ddtrack: error: controller = 'foo'" in capsys.readouterr().err
+    assert "ddtrack: error: --controllers = 'foo'" in capsys.readouterr().err  # the option as typed
