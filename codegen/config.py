@@ -96,6 +96,13 @@ class BeyondConfig:
 
 
 @dataclass(frozen=True)
+class TrajectoryConfig:
+    """The optional [trajectory] table: the user's own path (docs/trajectories.md)."""
+
+    file: str  # CSV path file, resolved against the parameter file's folder
+
+
+@dataclass(frozen=True)
 class Config:
     robot: RobotConfig
     calibrated: tuple[tuple[str, float], ...]  # (robot field, value) for the calibrated set
@@ -105,6 +112,7 @@ class Config:
     flc: FlcConfig
     scenario: ScenarioConfig
     beyond: BeyondConfig
+    trajectory: TrajectoryConfig | None = None  # the runs' default path instead of --trajectory
 
     def robot_set(self, name: str) -> "Config":
         """'printed' (Table II as printed) or 'calibrated' (with the overrides)."""
@@ -212,10 +220,26 @@ def _start(value: Any) -> str | tuple[float, float, float]:
     raise ParamError("scenario.start", value, "must be 'path', 'origin' or [x, y, theta]")
 
 
-def parse(data: dict) -> Config:
-    """Validate a parsed TOML document into a `Config`."""
+def _trajectory(data: dict, base: Path | None) -> TrajectoryConfig | None:
+    """[trajectory] file = "path.csv": optional; a relative name is relative to the parameter file."""
+    if "trajectory" not in data:
+        return None
+    t = _take("trajectory", _table(data, "trajectory"), TrajectoryConfig)
+    f = t["file"]
+    if not isinstance(f, str) or not f:
+        raise ParamError("trajectory.file", f, "must be a file name (a CSV with header t,x,y[,theta])")
+    p = Path(f)
+    if base is not None and not p.is_absolute():
+        p = base / p
+    if not p.is_file():
+        raise ParamError("trajectory.file", f, f"no such file ({p})")
+    return TrajectoryConfig(file=str(p))
+
+
+def parse(data: dict, base: Path | None = None) -> Config:
+    """Validate a parsed TOML document into a `Config` (`base`: the folder relative file names start from)."""
     for key in data:
-        if key not in ("robot", "calibrated", "control", "lqr", "pid", "flc", "scenario", "beyond"):
+        if key not in ("robot", "calibrated", "control", "lqr", "pid", "flc", "scenario", "beyond", "trajectory"):
             raise ParamError(key, data[key], "unknown section")
     robot = _robot(_table(data, "robot"))
     cal_t = _table(data, "calibrated")
@@ -262,7 +286,7 @@ def parse(data: dict) -> Config:
     )
     beyond = _beyond(_table(data, "beyond"))
     return Config(robot=robot, calibrated=tuple(calibrated.items()), control=control, lqr=lqr, pid=pid, flc=flc,
-                  scenario=scenario, beyond=beyond)
+                  scenario=scenario, beyond=beyond, trajectory=_trajectory(data, base))
 
 
 def noise_sigma(cfg: Config) -> float:
@@ -284,7 +308,7 @@ def load(path: str | Path | None = None) -> Config:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParamError("params file", str(p), f"is not valid TOML ({exc})") from None
-    return parse(data)
+    return parse(data, p.parent)
 
 
 def defaults_text() -> str:

@@ -1,7 +1,8 @@
-"""`ddtrack simulate`: one case, its metrics, optionally its time series."""
+"""`ddtrack simulate`: one case, its metrics and verdict, optionally its time series."""
 from __future__ import annotations
 
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -9,41 +10,63 @@ import numpy as np
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
 from ddtrack.hil.cli.common import check_choice, common_options, parse_start
+from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.studies import beyond, reproduce
+
+STRICT_EXIT = 3  # --strict: a run whose verdict is not OK
+
+
+def no_noise(cfg: config_mod.Config) -> config_mod.Config:
+    """--no-noise: the parameter file with scenario.noise_power = 0 (the same thing)."""
+    from dataclasses import replace
+
+    return replace(cfg, scenario=replace(cfg.scenario, noise_power=0.0))
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="run one case and print its metrics")
+    p = sub.add_parser("simulate", help="run one case and print its metrics and verdict")
     common_options(p)
     p.add_argument("--controller", required=True,
                    help=f"one of {', '.join(CONTROLLERS)} or the project's own: {', '.join(beyond.BEYOND_CONTROLLERS)}")
-    p.add_argument("--trajectory", required=True, help=f"one of {', '.join(TRAJECTORIES)}")
+    p.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORIES)}, or a CSV path file with header "
+                                        "t,x,y[,theta] (docs/trajectories.md); default: the parameter file's "
+                                        "[trajectory] file")
     p.add_argument("--test", required=True, help="1 (no load torque) or 2 (the paper's load torques)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="'calibrated' (default) or 'printed'")
     p.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
+    p.add_argument("--no-noise", action="store_true", help="no measurement noise (= scenario.noise_power = 0)")
+    p.add_argument("--strict", action="store_true",
+                   help=f"a path beyond the motor is an error (exit 2), a verdict other than OK exit {STRICT_EXIT}")
     p.add_argument("--out", metavar="DIR", help="also write the time series (CSV) and a figure here")
     p.set_defaults(func=cmd_simulate)
 
 
 def cmd_simulate(args) -> int:
     cfg = config_mod.load(args.params)
+    if args.no_noise:
+        cfg = no_noise(cfg)
     check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
-    check_choice("--trajectory", args.trajectory, TRAJECTORIES)
+    traj = scenarios.resolve(cfg, args.trajectory)
     check_choice("--test", args.test, ("1", "2"))
     check_choice("--set", args.param_set, reproduce.PARAM_SETS)
-    task = reproduce.Task(args.param_set, args.trajectory, int(args.test), args.controller, args.arith,
-                          start=parse_start(args.start), keep_record=bool(args.out))
+    start = parse_start(args.start)
+    # The path is read and checked here, before any run (a bad file is a one-line error, exit 2).
+    c = cfg.robot_set(args.param_set)
+    scenarios.check_reachable(c, scenarios.build(c, traj, int(args.test), start=start), args.strict,
+                              lambda m: print(m, file=sys.stderr))
+    task = reproduce.Task(args.param_set, traj, int(args.test), args.controller, args.arith,
+                          start=start, keep_record=bool(args.out))
     t0 = time.perf_counter()
     row = reproduce.run_task((cfg, task))
     dt = time.perf_counter() - t0
     d = row.as_dict()
-    print(f"{task.label} ({args.arith}): EM {row.em:.6g}  REM {row.rem:.6g}  LEM {row.lem:.6g}  "
-          f"chatter {row.chatter:.4g}  final error {row.final_error:.4g} m"
-          f"{'  DIVERGED' if row.diverged else ''}  ({dt:.2f} s)")
+    print(f"{task.label} ({args.arith}): {row.verdict.verdict}  EM {row.em:.6g}  REM {row.rem:.6g}  "
+          f"LEM {row.lem:.6g}  chatter {row.chatter:.4g}  final error {row.final_error:.4g} m  ({dt:.2f} s)")
+    print(f"verdict: {row.verdict.text()}")
     if "paper_EM" in d:
         print(f"paper: EM {d['paper_EM']}  REM {d['paper_REM']}  LEM {d['paper_LEM']}")
-    else:
-        em_t, eff_t, _ = beyond.targets(args.trajectory, int(args.test))
+    elif scenarios.is_builtin(traj):
+        em_t, eff_t, _ = beyond.targets(traj, int(args.test))
         print(f"target (docs/beyond.md): EM <= {em_t:.4g}, REM + LEM <= {eff_t:.3g}")
     if args.out:
         out = Path(args.out)
@@ -52,8 +75,11 @@ def cmd_simulate(args) -> int:
         cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
                                 rec["torque"]])
         header = "t,x_d,y_d,theta_d,x,y,theta,w_rd,w_ld,w_r,w_l,v_r,v_l,tau_r,tau_l"
-        name = f"{args.controller}_{args.trajectory}_test{args.test}_{args.param_set}"
+        tname = traj if scenarios.is_builtin(traj) else Path(traj).stem
+        name = f"{args.controller}_{tname}_test{args.test}_{args.param_set}"
         np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
         (out / f"{name}.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
         print(f"wrote {out / (name + '.csv')} and {out / (name + '.json')}")
+    if args.strict and row.verdict.verdict != metrics.OK:
+        return STRICT_EXIT
     return 0

@@ -11,6 +11,7 @@ from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS
+from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.studies import sweep
 
 DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
@@ -24,7 +25,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="sweep seed: fixes every run's plant and noise (default 0)")
     p.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
                    help=f"comma-separated, e.g. lqr,pid,flc,lqi,lqr+pose,lqi+pose+ext (default {DEFAULT_CONTROLLERS})")
-    p.add_argument("--trajectory", default="circle", help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
+    p.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORIES)} or a CSV path file (header t,x,y[,theta], "
+                                        "docs/trajectories.md); default: the parameter file's [trajectory] file, "
+                                        "else circle")
     p.add_argument("--test", default="2", help="1 or 2 (default 2)")
     p.add_argument("--spread", type=float, default=0.2, help="relative half-width of the parameter draw (default 0.2)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="nominal parameter set: 'calibrated' "
@@ -33,6 +36,8 @@ def register(sub) -> None:
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", metavar="DIR", default="out/sweep", help="output folder (default out/sweep)")
     p.add_argument("--no-figure", action="store_true", help="skip the box plot")
+    p.add_argument("--strict", action="store_true", help="a path beyond the motor is an error (exit 2), any run whose "
+                                                         "verdict is not OK exit 3")
     p.set_defaults(func=cmd_sweep)
 
 
@@ -42,12 +47,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ParamError("--test", args.test, "must be 1 or 2")
     if args.jobs is not None and args.jobs < 1:
         raise ParamError("--jobs", args.jobs, "must be >= 1")
+    traj = args.trajectory or (cfg.trajectory.file if cfg.trajectory is not None else "circle")
     spec = sweep.SweepSpec(runs=args.runs, seed=args.seed,
                            controllers=tuple(c.strip() for c in args.controllers.split(",") if c.strip()),
-                           trajectory=args.trajectory, test=int(args.test), spread=args.spread,
+                           trajectory=traj, test=int(args.test), spread=args.spread,
                            param_set=args.param_set, arith=args.arith)
     spec.check()
-    cfg.robot_set(args.param_set)
+    nominal = cfg.robot_set(args.param_set)
+    # The path is read and checked before any run (a bad file: one-line error, exit 2).
+    scenarios.check_reachable(nominal, scenarios.build(nominal, traj, spec.test), args.strict,
+                              lambda m: print(m, file=sys.stderr))
     print(f"ddtrack sweep: {spec.runs} runs x {len(spec.controllers)} controllers "
           f"({spec.trajectory} / Test {spec.test})", file=sys.stderr)
     res = sweep.run_sweep(cfg, spec, args.jobs, sweep.progress_bar())
@@ -67,4 +76,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         sweep.box_plot(res, out / "sweep_em.png")
         written.append("sweep_em.png")
     print(f"wrote {', '.join(written)} under {out}/", file=sys.stderr)
+    if args.strict and any(n for c in spec.controllers for v, n in sweep.verdict_counts(res, c).items()
+                           if v != metrics.OK):
+        return 3
     return 0

@@ -123,6 +123,7 @@ class PlantSide:
         self.scenario = scenario
         # `robot`: a plant that differs from the one the controllers were designed for (robustness sweep).
         self.plant = Plant(robot or cfg.robot, scenario.ts, scenario.substeps, scenario.load)
+        self.u_max = cfg.control.u_max
         self.plant.reset(*scenario.start)
         self.meas = Measurement()
         self.record = Record(scenario.n_steps)
@@ -149,6 +150,15 @@ class PlantSide:
         rec = self.record
         return metrics.compute(rec.pose[:n], self.scenario.zd[:n], rec.torque[:n], self.scenario.ts)
 
+    def verdict(self, wheel_ref: np.ndarray | None = None) -> metrics.Verdict:
+        """OK / SATURATED / CANNOT FOLLOW / DIVERGED of the samples so far, against the firmware's
+        wheel-speed reference (`record.wheel_ref`, filled by run_case) or, where this side does not
+        see it (the CAN plant node), `wheel_ref`: the path's feedforward (scenarios.feedforward)."""
+        n, rec, robot = self.k, self.record, self.plant.robot
+        ref = rec.wheel_ref if wheel_ref is None else wheel_ref
+        return metrics.verdict(rec.pose[:n], rec.wheel[:n], ref[:n], rec.volt[:n],
+                               metrics.supply_limit(robot, self.u_max), metrics.reachable_speed(robot, self.u_max))
+
 
 @dataclass
 class CaseResult:
@@ -157,6 +167,7 @@ class CaseResult:
     scenario: Scenario
     record: Record
     metrics: metrics.Metrics
+    verdict: metrics.Verdict | None = None
 
 
 def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "float", *,
@@ -182,4 +193,5 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
         if volt_link is not None:
             volt_link(out)
         sim.apply(out.v_r, out.v_l)
-    return CaseResult(controller=controller, arith=arith, scenario=scenario, record=sim.record, metrics=sim.metrics())
+    return CaseResult(controller=controller, arith=arith, scenario=scenario, record=sim.record, metrics=sim.metrics(),
+                      verdict=sim.verdict())

@@ -57,3 +57,67 @@ def diverged(pose: np.ndarray, wheel: np.ndarray, wheel_ref: np.ndarray) -> bool
     err_rms = float(np.sqrt(np.mean((wheel[q:] - wheel_ref[q:]) ** 2)))
     ref_rms = float(np.sqrt(np.mean(wheel_ref[q:] ** 2)))
     return err_rms > ref_rms
+
+
+# ---- the verdict: did the robot do what was asked? ------------------------------------------------
+
+OK = "OK"
+SATURATED = "SATURATED"
+CANNOT_FOLLOW = "CANNOT FOLLOW"
+DIVERGED = "DIVERGED"
+VERDICTS = (OK, SATURATED, CANNOT_FOLLOW, DIVERGED)
+# SATURATED: a wheel's voltage sits at the limit on more than this share of the samples. The
+# paper's rows saturate only in the first few samples after start-up (well below 1 %).
+SATURATED_SHARE = 0.05
+_AT_LIMIT = 1e-6  # relative: |v| >= limit (1 - this) counts as saturated (fixed point lands a few LSB short)
+
+
+def supply_limit(robot, u_max: float) -> float:
+    """The largest voltage that reaches a motor: the driver's and the controller's limit [V]."""
+    return np.minimum(robot.v_sat, u_max)
+
+
+def reachable_speed(robot, u_max: float) -> float:
+    """No-load steady-state wheel speed at the supply limit [rad/s]: with dI/dt = dw/dt = 0,
+    km I = B w and V = kb w + Ra I give w = V km / (kb km + Ra B)."""
+    return supply_limit(robot, u_max) * robot.km / (robot.kb * robot.km + robot.Ra * robot.B)
+
+
+@dataclass(frozen=True)
+class Verdict:
+    verdict: str
+    sat_share_r: float  # share of samples with the right wheel's voltage at the limit
+    sat_share_l: float
+    peak_ref: float  # max |wheel-speed reference| over the run [rad/s]
+    reachable: float  # reachable_speed of the plant that ran [rad/s]
+
+    def as_dict(self) -> dict:
+        return {"verdict": self.verdict, "sat_share_r": self.sat_share_r, "sat_share_l": self.sat_share_l,
+                "peak_wheel_ref": self.peak_ref, "reachable_speed": self.reachable}
+
+    def text(self) -> str:
+        """One line for a console: the verdict and the two figures it stands on."""
+        return (f"{self.verdict} (saturated {100 * self.sat_share_r:.1f} % / {100 * self.sat_share_l:.1f} % of "
+                f"samples R / L; peak wheel-speed reference {self.peak_ref:.4g} of {self.reachable:.4g} rad/s "
+                f"reachable)")
+
+
+def verdict(pose: np.ndarray, wheel: np.ndarray, wheel_ref: np.ndarray, volt: np.ndarray, limit: float,
+            reachable: float) -> Verdict:
+    """The verdict of one run from its record (k = 0..N-1): DIVERGED (`diverged`), else CANNOT FOLLOW
+    (the wheel-speed reference goes beyond `reachable`), else SATURATED (a wheel's applied voltage
+    at +-`limit` on more than SATURATED_SHARE of the samples), else OK."""
+    at = np.abs(volt) >= limit * (1.0 - _AT_LIMIT)
+    share = at.mean(axis=0) if len(volt) else np.zeros(2)
+    peak = float(np.max(np.abs(wheel_ref))) if len(wheel_ref) else 0.0
+    if not np.isfinite(peak):
+        peak = float("inf")
+    if diverged(pose, wheel, wheel_ref):
+        v = DIVERGED
+    elif peak > reachable:
+        v = CANNOT_FOLLOW
+    elif float(share.max()) > SATURATED_SHARE:
+        v = SATURATED
+    else:
+        v = OK
+    return Verdict(v, float(share[0]), float(share[1]), peak, float(reachable))

@@ -226,7 +226,7 @@ def targets_table(rows: list[Row], paper_rows: list[Row], cfg: Config) -> str:
                     continue
                 ok_em, ok_eff = meets(r)
                 flag = "  MEETS TARGET" if ok_em and ok_eff else ""
-                flag += "  DIVERGED" if r.diverged else ""
+                flag += f"  {r.verdict.verdict}" if r.verdict is not None and r.verdict.verdict != "OK" else ""
                 out.append(f"  {c:14s} | {fmt(r.em)} {fmt(r.rem)} {fmt(r.lem)} {fmt(r.rem + r.lem)} | "
                            f"{'ok' if ok_em else 'no':>4s} {'ok' if ok_eff else 'no':>6s} | {fmt(r.chatter)}{flag}")
             out.append("")

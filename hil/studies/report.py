@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
+from ddtrack.hil.sim import metrics
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import CONTROLLER_NAMES, PAPER
 from ddtrack.hil.studies.reproduce import Check, Row, fmt
@@ -24,7 +25,8 @@ def main_table(rows: list[Row], param_set: str, title: str) -> str:
     tab = {(r.task.test, r.task.trajectory, r.task.controller): r for r in rows
            if r.task.param_set == param_set and not r.task.study}
     out = [title, "",
-           f"{'trajectory':10s} {'test':>4s} {'controller':10s} | {'EM':>8s} {'paper':>8s} {'ratio':>5s} | "
+           f"{'trajectory':10s} {'test':>4s} {'controller':10s} | {'verdict':13s} {'sat %':>5s} | "
+           f"{'EM':>8s} {'paper':>8s} {'ratio':>5s} | "
            f"{'REM':>8s} {'paper':>8s} {'ratio':>5s} | {'LEM':>8s} {'paper':>8s} {'ratio':>5s} | {'chatter':>8s}"]
     out.append("-" * len(out[-1]))
     for tr in TRAJECTORIES:
@@ -34,12 +36,32 @@ def main_table(rows: list[Row], param_set: str, title: str) -> str:
                 if r is None:
                     continue
                 p = PAPER[(te, tr)][c]
-                flag = "  DIVERGED" if r.diverged else ""
-                out.append(f"{TRAJECTORY_NAMES[tr]:10s} {te:4d} {c.upper():10s} | {fmt(r.em)} {fmt(p[0])} "
+                out.append(f"{TRAJECTORY_NAMES[tr]:10s} {te:4d} {c.upper():10s} | {verdict_cells(r)} | "
+                           f"{fmt(r.em)} {fmt(p[0])} "
                            f"{_ratio(r.em, p[0])} | {fmt(r.rem)} {fmt(p[1])} {_ratio(r.rem, p[1])} | "
-                           f"{fmt(r.lem)} {fmt(p[2])} {_ratio(r.lem, p[2])} | {fmt(r.chatter)}{flag}")
+                           f"{fmt(r.lem)} {fmt(p[2])} {_ratio(r.lem, p[2])} | {fmt(r.chatter)}")
         out.append("")
+    shown = [r for r in tab.values() if r.verdict is not None]
+    if shown:
+        worst = max(shown, key=lambda r: r.verdict.peak_ref / r.verdict.reachable)
+        out.append(f"verdict: {verdict_legend()}; highest wheel-speed reference "
+                   f"{worst.verdict.peak_ref:.4g} rad/s ({worst.task.trajectory} T{worst.task.test} "
+                   f"{worst.task.controller}) of {worst.verdict.reachable:.4g} reachable")
     return "\n".join(out)
+
+
+def verdict_cells(r: Row) -> str:
+    """'verdict  sat %' cells: the verdict and the larger of the two wheels' saturated shares."""
+    v = r.verdict
+    if v is None:
+        return f"{'-':13s} {'-':>5s}"
+    return f"{v.verdict:13s} {100 * max(v.sat_share_r, v.sat_share_l):5.1f}"
+
+
+def verdict_legend() -> str:
+    return (f"OK; SATURATED: a wheel's voltage at the limit on more than {100 * metrics.SATURATED_SHARE:g} % of the "
+            "samples (sat % the larger wheel's share); CANNOT FOLLOW: wheel-speed reference beyond the motor's "
+            "no-load speed at the supply limit; DIVERGED: the wheel loop does not follow its reference")
 
 
 def study_table(rows: list[Row]) -> str:
@@ -56,6 +78,7 @@ def study_table(rows: list[Row]) -> str:
             p = PAPER[(r.task.test, r.task.trajectory)][r.task.controller]
             bem = fmt(b.em) if b else "       -"
             out.append(f"    {TRAJECTORY_NAMES[r.task.trajectory]:8s} T{r.task.test} {r.task.controller.upper():4s}"
+                       f"  {r.verdict.verdict if r.verdict else '-':13s}"
                        f"  EM {fmt(r.em)} (default {bem}, paper {fmt(p[0])})  REM {fmt(r.rem)}  LEM {fmt(r.lem)}"
                        f"  chatter {fmt(r.chatter)}")
         out.append("")

@@ -53,6 +53,7 @@ class Row:
     final_error: float  # pose error at the end [m]
     duration: float  # [s]
     diverged: bool
+    verdict: metrics.Verdict | None = None  # OK / SATURATED / CANNOT FOLLOW / DIVERGED and its figures
     record: dict[str, np.ndarray] | None = field(default=None, repr=False)
 
     def as_dict(self) -> dict:
@@ -60,7 +61,10 @@ class Row:
         d = {"param_set": t.param_set, "study": t.study, "trajectory": t.trajectory, "test": t.test,
              "controller": t.controller, "arith": t.arith, "EM": self.em, "REM": self.rem, "LEM": self.lem,
              "chatter": self.chatter, "final_error": self.final_error, "diverged": self.diverged}
-        paper = PAPER[(t.test, t.trajectory)].get(t.controller)  # None for the project's own controllers
+        if self.verdict is not None:
+            d.update(self.verdict.as_dict())
+        # None for the project's own controllers and for a user path
+        paper = PAPER.get((t.test, t.trajectory), {}).get(t.controller)
         if not t.study and paper is not None:
             d.update({"paper_EM": paper[0], "paper_REM": paper[1], "paper_LEM": paper[2]})
         return d
@@ -89,7 +93,7 @@ def row_from_result(task: Task, res: CaseResult) -> Row:
     err = rec.pose[-1, :2] - res.scenario.zd[rec.pose.shape[0] - 1, :2]
     row = Row(task=task, em=m.em, rem=m.rem, lem=m.lem, chatter=metrics.chatter(rec.torque, ts),
               final_error=float(np.hypot(*err)), duration=res.scenario.n_steps * ts,
-              diverged=metrics.diverged(rec.pose, rec.wheel, rec.wheel_ref))
+              diverged=res.verdict.verdict == metrics.DIVERGED, verdict=res.verdict)
     if task.keep_record:
         row.record = {"t": res.scenario.t, "pose": rec.pose, "zd": res.scenario.zd[: rec.pose.shape[0]],
                       "wheel": rec.wheel, "wheel_ref": rec.wheel_ref, "torque": rec.torque, "volt": rec.volt}

@@ -18,6 +18,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
@@ -54,8 +55,9 @@ class SweepSpec:
             raise ParamError("--seed", self.seed, "must be >= 0")
         if not 0.0 <= self.spread < 1.0:
             raise ParamError("--spread", self.spread, "must be in [0, 1)")
-        if self.trajectory not in TRAJECTORIES:
-            raise ParamError("--trajectory", self.trajectory, f"must be one of {', '.join(TRAJECTORIES)}")
+        if not scenarios.is_builtin(self.trajectory) and not Path(self.trajectory).is_file():
+            raise ParamError("--trajectory", self.trajectory, f"must be one of {', '.join(TRAJECTORIES)} or a CSV "
+                                                              "path file")
         if self.test not in (1, 2):
             raise ParamError("--test", self.test, "must be 1 or 2")
         if not self.controllers:
@@ -83,8 +85,9 @@ def batch_robot(nominal: RobotConfig, factors: np.ndarray) -> RobotConfig:
 class BatchPlantSide:
     """M simulators stepped together: one batch `Plant`, per-run noise, the logs the metrics need."""
 
-    def __init__(self, scs: list[Scenario], robot: RobotConfig) -> None:
+    def __init__(self, scs: list[Scenario], robot: RobotConfig, u_max: float) -> None:
         sc = scs[0]
+        self.u_max = u_max
         self.m = len(scs)
         self.scenario = sc
         self.plant = Plant(robot, sc.ts, sc.substeps, sc.load, batch=True)
@@ -97,6 +100,7 @@ class BatchPlantSide:
         self.torque = np.zeros((n, self.m, 2))
         self.wheel = np.zeros((n, self.m, 2))  # true w_r, w_l
         self.wheel_ref = np.zeros((n, self.m, 2))  # the firmware's reference (filled by run_batch)
+        self.volt = np.zeros((n, self.m, 2))  # as applied (after the plant's saturation)
         self.k = 0
 
     def measure(self) -> list[Measurement]:
@@ -115,24 +119,32 @@ class BatchPlantSide:
 
     def apply(self, v_r: np.ndarray, v_l: np.ndarray) -> None:
         self.plant.step(v_r, v_l)
+        self.volt[self.k, :, 0] = self.plant.v_r
+        self.volt[self.k, :, 1] = self.plant.v_l
         self.k += 1
 
-    def results(self) -> list[tuple[float, float, float, bool]]:
-        """(EM, REM, LEM, diverged) per run, by the same metric code as every other run."""
+    def results(self) -> list[tuple[float, float, float, metrics.Verdict]]:
+        """(EM, REM, LEM, verdict) per run, by the same metric and verdict code as every other run;
+        the reachable speed is each run's own plant's."""
         zd = self.scenario.zd[: self.k]
+        robot = self.plant.robot
+        limit = metrics.supply_limit(robot, self.u_max)
+        reach = np.broadcast_to(metrics.reachable_speed(robot, self.u_max), (self.m,))
         out = []
         for j in range(self.m):
             pose = self.pose[:, j, :]
             m = metrics.compute(pose, zd, self.torque[:, j, :], self.scenario.ts)
-            out.append((m.em, m.rem, m.lem, metrics.diverged(pose, self.wheel[:, j, :], self.wheel_ref[:, j, :])))
+            v = metrics.verdict(pose, self.wheel[:, j, :], self.wheel_ref[:, j, :], self.volt[:, j, :], float(limit),
+                                float(reach[j]))
+            out.append((m.em, m.rem, m.lem, v))
         return out
 
 
 def run_batch(d: Design, scs: list[Scenario], robot: RobotConfig, controller: str,
-              arith: str = "float") -> list[tuple[float, float, float, bool]]:
+              arith: str = "float") -> list[tuple[float, float, float, metrics.Verdict]]:
     """M closed-loop runs of `controller` (nominal design `d`) on M plants `robot` at once."""
     sides = [ControllerSide(d, sc, controller, arith) for sc in scs]
-    sim = BatchPlantSide(scs, robot)
+    sim = BatchPlantSide(scs, robot, d.config.control.u_max)
     v_r = np.zeros(len(scs))
     v_l = np.zeros(len(scs))
     refs = [side.tracker.ref for side in sides]
@@ -174,6 +186,7 @@ class SweepResult:
     rem: dict[str, np.ndarray]
     lem: dict[str, np.ndarray]
     diverged: dict[str, np.ndarray]
+    verdict: dict[str, list[metrics.Verdict | None]]
     wall_time: float
     jobs: int
 
@@ -199,13 +212,15 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
     rem = {c: np.full(spec.runs, np.nan) for c in spec.controllers}
     lem = {c: np.full(spec.runs, np.nan) for c in spec.controllers}
     div = {c: np.zeros(spec.runs, dtype=bool) for c in spec.controllers}
+    ver: dict[str, list[metrics.Verdict | None]] = {c: [None] * spec.runs for c in spec.controllers}
     done = 0
 
     def take(i_chunk: int, result) -> None:
         nonlocal done
         c, idx, res = result
-        for i, (e, r, l, dv) in zip(idx, res):
-            em[c][i], rem[c][i], lem[c][i], div[c][i] = e, r, l, dv
+        for i, (e, r, l, v) in zip(idx, res):
+            em[c][i], rem[c][i], lem[c][i], ver[c][i] = e, r, l, v
+            div[c][i] = v.verdict == metrics.DIVERGED
         done += len(idx)
         if progress:
             progress(i_chunk, len(work), done, n_runs)
@@ -220,7 +235,7 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
                 take(n, fut.result())
     draws = [draw(spec, i) for i in range(spec.runs)]
     return SweepResult(spec=spec, factors=np.array([f for f, _ in draws]), noise_seeds=[s for _, s in draws],
-                       em=em, rem=rem, lem=lem, diverged=div, wall_time=time.perf_counter() - t0, jobs=jobs)
+                       em=em, rem=rem, lem=lem, diverged=div, verdict=ver, wall_time=time.perf_counter() - t0, jobs=jobs)
 
 
 def progress_bar(stream=sys.stderr) -> Callable[[int, int, int, int], None]:
@@ -250,17 +265,26 @@ def table(res: SweepResult) -> str:
     cols = ["min", "p5", "p25", "median", "p75", "p95", "max"]
     out = [head, "",
            f"{'controller':14s} | " + " ".join(f"{c:>8s}" for c in cols) + f" | {'mean':>8s} | "
-           f"{'REM+LEM med':>11s} | {'diverged':>8s}"]
+           f"{'REM+LEM med':>11s} | " + " ".join(f"{v:>{max(4, len(v))}s}" for v in metrics.VERDICTS)]
     out.append("-" * len(out[-1]))
     for c in s.controllers:
         q = res.quantiles(c)
         eff = np.median(res.rem[c] + res.lem[c])
         out.append(f"{c:14s} | " + " ".join(f"{v:8.4g}" for v in q) + f" | {np.mean(res.em[c]):8.4g} | "
-                   f"{eff:11.4g} | {int(res.diverged[c].sum()):8d}")
+                   f"{eff:11.4g} | " + " ".join(f"{n:{max(4, len(v))}d}" for v, n in verdict_counts(res, c).items()))
     out.append("")
     out.append(f"EM distribution per controller (paired: every controller saw the same {s.runs} plants and noise); "
                f"wall time {res.wall_time:.1f} s on {res.jobs} worker(s)")
+    out.append(f"verdict counts per controller: OK; SATURATED: a wheel at the voltage limit on more than "
+               f"{100 * metrics.SATURATED_SHARE:g} % of the samples; CANNOT FOLLOW: wheel-speed reference beyond the "
+               "run's motor at the supply limit; DIVERGED: the wheel loop does not follow its reference")
     return "\n".join(out)
+
+
+def verdict_counts(res: SweepResult, controller: str) -> dict[str, int]:
+    """How many runs of `controller` got each verdict (in metrics.VERDICTS order)."""
+    got = [v.verdict for v in res.verdict[controller] if v is not None]
+    return {v: got.count(v) for v in metrics.VERDICTS}
 
 
 def as_json(res: SweepResult) -> dict:
@@ -271,14 +295,22 @@ def as_json(res: SweepResult) -> dict:
         "quantile_levels": list(QUANTILES),
         "summary": {c: {"EM_quantiles": res.quantiles(c).tolist(), "EM_mean": float(np.mean(res.em[c])),
                         "effort_median": float(np.median(res.rem[c] + res.lem[c])),
-                        "diverged": int(res.diverged[c].sum())} for c in s.controllers},
+                        "diverged": int(res.diverged[c].sum()), "verdicts": verdict_counts(res, c)}
+                    for c in s.controllers},
+        "saturated_share": metrics.SATURATED_SHARE,
         "runs": [{"run": i, "noise_seed": res.noise_seeds[i],
                   "factors": dict(zip(SWEPT, res.factors[i].tolist())),
                   "results": {c: {"EM": float(res.em[c][i]), "REM": float(res.rem[c][i]), "LEM": float(res.lem[c][i]),
-                                  "diverged": bool(res.diverged[c][i])} for c in s.controllers}}
+                                  "diverged": bool(res.diverged[c][i]), **_verdict_dict(res, c, i)}
+                              for c in s.controllers}}
                  for i in range(s.runs)],
         "wall_time_s": res.wall_time, "jobs": res.jobs,
     }
+
+
+def _verdict_dict(res: SweepResult, c: str, i: int) -> dict:
+    v = res.verdict[c][i]
+    return {} if v is None else v.as_dict()
 
 
 def csv_rows(res: SweepResult) -> list[dict]:
@@ -288,7 +320,7 @@ def csv_rows(res: SweepResult) -> list[dict]:
             d = {"controller": c, "run": i, "noise_seed": res.noise_seeds[i]}
             d.update({f"f_{n}": float(res.factors[i, j]) for j, n in enumerate(SWEPT)})
             d.update({"EM": float(res.em[c][i]), "REM": float(res.rem[c][i]), "LEM": float(res.lem[c][i]),
-                      "diverged": bool(res.diverged[c][i])})
+                      "diverged": bool(res.diverged[c][i]), **_verdict_dict(res, c, i)})
             rows.append(d)
     return rows
 
@@ -305,10 +337,12 @@ def box_plot(res: SweepResult, path) -> None:
     ax.boxplot(data, whis=(5, 95), showfliers=True, flierprops={"markersize": 2})
     ax.set_xticks(range(1, len(s.controllers) + 1), s.controllers, rotation=20)
     ax.set_yscale("log")
-    paper_best = min(v[0] for v in PAPER[(s.test, s.trajectory)].values())
-    ax.axhline(paper_best, color="tab:red", ls="--", lw=1, label=f"paper's best EM ({paper_best:g})")
-    ax.axhline(0.1 * paper_best, color="tab:green", ls=":", lw=1, label=f"target, a tenth of it ({0.1 * paper_best:.4g})")
-    ax.legend(fontsize=8, loc="upper right")
+    if (s.test, s.trajectory) in PAPER:  # a user path has no paper row
+        paper_best = min(v[0] for v in PAPER[(s.test, s.trajectory)].values())
+        ax.axhline(paper_best, color="tab:red", ls="--", lw=1, label=f"paper's best EM ({paper_best:g})")
+        ax.axhline(0.1 * paper_best, color="tab:green", ls=":", lw=1,
+                   label=f"target, a tenth of it ({0.1 * paper_best:.4g})")
+        ax.legend(fontsize=8, loc="upper right")
     ax.set_ylabel("EM (log scale)")
     ax.set_title(f"EM over {s.runs} runs: {s.trajectory} / Test {s.test}\nplant +-{s.spread * 100:g} % and noise "
                  f"seeds (seed {s.seed}); whiskers 5-95 %", fontsize=10)
