@@ -61,6 +61,7 @@ from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can.bus import LinkError, Port
 from ddtrack.hil.can.e2e import Receiver, RxClass
 from ddtrack.hil.can.timing import PeriodMonitor, Samples
+from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import ControllerSide, PlantSide
 
 REALTIME, LOCKSTEP = "realtime", "lockstep"
@@ -703,6 +704,14 @@ class PlantNode:
             self._heartbeat(port, now)
             self.cycle.add(now - start)
 
+    def _verdict(self) -> dict | None:
+        """The run's verdict; the plant does not see the firmware's wheel-speed reference, so it judges
+        against the path's feedforward (the reference itself without the outer loop's corrections)."""
+        if self.k == 0:
+            return None
+        sc, robot = self.side.scenario, self.side.plant.robot
+        return self.side.verdict(scenarios.feedforward(sc.zd, sc.ts, robot.r, robot.d)).as_dict()
+
     def summary(self) -> dict:
         m = self.side.metrics() if self.k > 0 else None
         dur = (self.t_end or time.perf_counter()) - self.t_start if self.t_start else None
@@ -715,7 +724,7 @@ class PlantNode:
             timing["cycle"] = self.cycle.stats_ms()
         return {
             "role": "plant", "result": self.result, "error": self.error, "steps": self.k, "n_steps": self.n,
-            "metrics": None if m is None else m.as_dict(), "duration_s": dur,
+            "metrics": None if m is None else m.as_dict(), "verdict": self._verdict(), "duration_s": dur,
             "cycles_per_s": (self.k / dur) if dur else None,
             "safe_periods": self.safe_periods, "fault_commands": self.fault_commands,
             "stale_commands": self.stale_commands,

@@ -23,7 +23,6 @@ from pathlib import Path
 
 import can
 from ddtrack.codegen import config as config_mod
-from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import DdtrackError, ParamError
 from ddtrack.firmware import ARITHMETICS
 from ddtrack.firmware.params import ESTIMATOR_EXTERNAL
@@ -105,9 +104,8 @@ def truncate(sc: scenarios.Scenario, steps: int | None) -> scenarios.Scenario:
 
 
 def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None = None, **timing) -> Context:
-    for name, value, choices in (("--trajectory", spec.trajectory, TRAJECTORIES), ("--set", spec.param_set, PARAM_SETS)):
-        if value not in choices:
-            raise ParamError(name, value, f"must be one of {', '.join(choices)}")
+    if spec.param_set not in PARAM_SETS:
+        raise ParamError("--set", spec.param_set, f"must be one of {', '.join(PARAM_SETS)}")
     if spec.arith not in HIL_ARITHMETICS:
         raise ParamError("--arith", spec.arith, f"must be one of {', '.join(HIL_ARITHMETICS)}")
     try:
@@ -117,6 +115,8 @@ def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None =
     if spec.test not in (1, 2):
         raise ParamError("--test", spec.test, "must be 1 or 2")
     cfg = config_mod.load(spec.params).robot_set(spec.param_set)
+    if spec.trajectory is None:  # the parameter file's [trajectory] file, else the circle; both nodes get the same
+        spec = replace(spec, trajectory=cfg.trajectory.file if cfg.trajectory is not None else "circle")
     d = node_design(cfg)
     pose_fix = outer and firmware_for(d.firmware, estimator).outer.estimator == ESTIMATOR_EXTERNAL
     sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
@@ -13,6 +14,7 @@ from ddtrack.hil.can import vm
 from ddtrack.hil.can.bus import LinkError, bus_config
 from ddtrack.hil.can.nodes import LOCKSTEP, MODES, REALTIME
 from ddtrack.hil.can.run import RunSpec
+from ddtrack.hil.sim import scenarios
 
 
 def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
@@ -24,7 +26,9 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g.add_argument("--arith", choices=can_run.HIL_ARITHMETICS, default=d("float"),
                    help="the controller's firmware: Python float (default), Python fixed point, or c: the C firmware "
                         "of c_export/ built for this design (gcc) and run through ctypes")
-    g.add_argument("--trajectory", default=d("circle"), help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
+    g.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORIES)} or a CSV path file (header t,x,y[,theta]; "
+                                        "both processes read it); default: the parameter file's [trajectory] file, "
+                                        "else circle")
     g.add_argument("--test", default=d("1"), help="1 (no load torque, default) or 2 (the paper's load torques)")
     g.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
     g.add_argument("--steps", type=int, help="run only the first N samples of the scenario")
@@ -81,6 +85,8 @@ def register(sub) -> None:
     p.add_argument("--controller-fault", action="append", default=[], metavar="SPEC",
                    help="fault on the controller's frames")
     p.add_argument("--out", default="out/hil", metavar="DIR", help="logs and summaries (default out/hil)")
+    p.add_argument("--strict", action="store_true", help="a path beyond the motor is an error (exit 2), a verdict "
+                                                         "other than OK exit 3")
     p.set_defaults(func=cmd_run)
 
     p = hs.add_parser("replay", help="feed a recorded log's plant frames to the controller again")
@@ -137,7 +143,8 @@ def _node_line(role: str, s: dict) -> str:
     n = s["node"]
     if role == "plant":
         m = n.get("metrics") or {}
-        extra = (f"EM {m.get('EM', float('nan')):.6g}  REM {m.get('REM', float('nan')):.6g}  "
+        v = n.get("verdict") or {}
+        extra = (f"{v.get('verdict', '?')}  EM {m.get('EM', float('nan')):.6g}  REM {m.get('REM', float('nan')):.6g}  "
                  f"LEM {m.get('LEM', float('nan')):.6g}; SAFE entries {n['safe_entries']}, "
                  f"command deadline misses {n['timing']['command_deadline_misses']}")
     else:
@@ -174,6 +181,7 @@ def cmd_controller(args) -> int:
 
 def cmd_run(args) -> int:
     ctx = _context(args)
+    scenarios.check_reachable(ctx.design.config, ctx.scenario, args.strict, lambda m: print(m, file=sys.stderr))
     cfg = _bus(args)
     out = _out(args)
     for f in args.plant_fault:
@@ -196,7 +204,8 @@ def cmd_run(args) -> int:
     summary = {"plant": p, "controller": c, "where": where}
     if p and (p["node"].get("metrics")):
         m = p["node"]["metrics"]
-        line = f"  EM {m['EM']:.6g}  REM {m['REM']:.6g}  LEM {m['LEM']:.6g}"
+        v = p["node"].get("verdict") or {}
+        line = f"  {v.get('verdict', '?')}  EM {m['EM']:.6g}  REM {m['REM']:.6g}  LEM {m['LEM']:.6g}"
         if ctx.timing.mode == LOCKSTEP and p["node"]["result"] == "DONE":
             ref = can_run.inprocess_reference(ctx).metrics.as_dict()
             same = ref == m
@@ -222,6 +231,13 @@ def cmd_run(args) -> int:
             if res.get(f"{role}_console"):
                 print(f"--- {role} output ---\n{res[f'{role}_console']}")
         raise LinkError("; ".join(errors))
+    v = ((p or {}).get("node") or {}).get("verdict") or {}
+    if v:
+        print(f"  verdict {v['verdict']}: saturated {100 * v['sat_share_r']:.1f} % / {100 * v['sat_share_l']:.1f} % of "
+              f"samples R / L; peak feedforward wheel speed {v['peak_wheel_ref']:.4g} of {v['reachable_speed']:.4g} "
+              "rad/s reachable")
+    if args.strict and v.get("verdict") != "OK":
+        return 3
     return 0
 
 

@@ -13,7 +13,7 @@ from ddtrack.codegen.errors import DdtrackError
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
-    "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep"))
+    "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep", "trajectory"))
 
 
 class _Parser(argparse.ArgumentParser):

@@ -9,6 +9,8 @@ from pathlib import Path
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.hil.cli.common import common_options
+from ddtrack.hil.cli.simulate import STRICT_EXIT, no_noise
+from ddtrack.hil.sim import metrics
 from ddtrack.hil.studies import beyond, report, reproduce
 
 
@@ -22,11 +24,15 @@ def register(sub) -> None:
     p.add_argument("--beyond", action="store_true",
                    help="also run the project's own controllers (LQI, pose-tracking outer loop) in their own table "
                         "against the issue-6 targets, with evidence runs and the odometry-drift measurement")
+    p.add_argument("--no-noise", action="store_true", help="no measurement noise (= scenario.noise_power = 0)")
+    p.add_argument("--strict", action="store_true", help="exit 3 if any run's verdict is not OK")
     p.set_defaults(func=cmd_reproduce)
 
 
 def cmd_reproduce(args) -> int:
     cfg = config_mod.load(args.params)
+    if args.no_noise:
+        cfg = no_noise(cfg)
     t0 = time.perf_counter()
     # Design facts first: they fail fast on a bad parameter file.
     designs = {ps: design(cfg.robot_set(ps)) for ps in reproduce.PARAM_SETS}
@@ -78,4 +84,10 @@ def cmd_reproduce(args) -> int:
             written += report.figures(beyond.main_rows(brows), out / "figures")
             written += beyond.comparison_figures(rows, brows, out / "figures")
     print(f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
-    return 0
+    bad = [r for r in all_rows if r.verdict is not None and r.verdict.verdict != metrics.OK]
+    if bad:
+        print(f"{len(bad)} of {len(all_rows)} runs not OK: " + ", ".join(
+            f"{r.task.label.split()[0]} {r.task.trajectory} T{r.task.test} {r.task.controller}"
+            f"{' [' + r.task.study + ']' if r.task.study else ''} {r.verdict.verdict}" for r in bad[:12])
+            + (" ..." if len(bad) > 12 else ""), file=sys.stderr)
+    return STRICT_EXIT if args.strict and bad else 0

@@ -28,7 +28,9 @@ TRAJECTORY_NAMES = {"circle": "Circle", "s": "S-shape", "eight": "8-shape"}
 N_NOISE_CHANNELS = 4  # w_r, w_l, I_r, I_l
 CSV_COLUMNS = ("t", "x", "y", "theta")  # theta optional
 _USER_STREAM = len(TRAJECTORIES)  # the noise stream index of a user path (the built-ins use 0..2)
-_STOPPED = 1e-9  # [m/s]: below this path speed the tangent is undefined and the heading is held
+# Below this share of the path's top speed the tangent heading is held: at a stop it is undefined, and the
+# spline through a stop rings (moves back and forth by micrometres), which would flip the tangent.
+_STOPPED = 1e-3
 
 
 class TrajectoryError(DdtrackError, ValueError):
@@ -210,8 +212,9 @@ def sample(up: UserPath, ts: float) -> np.ndarray:
     else:
         dx, dy = sx(tk, 1), sy(tk, 1)
         th = np.arctan2(dy, dx)
-        moving = np.hypot(dx, dy) > _STOPPED
-        if not moving.any():
+        speed = np.hypot(dx, dy)
+        moving = speed > _STOPPED * speed.max()
+        if not speed.max() > 0.0:
             raise TrajectoryError(up.source, int(up.lines[0]), "x,y", "the path never moves: give a theta column "
                                                                       "to turn on the spot")
         # Where the path stops the tangent is undefined: hold the last heading (the first one before it).
