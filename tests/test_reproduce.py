@@ -48,6 +48,13 @@ def test_reproduce_writes_table_checks_and_files(tmp_path, capsys):
     assert doc["design"]["printed"]["pid_stable"] is False and doc["design"]["calibrated"]["pid_stable"] is True
     # The unstable printed PID is flagged, not hidden.
     assert all(r["diverged"] for r in rows if r["param_set"] == "printed" and r["controller"] == "pid")
+    # ... and the verdict says so, in both files and in the table, beside EM
+    assert all(r["verdict"] == "DIVERGED" for r in rows if r["param_set"] == "printed" and r["controller"] == "pid")
+    assert all(r["verdict"] in ("OK", "SATURATED", "CANNOT FOLLOW", "DIVERGED") for r in rows)
+    assert all(r["peak_wheel_ref"] < r["reachable_speed"] for r in rows)
+    assert "| DIVERGED " in out and "| OK " in out
+    head = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
+    assert {"verdict", "sat_share_r", "sat_share_l", "peak_wheel_ref", "reachable_speed"} <= set(head)
     pngs = sorted(p.name for p in (tmp_path / "figures").glob("*.png"))
     assert len(pngs) == 9 and "lqr_circle.png" in pngs
     assert (tmp_path / "results.csv").read_text().count("\n") == 37

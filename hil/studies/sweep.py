@@ -238,7 +238,8 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
                        em=em, rem=rem, lem=lem, diverged=div, verdict=ver, wall_time=time.perf_counter() - t0, jobs=jobs)
 
 
-def progress_bar(stream=sys.stderr) -> Callable[[int, int, int, int], None]:
+def progress_bar(stream=None) -> Callable[[int, int, int, int], None]:
+    stream = stream or sys.stderr  # looked up now: a test's capture replaces sys.stderr after import
     t0 = time.perf_counter()
     tty = stream.isatty()
 
