@@ -99,15 +99,15 @@ def _check_samples(source: str, t: np.ndarray, cols: dict[str, np.ndarray], line
     for name, v in cols.items():
         bad = np.flatnonzero(~np.isfinite(v))
         if bad.size:
-            raise TrajectoryError(source, int(lines[bad[0]]), name, f"{v[bad[0]]!r} is not a finite number")
+            raise TrajectoryError(source, int(lines[bad[0]]), name, f"{float(v[bad[0]])!r} is not a finite number")
     if len(t) < 2:
         raise TrajectoryError(source, int(lines[-1]) if len(lines) else None, t_label,
                               f"a path needs at least 2 samples, this one has {len(t)}")
     bad = np.flatnonzero(np.diff(t) <= 0.0)
     if bad.size:
         i = bad[0] + 1
-        raise TrajectoryError(source, int(lines[i]), t_label, f"time {t[i]!r} does not increase (the sample before "
-                                                          f"is at {t[i - 1]!r}): time stamps must be strictly "
+        raise TrajectoryError(source, int(lines[i]), t_label, f"time {float(t[i])!r} does not increase (the sample before "
+                                                          f"is at {float(t[i - 1])!r}): time stamps must be strictly "
                                                           "increasing")
 
 
