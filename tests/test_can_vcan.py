@@ -87,7 +87,9 @@ def after(s, kinds, k0):
 @pytest.mark.parametrize("trajectory, test, controller, arith, steps", [
     ("circle", 2, "lqr", "float", 300),
     ("eight", 1, "lqi+pose+ext", "float", 200),  # pose-fix frames too
-    ("s", 2, "pid+pose+ext", "c", 200)])  # the C firmware as the controller process
+    ("s", 2, "pid+pose+ext", "c", 200),  # the C firmware as the controller process
+    # a user path: each process reads the file itself (docs/trajectories.md)
+    (str(Path(__file__).resolve().parents[1] / "docs" / "examples" / "lemniscate.csv"), 2, "lqi+pose", "fixed", 200)])
 def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, controller, arith, steps):
     spec = RunSpec(trajectory, test, controller, arith=arith, steps=steps)
     ctx = build_context(spec, "lockstep", lockstep_wait=LOCKSTEP_WAIT)
@@ -98,6 +100,7 @@ def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, control
     assert c["result"] == "DONE" and c["faults"] == 0 and c["steps"] == steps
     assert c["pose_fix"]["used"] == (steps if controller.endswith("+ext") else 0)
     assert p["metrics"] == can_run.inprocess_reference(ctx).metrics.as_dict()
+    assert p["verdict"]["verdict"] == "OK"
     assert res["plant"]["interface"] == "socketcan" and not res["plant"]["plant_in_thread"]
     assert_log_complete(tmp_path / "plant.log", res["plant"])
     assert_log_complete(tmp_path / "controller.log", res["controller"])

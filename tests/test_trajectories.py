@@ -53,8 +53,8 @@ BAD_FILES = {
     "time going back": ("# a comment line\nt,x,y\n0,0,0\n2,0.5,0\n1,1,0\n", 5, "column 1 (t)", "strictly increasing"),
     "fewer than 2 samples": ("t,x,y\n0,0,0\n", 2, "column 1 (t)", "at least 2 samples"),
     "no samples": ("t,x,y\n", 2, "column 1 (t)", "at least 2 samples"),
-    "heading step of pi (theta)": ("t,x,y,theta\n0,0,0,0\n0.01,0.001,0,0\n0.02,0.002,0,3.141592653589793\n"
-                                   "0.03,0.003,0,3.141592653589793\n", 4, "column 4 (theta)", "ambiguous"),
+    "heading step of pi (theta)": (("t,x,y,theta\n0,0,0,0\n0.01,0.001,0,0\n0.02,0.002,0,3.141592653589793\n"
+                                    "0.03,0.003,0,3.141592653589793\n"), 4, "column 4 (theta)", "ambiguous"),
     "hairpin (tangent heading)": ("t,x,y\n0,0,0\n1,0.1,0\n2,0,0\n", None, "column x,y (tangent heading)",
                                   "ambiguous"),
     "missing column": ("t,x\n0,0\n1,1\n", 1, None, "no 'y' column"),

@@ -124,7 +124,8 @@ def test_sweep_counts_verdicts_per_controller(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "OK SATURATED CANNOT FOLLOW DIVERGED" in text
     doc = json.loads((out / "sweep.json").read_text())
-    rows = list(csv.DictReader(open(out / "sweep.csv", encoding="utf-8")))
+    with open(out / "sweep.csv", encoding="utf-8") as f:
+        rows = list(csv.DictReader(f))
     for c in ("lqr", "pid"):
         counts = doc["summary"][c]["verdicts"]
         assert sum(counts.values()) == 3

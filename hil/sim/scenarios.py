@@ -198,7 +198,7 @@ def sample(up: UserPath, ts: float) -> np.ndarray:
 
     span = float(up.t[-1] - up.t[0])
     q = span / ts
-    n = int(round(q)) if abs(q - round(q)) < 1e-6 else int(math.floor(q))
+    n = round(q) if abs(q - round(q)) < 1e-6 else math.floor(q)
     if n < 1:
         raise TrajectoryError(up.source, int(up.lines[-1]), "t", f"the path lasts {span:.6g} s, less than one "
                                                                   f"control period ({ts:g} s)")
@@ -385,5 +385,20 @@ def export_csv(cfg: Config, trajectory: str) -> str:
     return out.getvalue()
 
 
-__all__ = ["Scenario", "TrajectoryError", "UserPath", "build", "check_reachable", "export_csv", "feedforward",
-           "from_arrays", "from_csv", "from_path", "read_csv", "reachability", "resolve", "sample", "user_path"]
+__all__ = [
+    "Scenario",
+    "TrajectoryError",
+    "UserPath",
+    "build",
+    "check_reachable",
+    "export_csv",
+    "feedforward",
+    "from_arrays",
+    "from_csv",
+    "from_path",
+    "reachability",
+    "read_csv",
+    "resolve",
+    "sample",
+    "user_path",
+]
