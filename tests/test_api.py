@@ -52,6 +52,8 @@ def test_every_documented_command_line_parses(page, line):
     from ddtrack.hil.cli.main import build_parser
 
     argv = shlex.split(line)[1:]
+    if ">" in argv:  # a shell redirection: the file after it is not an argument
+        argv = argv[:argv.index(">")]
     argv = [a for a in argv if a not in (">", "|")]
     try:
         build_parser().parse_args(argv)
