@@ -170,7 +170,7 @@ def test_arrays_api_equals_the_file(tmp_path, cfg):
     by_file = scenarios.from_csv(cfg, path, 2)
     by_arrays = scenarios.from_arrays(cfg, a[:, 0], a[:, 1], a[:, 2], test=2)
     assert np.array_equal(by_file.zd, by_arrays.zd) and np.array_equal(by_file.noise, by_arrays.noise)
-    with pytest.raises(scenarios.TrajectoryError, match="arrays, line 2, column t"):
+    with pytest.raises(scenarios.TrajectoryError, match="arrays, sample 2, column t"):
         scenarios.from_arrays(cfg, [0.0, 1.0, 1.0], [0, 1, 2], [0, 0, 0])
 
 

@@ -66,8 +66,9 @@ SATURATED = "SATURATED"
 CANNOT_FOLLOW = "CANNOT FOLLOW"
 DIVERGED = "DIVERGED"
 VERDICTS = (OK, SATURATED, CANNOT_FOLLOW, DIVERGED)
-# SATURATED: a wheel's voltage sits at the limit on more than this share of the samples. The
-# paper's rows saturate only in the first few samples after start-up (well below 1 %).
+# SATURATED: a wheel's voltage sits at the limit on more than this share of the samples. A start-up
+# transient stays below it: the paper's rows reach the limit on at most 0.2 % of the samples on the
+# calibrated set and 1.2 % with the printed set's LQR (`ddtrack reproduce`).
 SATURATED_SHARE = 0.05
 _AT_LIMIT = 1e-6  # relative: |v| >= limit (1 - this) counts as saturated (fixed point lands a few LSB short)
 

@@ -37,7 +37,8 @@ class TrajectoryError(DdtrackError, ValueError):
     """A user path that cannot be run: names the file (or 'arrays'), the line and the column."""
 
     def __init__(self, source: str, line: int | None, column: str | None, reason: str) -> None:
-        where = ", ".join(w for w in (source, None if line is None else f"line {line}",
+        unit = "sample" if source == "arrays" else "line"  # arrays: the sample's index
+        where = ", ".join(w for w in (source, None if line is None else f"{unit} {line}",
                                       None if column is None else f"column {column}") if w)
         super().__init__(f"trajectory {where}: {reason}")
 
@@ -320,8 +321,12 @@ def build(cfg: Config, trajectory: str, test: int, *, start: str | tuple[float, 
 
 
 def resolve(cfg: Config, trajectory: str | None) -> str:
-    """The trajectory a command runs: the option's, else the parameter file's [trajectory] file."""
+    """The trajectory a command runs: the option's (a built-in name or an existing file), else the
+    parameter file's [trajectory] file."""
     if trajectory is not None:
+        if not is_builtin(trajectory) and not Path(trajectory).is_file():
+            raise ParamError("--trajectory", trajectory, f"must be one of {', '.join(TRAJECTORIES)} or a CSV file "
+                                                         "(header t,x,y[,theta]; docs/trajectories.md)")
         return trajectory
     if cfg.trajectory is not None:
         return cfg.trajectory.file
