@@ -115,9 +115,9 @@ def build_context(spec: RunSpec, mode: str = REALTIME, rt_priority: int | None =
     if spec.test not in (1, 2):
         raise ParamError("--test", spec.test, "must be 1 or 2")
     cfg = config_mod.load(spec.params).robot_set(spec.param_set)
-    # the parameter file's [trajectory] file, else the circle; both nodes get the same
-    spec = replace(spec, trajectory=scenarios.resolve(cfg, spec.trajectory) if spec.trajectory is not None or
-                   cfg.trajectory is not None else "circle")
+    # --trajectory, else the parameter file's [trajectory] file, else the circle (both nodes resolve it alike)
+    traj = "circle" if spec.trajectory is None and cfg.trajectory is None else scenarios.resolve(cfg, spec.trajectory)
+    spec = replace(spec, trajectory=traj)
     d = node_design(cfg)
     pose_fix = outer and firmware_for(d.firmware, estimator).outer.estimator == ESTIMATOR_EXTERNAL
     sc = truncate(scenarios.build(d.config, spec.trajectory, spec.test, start=parse_start(spec.start)), spec.steps)
