@@ -122,7 +122,7 @@ def test_simulate_accepts_beyond_controllers(tmp_path, capsys):
     assert "EM" in capsys.readouterr().out
     assert main(["simulate", "--params", str(f), "--controller", "lqi+pose", "--trajectory", "s", "--test", "2",
                  "--arith", "fixed"]) == 0  # the fixed outer loop around the fixed LQI
-    assert "lqi+pose (fixed): EM" in capsys.readouterr().out
+    assert "lqi+pose (fixed): OK  EM" in capsys.readouterr().out  # the verdict beside EM
 
 
 @pytest.mark.parametrize("arith", ["float", "fixed"])

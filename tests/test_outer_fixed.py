@@ -456,6 +456,6 @@ def test_simulate_runs_the_fixed_outer_loop(tmp_path, capsys):
     f.write_text(config.defaults_text().replace("s_duration = 10.0", "s_duration = 2.0"))
     assert main(["simulate", "--params", str(f), "--controller", "pid+pose+ext", "--trajectory", "s", "--test", "2",
                  "--arith", "fixed"]) == 0
-    assert "(fixed): EM" in capsys.readouterr().out
+    assert "(fixed): OK  EM" in capsys.readouterr().out  # the verdict beside EM
     assert main(["simulate", "--params", str(f), "--controller", "lqi+pose+ext", "--trajectory", "s", "--test", "2",
                  "--arith", "fixed"]) == 0  # with the fixed LQI inside
