@@ -242,3 +242,19 @@ def test_csv_path_float_and_fixed_agree(tmp_path, capsys, controller):
             assert doc["verdict"] == "OK"
     if controller != "flc+pose":
         assert em["fixed"] == pytest.approx(em["float"], rel=0.02)
+
+
+def test_sweep_and_hil_take_a_path_file_and_check_it_first(tmp_path, capsys):
+    path = _circle_csv(tmp_path / "short.csv", 0.5, duration=3.0)
+    out = tmp_path / "sw"
+    assert main(["sweep", "--trajectory", str(path), "--runs", "2", "--controllers", "pid", "--test", "1",
+                 "--jobs", "1", "--no-figure", "--out", str(out)]) == 0
+    capsys.readouterr()
+    doc = json.loads((out / "sweep.json").read_text())
+    assert doc["spec"]["trajectory"] == str(path) and sum(doc["summary"]["pid"]["verdicts"].values()) == 2
+    bad = _write(tmp_path / "bad.csv", "t,x,y\n0,0,0\n0,1,0\n")
+    for argv in (["sweep", "--trajectory", str(bad), "--runs", "1", "--out", str(out)],
+                 ["hil", "run", "--interface", "virtual", "--trajectory", str(bad), "--out", str(tmp_path / "h")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.count("\n") == 0 and "bad.csv, line 3, column 1 (t)" in err and "strictly increasing" in err
