@@ -10,13 +10,11 @@ from dataclasses import dataclass, replace
 
 import control
 import numpy as np
-import scipy.linalg
 from ddtrack.codegen.config import Config, RobotConfig
 from ddtrack.codegen.design_beyond import (  # the project's own controllers, SPEC section 4
     BeyondDesign,
     design_beyond,
 )
-from ddtrack.codegen.errors import DesignError
 from ddtrack.codegen.lq import check_controllable, check_weight, design_lqr  # noqa: F401 (re-exported)
 from ddtrack.codegen.scaling import ScalingReport, scale
 from ddtrack.firmware.params import (

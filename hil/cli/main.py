@@ -14,7 +14,7 @@ from ddtrack.hil.cli.common import add_quiet
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
-    "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep"))
+    "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep", "trajectory"))
 
 
 def package_version() -> str:

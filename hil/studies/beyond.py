@@ -257,7 +257,7 @@ def targets_table(rows: list[Row], paper_rows: list[Row], cfg: Config) -> str:
                     continue
                 ok_em, ok_eff = meets(r)
                 flag = "  MEETS TARGET" if ok_em and ok_eff else ""
-                flag += "  DIVERGED" if r.diverged else ""
+                flag += f"  {r.verdict.verdict}" if r.verdict is not None and r.verdict.verdict != "OK" else ""
                 body.append([c, num(r.em), num(r.rem), num(r.lem), num(r.rem + r.lem), "ok" if ok_em else "no",
                              "ok" if ok_eff else "no", num(r.chatter), flag])
             em, eff = UNITS["EM"], UNITS["REM"]

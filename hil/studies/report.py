@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
+from ddtrack.hil.sim import metrics
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import CONTROLLER_NAMES, PAPER
 from ddtrack.hil.studies.reproduce import Check, Row
@@ -66,9 +67,9 @@ def main_table(rows: list[Row], param_set: str, title: str) -> str:
     tab = {(r.task.test, r.task.trajectory, r.task.controller): r for r in rows
            if r.task.param_set == param_set and not r.task.study}
     em, eff = UNITS["EM"], UNITS["REM"]
-    head = [["trajectory", "test", "controller", "EM", "paper", "ratio", "REM", "paper", "ratio", "LEM", "paper",
-             "ratio", "chatter"],
-            ["", "", "", em, em, "", eff, eff, "", eff, eff, "", UNITS["chatter"]]]
+    head = [["trajectory", "test", "controller", "verdict", "sat", "EM", "paper", "ratio", "REM", "paper", "ratio",
+             "LEM", "paper", "ratio", "chatter"],
+            ["", "", "", "", "%", em, em, "", eff, eff, "", eff, eff, "", UNITS["chatter"]]]
     body: list[list[str] | None] = []
     for tr in TRAJECTORIES:
         if body and body[-1] is not None:
@@ -79,10 +80,31 @@ def main_table(rows: list[Row], param_set: str, title: str) -> str:
                 if r is None:
                     continue
                 p = PAPER[(te, tr)][c]
-                body.append([TRAJECTORY_NAMES[tr], str(te), c.upper(), num(r.em), num(p[0]), _ratio(r.em, p[0]),
-                             num(r.rem), num(p[1]), _ratio(r.rem, p[1]), num(r.lem), num(p[2]), _ratio(r.lem, p[2]),
-                             num(r.chatter)] + (["  DIVERGED"] if r.diverged else []))
-    return "\n".join([title, ""] + text_table(head, body, "<><" + ">" * 10, bars=(2, 5, 8, 11)) + ["", UNITS_NOTE])
+                body.append([TRAJECTORY_NAMES[tr], str(te), c.upper(), *verdict_cells(r), num(r.em), num(p[0]),
+                             _ratio(r.em, p[0]), num(r.rem), num(p[1]), _ratio(r.rem, p[1]), num(r.lem), num(p[2]),
+                             _ratio(r.lem, p[2]), num(r.chatter)])
+    out = [title, ""] + text_table(head, body, "<><<>" + ">" * 10, bars=(2, 4, 7, 10, 13)) + ["", UNITS_NOTE]
+    shown = [r for r in tab.values() if r.verdict is not None]
+    if shown:
+        worst = max(shown, key=lambda r: r.verdict.peak_ref / r.verdict.reachable)
+        out.append(f"verdict: {verdict_legend()}; highest wheel-speed reference "
+                   f"{worst.verdict.peak_ref:.4g} rad/s ({worst.task.trajectory} T{worst.task.test} "
+                   f"{worst.task.controller}) of {worst.verdict.reachable:.4g} reachable")
+    return "\n".join(out)
+
+
+def verdict_cells(r: Row) -> list[str]:
+    """The 'verdict' and 'sat %' cells: the verdict and the larger of the two wheels' saturated shares."""
+    v = r.verdict
+    if v is None:
+        return ["-", "-"]
+    return [v.verdict, f"{100 * max(v.sat_share_r, v.sat_share_l):.1f}"]
+
+
+def verdict_legend() -> str:
+    return (f"OK; SATURATED: a wheel's voltage at the limit on more than {100 * metrics.SATURATED_SHARE:g} % of the "
+            "samples (sat % the larger wheel's share); CANNOT FOLLOW: wheel-speed reference beyond the motor's "
+            "no-load speed at the supply limit; DIVERGED: the wheel loop does not follow its reference")
 
 
 def study_table(rows: list[Row]) -> str:
@@ -91,8 +113,8 @@ def study_table(rows: list[Row]) -> str:
     studies = sorted({r.task.study for r in rows if r.task.study})
     out = ["Sensitivity to the open assumptions (calibrated set; EM, REM, LEM with the default beside)", ""]
     em, eff = UNITS["EM"], UNITS["REM"]
-    head = [["trajectory", "test", "controller", "EM", "default", "paper", "REM", "LEM", "chatter"],
-            ["", "", "", em, em, em, eff, eff, UNITS["chatter"]]]
+    head = [["trajectory", "test", "controller", "verdict", "EM", "default", "paper", "REM", "LEM", "chatter"],
+            ["", "", "", "", em, em, em, eff, eff, UNITS["chatter"]]]
     for st in studies:
         out.append(f"  {st}:")
         body: list[list[str] | None] = []
@@ -102,8 +124,9 @@ def study_table(rows: list[Row]) -> str:
             b = base.get((r.task.test, r.task.trajectory, r.task.controller))
             p = PAPER[(r.task.test, r.task.trajectory)][r.task.controller]
             body.append([TRAJECTORY_NAMES[r.task.trajectory], str(r.task.test), r.task.controller.upper(),
+                         r.verdict.verdict if r.verdict else "-",
                          num(r.em), num(b.em) if b else "-", num(p[0]), num(r.rem), num(r.lem), num(r.chatter)])
-        out += text_table(head, body, "<><" + ">" * 6, bars=(2, 5), indent="    ")
+        out += text_table(head, body, "<><<" + ">" * 6, bars=(2, 3, 6), indent="    ")
         out.append("")
     out.append(UNITS_NOTE)
     return "\n".join(out)
