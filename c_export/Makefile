@@ -8,6 +8,8 @@
 #   make check-symbols   no malloc/free/printf, no C library at all, no soft-float helper, no FPU instruction
 #                        (PROBE=float adds one float operation to the size programs: it must then fail)
 #   make host-test       build/host-test/libddtrack_test.so: firmware + test shim, SANITIZE=... (the tests)
+#   make pil             build/cm4f/pil.elf, build/cm0/pil.elf: the cm4f/cm0 library objects, whole, plus the
+#                        test shim, linked at fixed addresses for the emulator (ddtrack.codegen.cbuild.pil)
 #   make clean
 #
 # GEN is the folder of the generated headers (`ddtrack codegen --out DIR`), BUILD the output folder.
@@ -51,7 +53,7 @@ SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 # (AEABI single/double: __aeabi_f*, __aeabi_d*, __aeabi_[ui]2[fd], __aeabi_l2f...; GCC's __*sf*/__*df*).
 FORBIDDEN := '^(malloc|calloc|realloc|free|_?printf|puts|putchar|sprintf|snprintf|memset|memcpy|memmove|_sbrk|__aeabi_[fd][a-z0-9]+|__aeabi_[a-z0-9]*2[fd]|__aeabi_[fd]2[a-z0-9]*|__[a-z]+[sd]f[0-9]?|__[a-z]+[sd]f[a-z0-9]*)$$'
 
-.PHONY: all host host-test cm4f cm0 size check-symbols clean
+.PHONY: all host host-test cm4f cm0 pil size check-symbols clean
 all: host cm4f cm0
 
 # ---- host ----------------------------------------------------------------------------------------
@@ -81,6 +83,23 @@ $$(BUILD)/$(1)/size_%.elf: test/size_main.c $$(BUILD)/$(1)/libddtrack.a
 endef
 $(eval $(call arm_target,cm4f,$(CM4F_CPU)))
 $(eval $(call arm_target,cm0,$(CM0_CPU)))
+
+# ---- processor in the loop (unicorn) -------------------------------------------------------------
+# The same library the cm4f/cm0 targets build, linked whole (no --gc-sections: every step function
+# stays callable) with the test shim (struct layouts, helpers), no start files, code from 0x1000
+# (flash), data at 0x20000000 (RAM). The emulator loads the PT_LOAD segments and calls the functions.
+PIL_LDFLAGS := -nostdlib -nostartfiles -Wl,-e,ddt_tracker_step -Wl,-Ttext=0x1000 -Wl,-Tdata=0x20000000
+define pil_target
+$$(BUILD)/$(1)/test/ddt_test_shim.o: test/ddt_test_shim.c $$(HDRS)
+	@mkdir -p $$(@D)
+	$$(ARM_CC) $(2) $$(WARN) $$(INC) -Os -c -o $$@ $$<
+$$(BUILD)/$(1)/pil.elf: $$(BUILD)/$(1)/libddtrack.a $$(BUILD)/$(1)/test/ddt_test_shim.o
+	$$(ARM_CC) $(2) $$(PIL_LDFLAGS) -Wl,-Map,$$(@:.elf=.map) -o $$@ $$(BUILD)/$(1)/test/ddt_test_shim.o \
+		-Wl,--whole-archive $$(BUILD)/$(1)/libddtrack.a -Wl,--no-whole-archive -lgcc
+endef
+$(eval $(call pil_target,cm4f,$(CM4F_CPU)))
+$(eval $(call pil_target,cm0,$(CM0_CPU)))
+pil: $(BUILD)/cm4f/pil.elf $(BUILD)/cm0/pil.elf
 
 ELFS := $(foreach t,cm4f cm0,$(foreach p,$(SIZE_PROGS),$(BUILD)/$(t)/size_$(p).elf))
 

@@ -5,12 +5,14 @@ import argparse
 
 import numpy as np
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS
+from ddtrack.hil.sim.loop import SIM_ARITHMETICS
 
 
 def common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults; see `ddtrack params`")
-    p.add_argument("--arith", choices=ARITHMETICS, default="float", help="firmware arithmetic (default float)")
+    p.add_argument("--arith", choices=SIM_ARITHMETICS, default="float",
+                   help="firmware: Python float (default) or fixed point, the C firmware in process (c) or its "
+                        "Cortex-M4F / M0 build on the unicorn emulator (pil-m4, pil-m0)")
 
 
 def parse_start(text: str | None):

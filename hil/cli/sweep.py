@@ -10,7 +10,7 @@ from pathlib import Path
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS
+from ddtrack.hil.sim.loop import SIM_ARITHMETICS
 from ddtrack.hil.studies import sweep
 
 DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
@@ -29,7 +29,7 @@ def register(sub) -> None:
     p.add_argument("--spread", type=float, default=0.2, help="relative half-width of the parameter draw (default 0.2)")
     p.add_argument("--set", dest="param_set", default="calibrated", help="nominal parameter set: 'calibrated' "
                                                                          "(default) or 'printed'")
-    p.add_argument("--arith", choices=ARITHMETICS, default="float", help="firmware arithmetic (default float)")
+    p.add_argument("--arith", choices=SIM_ARITHMETICS, default="float", help="firmware arithmetic (default float)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
     p.add_argument("--out", metavar="DIR", default="out/sweep", help="output folder (default out/sweep)")
     p.add_argument("--no-figure", action="store_true", help="skip the box plot")

@@ -13,7 +13,7 @@ from typing import TYPE_CHECKING, Callable
 import numpy as np
 from ddtrack.codegen.config import RobotConfig
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import CONTROLLER_KINDS, Measurement, Pose, Voltages
+from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS, Measurement, Pose, Voltages
 from ddtrack.firmware.outer import wrap_pi
 from ddtrack.firmware.params import (
     ESTIMATOR_EXTERNAL,
@@ -27,6 +27,11 @@ from ddtrack.hil.sim.scenarios import Scenario
 
 if TYPE_CHECKING:  # the loop needs only .firmware and .config; importing the design tooling costs seconds
     from ddtrack.codegen.design import Design
+
+# The C firmware (c_export/) as the controller: in this process through ctypes ('c'), or its
+# Cortex-M4F / Cortex-M0 build on the unicorn emulator ('pil-m4', 'pil-m0'); ddt_tracker_step each period.
+C_ARITHMETICS = ("c", "pil-m4", "pil-m0")
+SIM_ARITHMETICS = ARITHMETICS + C_ARITHMETICS
 
 # A link maps what one side sends to what the other receives (e.g. CAN signal
 # quantization); identity in a plain in-process run.
@@ -56,6 +61,34 @@ def firmware_for(params: FirmwareParams, estimator: int | None) -> FirmwareParam
     return replace(params, outer=replace(params.outer, estimator=estimator))
 
 
+_C_LIBS: dict[tuple[str, str], object] = {}
+
+
+def c_tracker(params: FirmwareParams, controller: str, arith: str, flc_path: str = "exact"):
+    """The C top level `ddt_tracker_step` behind Tracker's API (bindings.CTopTracker), for `arith` in
+    C_ARITHMETICS; the host library and the Cortex-M ELFs are built once (cached by content)."""
+    from ddtrack.codegen import cgen
+    from ddtrack.codegen.cbuild import build as cbuild
+    from ddtrack.codegen.cbuild import pil
+    from ddtrack.codegen.cbuild.bindings import CTopTracker
+    from ddtrack.codegen.errors import DdtrackError
+
+    if arith not in C_ARITHMETICS:
+        raise ParamError("--arith", arith, f"must be one of {', '.join(C_ARITHMETICS)}")
+    kind, outer, estimator = split_controller(controller)
+    try:
+        if arith == "c":
+            key = (arith, cgen.provenance(params))
+            if key not in _C_LIBS:
+                _C_LIBS[key] = cbuild.load(params, sanitize="")  # as the MCU build: no sanitizer
+            lib = _C_LIBS[key]
+        else:  # a fresh emulated core per run: its counters are this run's
+            lib = pil.load(params, arith.removeprefix("pil-"))
+        return CTopTracker(lib, firmware_for(params, estimator), kind, flc_path, outer=outer)
+    except (DdtrackError, OSError) as exc:
+        raise ParamError("--arith", arith, f"the C firmware cannot be built or loaded here ({exc})") from None
+
+
 class ControllerSide:
     """Firmware for one run: the scenario's desired poses fed to a `Tracker`."""
 
@@ -63,7 +96,9 @@ class ControllerSide:
                  flc_path: str = "exact", tracker: Tracker | None = None) -> None:
         self.scenario = scenario
         # `tracker`: another implementation with Tracker's API (e.g. ddtrack.codegen.cbuild.bindings.CTracker, the C firmware)
-        if tracker is None:
+        if tracker is None and arith in C_ARITHMETICS:
+            tracker = c_tracker(design.firmware, controller, arith, flc_path)
+        elif tracker is None:
             kind, outer, estimator = split_controller(controller)
             tracker = Tracker(firmware_for(design.firmware, estimator), kind, arith, flc_path, outer=outer)
         self.tracker = tracker

@@ -24,9 +24,9 @@ import numpy as np
 from ddtrack.codegen.config import TRAJECTORIES, Config, RobotConfig
 from ddtrack.codegen.design import Design, design
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS, Measurement
+from ddtrack.firmware import Measurement
 from ddtrack.hil.sim import metrics, scenarios
-from ddtrack.hil.sim.loop import ControllerSide, fill_measurement, split_controller
+from ddtrack.hil.sim.loop import SIM_ARITHMETICS, ControllerSide, fill_measurement, split_controller
 from ddtrack.hil.sim.plant import Plant
 from ddtrack.hil.sim.scenarios import Scenario
 from ddtrack.hil.studies.paper import PAPER
@@ -62,8 +62,8 @@ class SweepSpec:
             raise ParamError("--controllers", "", "must name at least one controller")
         for c in self.controllers:
             split_controller(c)
-        if self.arith not in ARITHMETICS:
-            raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
+        if self.arith not in SIM_ARITHMETICS:
+            raise ParamError("--arith", self.arith, f"must be one of {', '.join(SIM_ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
 
