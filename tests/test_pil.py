@@ -13,9 +13,9 @@ library objects) on the unicorn emulator equal the Python fixed-point firmware b
 from __future__ import annotations
 
 import json
-from collections import Counter
 import shutil
 import subprocess
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -23,12 +23,19 @@ from ddtrack.c_export import ROOT as C_EXPORT
 from ddtrack.codegen import cgen
 from ddtrack.codegen.cbuild import pil
 from ddtrack.codegen.cbuild import vectors as cvectors
-from ddtrack.codegen.cbuild.bindings import CBackend, CTopTracker, PyBackend
+from ddtrack.codegen.cbuild.bindings import CBackend, CTopTracker
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.can.run import truncate
 from ddtrack.hil.cli import main as cli
 from ddtrack.hil.sim import scenarios
-from ddtrack.hil.sim.loop import C_ARITHMETICS, ControllerSide, PlantSide, firmware_for, run_case, split_controller
+from ddtrack.hil.sim.loop import (
+    C_ARITHMETICS,
+    ControllerSide,
+    PlantSide,
+    firmware_for,
+    run_case,
+    split_controller,
+)
 from fixed_helpers import assert_conform
 
 pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or pil.unicorn is None,
@@ -63,7 +70,7 @@ def test_pil_elfs_are_the_cortex_m_library_linked_whole(elfs, cal_design, printe
         text = (elfs[core].parent / "pil.map").read_text()
         for obj in ("ddt_lqr.o", "ddt_tracker.o", "ddt_refgen.o"):
             assert f"{target}/libddtrack.a({obj})" in text  # the archive `make cm4f cm0` builds, not a rebuild
-        head = subprocess.run(["arm-none-eabi-readelf", "-A", str(elfs[core])], capture_output=True, text=True).stdout
+        head = subprocess.run(["arm-none-eabi-readelf", "-A", str(elfs[core])], capture_output=True, text=True, check=True).stdout
         assert ("v7E-M" if core == "m4" else "v6S-M") in head
     lib = _lib(elfs, cal_design, "m0")  # loading checked every struct layout on the core against ctypes
     assert lib.sha256 == cgen.provenance(cal_design.firmware)
@@ -158,7 +165,7 @@ def test_pil_conformance_vectors(cal_design, elfs, py, core):
 
 def _it_covered(flash: bytes, block: tuple[int, int], address: int) -> bool:
     """Is `address` inside the IT block of an IT instruction earlier in the same translation block?"""
-    start, size = block
+    start, _ = block
     a = start
     while a < address:
         hw = flash[a] | (flash[a + 1] << 8)

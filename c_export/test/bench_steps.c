@@ -1,6 +1,10 @@
 /* bench_steps.c: N steps of one controller on pseudo-random admissible inputs, for
- * instruction counts under valgrind --tool=callgrind (`ddtrack bench`). Not firmware.
- * usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut|lqi|outer N */
+ * instruction counts under valgrind --tool=callgrind --toggle-collect=<step function>
+ * (`ddtrack bench`: the step alone, not this driver). Not firmware. Prints the sum of the
+ * outputs (uint32, wrapping): hil/studies/bench_c.py feeds the same inputs to the emulated cores
+ * and checks that sum. usage: bench_steps refgen|lqr|pid|flc_exact|flc_lut|lqi|outer|tracker_<kind> N
+ * (tracker_<kind>: ddt_tracker_step with the outer loop on, kind lqr|pid|flc_exact|flc_lut|lqi) */
+#include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
 
@@ -24,11 +28,15 @@ int main(int argc, char **argv)
     static ddt_lqi_t lqi;
     static ddt_pose_est_t est;
     static ddt_pose_law_t law;
+    static ddt_tracker_t tr;
+    static const char *const kinds[] = {"tracker_lqr", "tracker_pid", "tracker_flc_exact", "tracker_flc_lut",
+                                        "tracker_lqi"};
     ddt_meas_q_t m;
     ddt_wheel_ref_q_t r;
     ddt_pose_q_t p0, p1;
-    volatile int32_t sink = 0;
+    volatile uint32_t sink = 0;
     long n, k;
+    int kind = -1;
     const char *unit;
     if (argc != 3)
         return 2;
@@ -41,6 +49,11 @@ int main(int argc, char **argv)
     ddt_lqi_init(&lqi);
     ddt_pose_est_init(&est, DDT_OUT_ESTIMATOR_DEFAULT);
     ddt_pose_law_init(&law);
+    for (k = 0; k < 5; k++)
+        if (strcmp(unit, kinds[k]) == 0)
+            kind = (int)k;
+    if (kind >= 0)
+        ddt_tracker_init(&tr, (uint8_t)kind, 1, DDT_OUT_ESTIMATOR_DEFAULT);
     p0.x = p0.y = 0;
     p0.theta = 0;
     for (k = 0; k < n; k++) {
@@ -55,22 +68,25 @@ int main(int argc, char **argv)
         p1.y = p0.y + noise(1 << 30);
         p1.theta = p0.theta + (uint32_t)(1 << 22);
         if (strcmp(unit, "refgen") == 0)
-            sink += ddt_refgen_step(&rg, &p0, &p1)->w_r;
+            sink += (uint32_t)ddt_refgen_step(&rg, &p0, &p1)->w_r;
         else if (strcmp(unit, "lqr") == 0)
-            sink += ddt_lqr_step(&lqr, &m, &r)->v_r;
+            sink += (uint32_t)ddt_lqr_step(&lqr, &m, &r)->v_r;
         else if (strcmp(unit, "pid") == 0)
-            sink += ddt_pid_step(&pid, &m, &r)->v_r;
+            sink += (uint32_t)ddt_pid_step(&pid, &m, &r)->v_r;
         else if (strcmp(unit, "flc_exact") == 0)
-            sink += ddt_flc_step_exact(&flc, &m, &r)->v_r;
+            sink += (uint32_t)ddt_flc_step_exact(&flc, &m, &r)->v_r;
         else if (strcmp(unit, "flc_lut") == 0)
-            sink += ddt_flc_step_lut(&flc, &m, &r)->v_r;
+            sink += (uint32_t)ddt_flc_step_lut(&flc, &m, &r)->v_r;
         else if (strcmp(unit, "lqi") == 0)
-            sink += ddt_lqi_step(&lqi, &m, &r)->v_r;
+            sink += (uint32_t)ddt_lqi_step(&lqi, &m, &r)->v_r;
         else if (strcmp(unit, "outer") == 0)
-            sink += ddt_pose_law_step(&law, &r, &p0, ddt_pose_est_step(&est, &m, 0))->w_r;
+            sink += (uint32_t)ddt_pose_law_step(&law, &r, &p0, ddt_pose_est_step(&est, &m, 0))->w_r;
+        else if (kind >= 0)
+            sink += (uint32_t)ddt_tracker_step(&tr, &m, 0, &p0, &p1)->v_r;
         else
             return 2;
         p0 = p1;
     }
-    return sink == 12345 ? 1 : 0;
+    printf("%lu\n", (unsigned long)sink);
+    return 0;
 }

@@ -7,8 +7,9 @@ the CAN runners connect the same two objects through frames.
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from ddtrack.codegen.config import RobotConfig

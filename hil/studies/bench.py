@@ -15,7 +15,6 @@ import tracemalloc
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ddtrack.c_export import ROOT as C_EXPORT
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.firmware import ARITHMETICS, Measurement, Pose, make_controller
@@ -128,61 +127,11 @@ def machine() -> str:
             f"Python {platform.python_version()}")
 
 
-C_DIR = C_EXPORT
-C_UNITS = ("refgen", "lqr", "pid", "flc_exact", "flc_lut", "lqi", "outer")  # outer: pose estimator + law
+def c_firmware(args) -> Section:
+    """The C step costs (the step alone, host and emulated Cortex-M), flash and RAM: hil/studies/bench_c.py."""
+    from ddtrack.hil.studies import bench_c
 
-
-def _callgrind_total(binary: Path, unit: str, n: int, tmp: Path) -> int:
-    out = tmp / f"cg.{unit}.{n}"
-    subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}", str(binary), unit, str(n)],
-                   check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    for line in out.read_text().splitlines():
-        if line.startswith(("summary:", "totals:")):
-            return int(line.split()[1])
-    raise RuntimeError(f"no totals in {out}")
-
-
-def c_step_cost(args) -> Section:
-    sec = Section("C step cost: instructions per step on the host build (valgrind callgrind, gcc -O2)")
-    import shutil
-    import tempfile
-
-    if shutil.which("valgrind") is None or shutil.which("gcc") is None:
-        sec.add("skipped: valgrind or gcc not installed (apt-get install valgrind gcc)")
-        return sec
-    with tempfile.TemporaryDirectory() as tmpd:
-        tmp = Path(tmpd)
-        binary = tmp / "bench_steps"
-        srcs = sorted(str(p) for p in (C_DIR / "src").glob("*.c"))
-        subprocess.run(["gcc", "-std=c99", "-O2", f"-I{C_DIR / 'include'}", f"-I{C_DIR / 'generated'}", "-o",
-                        str(binary), str(C_DIR / "test" / "bench_steps.c"), *srcs], check=True)
-        sec.add("Counted as (total instructions at 2,000 steps - at 1,000 steps) / 1,000, which removes start-up; "
-                "it includes the driver loop that makes the inputs (six LCG draws, about 60 instructions).")
-        sec.add("")
-        sec.add("| unit | instructions / step |")
-        sec.add("|---|---|")
-        for unit in C_UNITS:
-            per = (_callgrind_total(binary, unit, 2000, tmp) - _callgrind_total(binary, unit, 1000, tmp)) / 1000
-            sec.add(f"| {unit} | {per:,.0f} |")
-    return sec
-
-
-def cortex_m_size(args) -> Section:
-    sec = Section("Cortex-M4F and M0 flash / RAM (`make -C c_export size`, arm-none-eabi-gcc -Os, --gc-sections)")
-    import shutil
-
-    if shutil.which("arm-none-eabi-gcc") is None:
-        sec.add("skipped: arm-none-eabi-gcc not installed (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
-        return sec
-    proc = subprocess.run(["make", "-s", "-C", str(C_DIR), "size"], capture_output=True, text=True)
-    if proc.returncode != 0:
-        sec.add(f"`make size` failed: {proc.stderr.strip().splitlines()[-1] if proc.stderr.strip() else proc.returncode}")
-        return sec
-    sec.add("```")
-    for line in proc.stdout.strip().splitlines():
-        sec.add(line)
-    sec.add("```")
-    return sec
+    return bench_c.section(args, Section)
 
 
 def hil_section(args) -> Section:
@@ -221,4 +170,4 @@ def hil_section(args) -> Section:
     return sec
 
 
-EXTRA_SECTIONS = {"c": c_step_cost, "size": cortex_m_size, "hil": hil_section}
+EXTRA_SECTIONS = {"c": c_firmware, "hil": hil_section}
