@@ -21,7 +21,8 @@ from typing import TYPE_CHECKING
 
 from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
 from ddtrack.codegen.errors import DdtrackError, DesignError, ParamError
-from ddtrack.firmware import ARITHMETICS
+from ddtrack.codegen.cbuild import C_ARITHMETICS
+from ddtrack.firmware import ARITHMETICS as _PY_ARITHMETICS
 from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef
 from ddtrack.hil.cli.main import package_version
 
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
 __version__ = package_version()
 
 PARAM_SETS = ("calibrated", "printed")
+ARITHMETICS = _PY_ARITHMETICS + C_ARITHMETICS  # what `run` takes (ddtrack.hil.sim.loop.SIM_ARITHMETICS)
 
 __all__ = [
     "__version__", "load_params", "design", "scenario", "run", "controllers",
@@ -147,7 +149,8 @@ def run(design: Design, scenario: Scenario, controller: str, arith: str = "float
     controller : str
         One of `controllers()`, e.g. 'lqr', 'pid', 'flc', 'lqi', 'lqr+pose', 'lqi+pose+ext'.
     arith : str
-        'float' or 'fixed' (the int32/int64 firmware the C mirrors), or another of `ARITHMETICS`.
+        'float' or 'fixed' (the int32/int64 firmware the C mirrors), 'c' (the C firmware in this
+        process), 'pil-m4' / 'pil-m0' (its Cortex-M4F / M0 build on the unicorn emulator): `ARITHMETICS`.
     flc_path : {'exact', 'lut'}
         The fixed FLC's evaluation: Mamdani inference, or the control-surface table.
 

@@ -122,6 +122,9 @@ def test_arith_choices_and_errors(capsys, monkeypatch, cal_design):
         assert e.value.code == 2
         assert "pil-m4" in capsys.readouterr().err
     assert C_ARITHMETICS == ("c", "pil-m4", "pil-m0")
+    import ddtrack
+
+    assert ddtrack.ARITHMETICS == SIM_ARITHMETICS == ("float", "fixed") + C_ARITHMETICS
     # no cross compiler: a one-line error, not a traceback
     monkeypatch.setattr(pil, "_ELFS", {})
     monkeypatch.setattr(pil.shutil, "which", lambda name: None)

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from ddtrack.codegen.cbuild import C_ARITHMETICS
 from ddtrack.codegen.config import RobotConfig
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS, Measurement, Pose, Voltages
@@ -29,9 +30,7 @@ from ddtrack.hil.sim.scenarios import Scenario
 if TYPE_CHECKING:  # the loop needs only .firmware and .config; importing the design tooling costs seconds
     from ddtrack.codegen.design import Design
 
-# The C firmware (c_export/) as the controller: in this process through ctypes ('c'), or its
-# Cortex-M4F / Cortex-M0 build on the unicorn emulator ('pil-m4', 'pil-m0'); ddt_tracker_step each period.
-C_ARITHMETICS = ("c", "pil-m4", "pil-m0")
+# C_ARITHMETICS: the C firmware's ddt_tracker_step each period (c_tracker below).
 SIM_ARITHMETICS = ARITHMETICS + C_ARITHMETICS
 
 # A link maps what one side sends to what the other receives (e.g. CAN signal
