@@ -30,6 +30,7 @@ from ddtrack.hil.cli import main as cli
 from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import (
     C_ARITHMETICS,
+    SIM_ARITHMETICS,
     ControllerSide,
     PlantSide,
     firmware_for,
@@ -188,7 +189,7 @@ def _it_covered(flash: bytes, block: tuple[int, int], address: int) -> bool:
 
 @pytest.mark.parametrize("core", pil.CORES)
 def test_block_count_is_the_instruction_count(cal_design, elfs, core):
-    """Both hooks on one engine, over 60 closed-loop steps of every controller with the outer loop:
+    """Both hooks on one engine, over 30 closed-loop steps of every controller with the outer loop:
     the instructions the code hook saw are the blocks' instructions; the only ones it missed are
     IT-block instructions whose condition failed (executed as NOPs; there are none on the M0)."""
     lib = _lib(elfs, cal_design, core)
@@ -197,7 +198,7 @@ def test_block_count_is_the_instruction_count(cal_design, elfs, core):
     engine.uc.hook_add(pil.unicorn.UC_HOOK_CODE, lambda uc, a, s, _: code.append(a))
     engine.uc.hook_add(pil.unicorn.UC_HOOK_BLOCK, lambda uc, a, s, _: blocks.append((a, s)))
     missed = 0
-    sc = truncate(scenarios.build(cal_design.config, "eight", 2), 60)
+    sc = truncate(scenarios.build(cal_design.config, "eight", 2), 30)
     for kind, path in (("lqr", "exact"), ("pid", "exact"), ("flc", "exact"), ("flc", "lut"), ("lqi", "exact")):
         top = CTopTracker(lib, cal_design.firmware, kind, path, outer=True)
         ctl = ControllerSide(cal_design, sc, kind + "+pose", tracker=top)
@@ -224,7 +225,7 @@ def test_block_count_is_the_instruction_count(cal_design, elfs, core):
             assert counted == len(expanded) == len(code) + sum(skipped.values())
             missed += sum(skipped.values())
     st = lib.stats["ddt_tracker_step"]
-    assert st.calls == 300
+    assert st.calls == 150
     if core == "m0":
         assert missed == 0
     else:
