@@ -9,12 +9,17 @@ Inputs, the same on every target:
 - "closed loop": the calibrated eight, Test 2 (3,000 periods), each controller with the outer loop:
   per unit through the module calls (bindings.CTracker), the whole tracker through ddt_tracker_step
   (bindings.CTopTracker); mean and worst over the run.
+
+    python -m ddtrack.hil.studies.bench_c [--portable] [--json]   # the host counts alone, a markdown table
 """
 from __future__ import annotations
 
+import argparse
+import json
 import re
 import shutil
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -63,11 +68,32 @@ CLOSED_LOOP = ("eight", 2)
 
 # ---- the host: callgrind on the step alone ---------------------------------------------------------------
 
-def host_driver(gen_dir: Path, out: Path) -> Path:
-    srcs = sorted(str(p) for p in (C_EXPORT / "src").glob("*.c"))
-    subprocess.run(["gcc", "-std=c99", "-O2", f"-I{C_EXPORT / 'include'}", f"-I{gen_dir}", "-o", str(out),
-                    str(C_EXPORT / "test" / "bench_steps.c"), *srcs], check=True)
-    return out
+# unit (bench_steps.c argument) -> the functions whose instructions are counted (one call each per step)
+STEP_FUNCTIONS = {name: fns for fns, name, _ in UNITS.values()}
+# The issue-12 targets on x86-64 -O2 (docs/c_export.md)
+TARGETS_X86 = {"lqr": 50, "pid": 90, "flc_lut": 120, "refgen": 100}
+# ... and on the Cortex-M4 (emulator count, worst case), by the rows of the section's table
+TARGETS_M4 = {"LQR": 60, "PID": 90, "FLC LUT": 150, "refgen": 120}
+TARGET_KEYS = {"LQR": "lqr", "PID": "pid", "FLC LUT": "flc_lut", "refgen": "refgen"}
+# the whole ddt_tracker with the LUT path: flash (M4F, M0) and RAM = state + deepest stack [bytes]
+TARGET_FLASH = {"m4": 12 * 1024, "m0": 14 * 1024}
+TARGET_RAM = 512
+STEPS = DRIVER_STEPS
+
+
+class BenchUnavailable(RuntimeError):
+    """gcc or valgrind is missing."""
+
+
+def build(tmp: Path, c_dir: Path = C_EXPORT, cflags: tuple[str, ...] = (), gen_dir: Path | None = None) -> Path:
+    """bench_steps.c with the firmware, gcc -O2 (+ cflags), the headers in gen_dir (default: the committed ones)."""
+    if shutil.which("gcc") is None or shutil.which("valgrind") is None:
+        raise BenchUnavailable("gcc or valgrind not installed (apt-get install gcc valgrind)")
+    binary = tmp / "bench_steps"
+    srcs = sorted(str(p) for p in (c_dir / "src").glob("*.c"))
+    subprocess.run(["gcc", "-std=c99", "-O2", *cflags, f"-I{c_dir / 'include'}", f"-I{gen_dir or c_dir / 'generated'}",
+                    "-o", str(binary), str(c_dir / "test" / "bench_steps.c"), *srcs], check=True)
+    return binary
 
 
 def callgrind_per_call(binary: Path, name: str, functions: tuple[str, ...], n: int, tmp: Path) -> tuple[float, int]:
@@ -79,7 +105,28 @@ def callgrind_per_call(binary: Path, name: str, functions: tuple[str, ...], n: i
     for line in out.read_text().splitlines():
         if line.startswith(("summary:", "totals:")):
             return int(line.split()[1]) / n, int(res.stdout.strip())
-    raise RuntimeError(f"no totals in {out}")
+    raise RuntimeError(f"callgrind wrote no totals to {out}")
+
+
+def step_counts(units: tuple[str, ...] | None = None, n: int = STEPS, c_dir: Path = C_EXPORT,
+                cflags: tuple[str, ...] = ()) -> dict[str, float]:
+    """Instructions per step of each unit's step function(s) alone (x86-64 host, gcc -O2 + cflags)."""
+    with tempfile.TemporaryDirectory() as tmpd:
+        tmp = Path(tmpd)
+        binary = build(tmp, c_dir, cflags)
+        return {u: callgrind_per_call(binary, u, STEP_FUNCTIONS[u], n, tmp)[0] for u in (units or tuple(STEP_FUNCTIONS))}
+
+
+def markdown(counts: dict[str, float], portable: dict[str, float] | None = None) -> list[str]:
+    head = "| unit | step functions counted | instructions / step |" + (" portable C (-DDDT_PORTABLE) |" if portable else "")
+    lines = [head, "|---|---|---|" + ("---|" if portable else "")]
+    for u, v in counts.items():
+        t = TARGETS_X86.get(u)
+        row = f"| {u} | {' + '.join(STEP_FUNCTIONS[u])} | {v:,.0f}{f' (target <= {t})' if t else ''} |"
+        if portable:
+            row += f" {portable[u]:,.0f} |"
+        lines.append(row)
+    return lines
 
 
 # ---- the same inputs on the emulated cores ---------------------------------------------------------------
@@ -232,7 +279,7 @@ def section(args, Section):
     sz = sizes(gen_dir, build_dir)
     with tempfile.TemporaryDirectory() as tmpd:
         tmp = Path(tmpd)
-        binary = host_driver(gen_dir, tmp / "bench_steps")
+        binary = build(tmp, gen_dir=gen_dir)
         host = {u: callgrind_per_call(binary, name, fns, n, tmp) for u, (fns, name, _) in UNITS.items()}
         host.update({u: callgrind_per_call(binary, name, ("ddt_tracker_step",), n, tmp)
                      for u, name in TRACKER_UNITS.items()})
@@ -259,14 +306,21 @@ def section(args, Section):
             "and outer-loop rows are the worst over the five runs. No cycle counts: see docs/c_export.md (PIL).")
     sec.add("")
     sec.add("| unit | x86-64 driver | M4F driver mean / worst | M4F loop mean / worst | "
-            "M0 driver mean / worst | M0 loop mean / worst |")
-    sec.add("|---|---|---|---|---|---|")
+            "M0 driver mean / worst | M0 loop mean / worst | target x86-64 / M4F worst |")
+    sec.add("|---|---|---|---|---|---|---|")
     for u in host:
         row = [u, f"{host[u][0]:,.0f}"]
         for core in pil.CORES:
             dm, dw = cores[core][u]["driver"][:2]
             lm, lw = cores[core][u]["loop"][:2]
             row += [f"{dm:,.0f} / {dw:,}", f"{lm:,.0f} / {lw:,}"]
+        if u in TARGETS_M4:
+            x86_t, m4_t = TARGETS_X86[TARGET_KEYS[u]], TARGETS_M4[u]
+            worst = max(cores["m4"][u]["driver"][1], cores["m4"][u]["loop"][1])
+            ok = host[u][0] <= x86_t and worst <= m4_t
+            row.append(f"<= {x86_t} / <= {m4_t}: {'met' if ok else 'NOT MET'}")
+        else:
+            row.append("-")
         sec.add("| " + " | ".join(row) + " |")
     sec.add("")
     sec.add("Flash and RAM, arm-none-eabi-gcc -Os (`make -C c_export size`: flash = text + data of the unit's "
@@ -287,8 +341,42 @@ def section(args, Section):
             measured = max(cores[core][u]["driver"][2], cores[core][u]["loop"][2])
             row += [f"{flash:,}", f"{state}", f"{bound} / {measured}", f"{state + measured}"]
         sec.add("| " + " | ".join(row) + " |")
+    tracker = next(iter(TRACKER_UNITS))
+    verdicts = []
+    for core in pil.CORES:
+        flash, state, _ = sz[core]["tracker"]
+        ram = state + max(max(cores[core][u]["driver"][2], cores[core][u]["loop"][2]) for u in TRACKER_UNITS)
+        verdicts.append(f"{pil.CORE_NAMES[core]} flash {flash:,} B (target <= {TARGET_FLASH[core]:,}: "
+                        f"{'met' if flash <= TARGET_FLASH[core] else 'NOT MET'}), RAM {ram} B (target <= {TARGET_RAM}: "
+                        f"{'met' if ram <= TARGET_RAM else 'NOT MET'})")
+    sec.add("")
+    sec.add(f"Targets (issue 12), the whole `ddt_tracker` ({tracker.split(' ')[0]} rows, every controller and "
+            "the LUT path built in): " + "; ".join(verdicts) + ".")
     sec.add("")
     sec.add("Emulation speed (this machine): " + "; ".join(
         f"{pil.CORE_NAMES[c]} {cores[c]['_time_per_period'] * 1e3:.2f} ms per closed-loop period with the Python plant, "
         f"{cores[c]['_wall']:.0f} s for this section's runs" for c in pil.CORES) + ".")
     return sec
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m ddtrack.hil.studies.bench_c", description=__doc__.splitlines()[0])
+    p.add_argument("--json", action="store_true")
+    p.add_argument("--steps", type=int, default=STEPS)
+    p.add_argument("--portable", action="store_true", help="also count the portable C path (-DDDT_PORTABLE)")
+    args = p.parse_args(argv)
+    try:
+        counts = step_counts(n=args.steps)
+        port = step_counts(n=args.steps, cflags=("-DDDT_PORTABLE",)) if args.portable else None
+    except BenchUnavailable as e:
+        print(f"ddtrack: error: {e}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps({"x86_64_O2": counts, **({"portable": port} if port else {})}, indent=2))
+    else:
+        print("\n".join(markdown(counts, port)))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
