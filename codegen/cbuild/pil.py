@@ -68,18 +68,13 @@ except ImportError:  # a dependency (pyproject); without it PIL says so at use
 
 # ---- build ------------------------------------------------------------------------------------------
 
-def arm_compiler_id() -> str:
-    return cbuild.compiler_id(cbuild_arm_cc())
-
-
-def cbuild_arm_cc() -> str:
-    return "arm-none-eabi-gcc"
+ARM_CC = "arm-none-eabi-gcc"
 
 
 def build_elfs(params: FirmwareParams, root: Path | None = None) -> dict[str, Path]:
     """`make -C c_export pil` with the headers generated for `params`: {'m4': cm4f/pil.elf, 'm0': cm0/pil.elf},
     cached by content (sources, generated headers, compiler) as `build.build_host_lib` caches the host library."""
-    if shutil.which(cbuild_arm_cc()) is None:
+    if shutil.which(ARM_CC) is None:
         raise PilError("arm-none-eabi-gcc not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi)")
     memo = (cgen.provenance(params), str(root))
     if memo in _ELFS and all(p.exists() for p in _ELFS[memo].values()):
@@ -93,7 +88,7 @@ _ELFS: dict[tuple[str, str], dict[str, Path]] = {}
 
 def _build_elfs(params: FirmwareParams, root: Path | None) -> dict[str, Path]:
     files = cgen.generate(params)
-    key = "pil-" + hashlib.sha256(json.dumps([cbuild._sources_digest(), files, arm_compiler_id()]).encode()
+    key = "pil-" + hashlib.sha256(json.dumps([cbuild._sources_digest(), files, cbuild.compiler_id(ARM_CC)]).encode()
                                   ).hexdigest()[:20]
     roots = [Path(root)] if root else [cbuild.cache_root(), Path(tempfile.gettempdir()) / "ddtrack-cbuild"]
 
