@@ -547,8 +547,8 @@ class PyBackend:
         self._wheel = {"exact": self.ctl["flc_exact"].right, "lut": self.ctl["flc_lut"].right}
         rg = q.refgen
         self.funcs = {
-            "sin": lambda b: sin_bam(b, rg.sin_table, rg.trig_bits),
-            "cos": lambda b: cos_bam(b, rg.sin_table, rg.trig_bits),
+            "sin": lambda b: sin_bam(b, rg),
+            "cos": lambda b: cos_bam(b, rg),
             "infer_exact": self._wheel["exact"].infer_exact,
             "infer_lut": self._wheel["lut"].infer_lut,
             "sat32": fx.sat32, "rshift_round": fx.rshift_round, "mul_shift": fx.mul_shift,

@@ -232,7 +232,12 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.count("DDT_RG_S_FRAC", rg.s_frac, "dx, dy, displacement", hi=63)
     o.count("DDT_RG_D_SHIFT", rg.d_shift, "position difference -> displacement")
     o.count("DDT_RG_TRIG_FRAC", rg.trig_frac, "sine table values")
-    o.count("DDT_RG_TRIG_BITS", rg.trig_bits, "2^TRIG_BITS table intervals over [0, pi/2]", lo=1, hi=rg.trig_frac)
+    o.count("DDT_RG_TRIG_BITS", rg.trig_bits, "2^TRIG_BITS table intervals over [0, pi/2]", lo=2, hi=16)
+    o.coef("DDT_RG_TRIG_H", rg.trig_h, rg.trig_h_shift + rg.trig_frac, 2.0 * math.pi / 2.0 ** 32,
+           "2 pi / 2^32: binary-angle offset -> rad")
+    o.count("DDT_RG_TRIG_H_SHIFT", rg.trig_h_shift)
+    o.coef("DDT_RG_TRIG_THIRD", rg.trig_third, rg.trig_third_shift, 1.0 / 3.0, "1/3 (Taylor step)")
+    o.count("DDT_RG_TRIG_THIRD_SHIFT", rg.trig_third_shift)
     o.coef("DDT_RG_A_LIN", rg.a_lin, rg.a_lin_shift + f_w - rg.s_frac, 1.0 / (p.r * p.ts), "1/(r Ts) [1/m s]")
     o.count("DDT_RG_A_LIN_SHIFT", rg.a_lin_shift)
     o.coef("DDT_RG_A_ROT", rg.a_rot, rg.a_rot_shift + f_w, p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD,
@@ -352,7 +357,8 @@ def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
     f_w = fx.format("speed").frac
     if oq.speed_frac != f_w or oq.pos_frac != rg.pos_frac or oq.trig_frac != rg.trig_frac:
         raise CodegenError("OuterQParams: speed, position and sine formats must be those of the reference generator")
-    if oq.trig_bits != rg.trig_bits:  # the table itself: generate_sin_table_header
+    if (oq.trig_bits, oq.trig_h, oq.trig_h_shift, oq.trig_third, oq.trig_third_shift) != \
+            (rg.trig_bits, rg.trig_h, rg.trig_h_shift, rg.trig_third, rg.trig_third_shift):  # table: sin header
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table")
     from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
 
@@ -493,7 +499,7 @@ def generate_sin_table_header(params: FirmwareParams) -> str:
     oq = params.fixed.outer
     if oq is not None and (oq.trig_bits != rg.trig_bits or oq.sin_table != rg.sin_table):
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table (ddt_sin_bam)")
-    out = [_banner(name, params, "quarter-wave sine table of the reference generator"),
+    out = [_banner(name, params, "quarter-wave sine table of the reference generator (nodes of the Taylor step)"),
            f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n",
            "/* Included by ddt_refgen.c only. */\n",
            f"/* ddt_sin_table[i] = round(sin(pi/2 i / {n}) 2^{rg.trig_frac}), i = 0..{n} (Nearest) */\n",

@@ -339,30 +339,30 @@ def refgen_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
     rg = params.fixed.refgen
     n = 1 << rg.trig_bits
     sub = 30 - rg.trig_bits
+    half = 1 << (sub - 1)
     angles = set()
-    for quad in range(4):
-        for i in range(0, n + 1):
-            base = (quad << 30) + ((i << sub) if quad % 2 == 0 else ((n - i) << sub))
-            for d in (-1, 0, 1):
-                angles.add((base + d) & 0xFFFFFFFF)
+    for k in range(4 * n):  # every node on the circle +-1, and where the nearest node changes +-1
+        for d in (-1, 0, 1):
+            angles.add(((k << sub) + d) & 0xFFFFFFFF)
+            angles.add(((k << sub) + half + d) & 0xFFFFFFFF)
+    # rounding ties of h = rnd(r H >> H_SHIFT), r the offset from the nearest node
+    for r in tie_inputs(rg.trig_h, rg.trig_h_shift, 0, 6) + tie_inputs(rg.trig_h, rg.trig_h_shift, half // 2, 6):
+        if -half <= r < half:
+            for k in rnd.sample(range(4 * n), 4):
+                angles.add(((k << sub) + r) & 0xFFFFFFFF)
     vecs = [{"unit": "sin", "state": None, "steps": [[b] for b in sorted(angles)]},
-            {"unit": "cos", "state": None, "steps": [[b] for b in sorted(angles)[::7]]}]
+            {"unit": "cos", "state": None, "steps": [[b] for b in sorted(angles)[::3]]}]
     steps = []
     lim = POS_LIMIT
-    # ties of the position difference, of the heading term, and of the table interpolation
+    # ties of the position difference and of the heading term
     for dxy in tie_inputs(1, rg.d_shift, 0, 4) + tie_inputs(1, rg.d_shift, 1 << 40, 4):
         x0, th = rnd.randint(-(1 << 60), 1 << 60), rnd.getrandbits(32)
         steps.append([x0, -x0, th, x0 + dxy, -x0 - dxy, th])
     for dth in tie_inputs(rg.a_rot, rg.a_rot_shift, 0, 6) + tie_inputs(rg.a_rot, rg.a_rot_shift, 1 << 24, 6):
         th = rnd.getrandbits(32)
         steps.append([0, 0, th, 1 << 30, 0, (th + dth) & 0xFFFFFFFF])
-    for idx in rnd.sample(range(n), 32):
-        delta = rg.sin_table[idx + 1] - rg.sin_table[idx]
-        for r in tie_inputs(delta, sub, 1 << (sub - 1), 2):
-            if 0 <= r < 1 << sub:
-                th = (idx << sub) + r
-                steps.append([0, 0, th, 1 << 40, 1 << 40, th])
-                vecs[0]["steps"].append([th])
+    for b in rnd.sample(sorted(angles), 64):
+        steps.append([0, 0, b, 1 << 40, 1 << 40, b])
     # saturation: the largest positions and differences, full half-turn headings
     ext = (-lim, -lim + 1, -1, 0, 1, lim - 1, lim)
     for _ in range(300):
@@ -514,15 +514,14 @@ def outer_vectors(params: FirmwareParams, seed: int = 0) -> list[dict]:
         vecs.append({"unit": "pose_law", "state": [t, t], "steps": [[0, 0, e << oq.e_shift, 0, 0, 0, 0, 0]]})
     # dq at +-dq_max + {-1, 0, 1} from the heading term: sin e_th solved, e_th by bisection on sin;
     # targets (dq, -dq)
-    tb, bits = oq.sin_table, oq.trig_bits
     for target in (oq.dq_max - 1, oq.dq_max, oq.dq_max + 1):
         sv = _solve(target, oq.kth_shift, 0, oq.kth)
         if sv is None or sv > (1 << 30):
             continue
-        b = crossings(lambda x: sin_bam(x, tb, bits), 0, 1 << 30, [sv])
+        b = crossings(lambda x: sin_bam(x, oq), 0, 1 << 30, [sv])
         for th in b:
             for sign in (1, -1):
-                t = clamped(rshift_round(oq.kth * sin_bam(_bam(sign * th), tb, bits), oq.kth_shift), oq.dq_max)
+                t = clamped(rshift_round(oq.kth * sin_bam(_bam(sign * th), oq), oq.kth_shift), oq.dq_max)
                 vecs.append({"unit": "pose_law", "state": [t, -t], "steps": [[0, 0, 0, 0, _bam(sign * th), 0, 0, 0]]})
     law = []
     # dq from the u_d e_y term, p saturated and not; the robot moving (ff both wheels)

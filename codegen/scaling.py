@@ -31,7 +31,7 @@ from .errors import DesignError
 RANGE_MARGIN = 2.0  # admissible speed / current = margin x (no-load speed, stall current) at v_sat
 POSITION_RANGE = 128.0  # admissible |x|, |y| of desired poses [m]
 ANGLE_RANGE = 2.0 ** 20  # admissible |theta| of (unwrapped) desired headings [rad]
-TRIG_ERROR = 2.0 ** -24  # target for the sine table's interpolation error (relative error of the reference)
+TRIG_ERROR = 2.0 ** -27  # target for the sine's error (sin_bam vs sin): picks the table size (64 intervals, 260 B)
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
@@ -179,14 +179,59 @@ def sine_table(bits: int) -> tuple[int, ...]:
     return tuple(q(math.sin(0.5 * math.pi * i / n), TRIG_FRAC) for i in range(n + 1))
 
 
+@dataclass(frozen=True)
+class Trig:
+    """The sine of the firmware (refgen_fixed.sin_bam): nearest node of a quarter-wave table of
+    2**bits intervals, third-order Taylor step from it. Constants and the error bound."""
+
+    bits: int
+    table: tuple[int, ...]
+    h: int  # 2 pi / 2**32, BAM -> rad (TRIG_FRAC)
+    h_shift: int
+    third: int  # 1/3
+    third_shift: int
+    truncation: float  # h_max^4 / 24
+    error: float  # |sin_bam / 2**30 - sin| for every binary angle (truncation + every rounding)
+    max_abs: int  # bound on |sin_bam|, |cos_bam| as integers (headroom proofs)
+
+
+def design_trig(bits: int) -> Trig:
+    """Error of sin_bam, with e = 2**-31 (half an LSB of Q1.30) and h_max = pi / (4 2**bits):
+    table entries +-e each; h = rnd(r H) with |h - true h| <= e + half * |H_q - H|, half = 2**(29 - bits);
+    h2 = rnd(h, 1) (+e), h3 = rnd(h third) (+e + h_max |third_q - 1/3|); the three Horner
+    roundings e each, the innermost scaled by h_max^2 / 2, the middle by h_max. Each input error
+    moves the result by at most its size times the partial derivative's bound (1 for s0, c0 and h,
+    h_max for h2, h_max^2 for h3, all <= 1 + h_max); plus the series' truncation h_max^4 / 24."""
+    if not 2 <= bits <= 16:
+        raise DesignError(f"fixed-point scaling: trig_bits = {bits} must lie in 2..16")
+    sh = 30 - bits
+    omega = 2.0 * math.pi / 2.0 ** 32
+    h, h_shift, f_h = product("2 pi / 2^32", omega, 0, TRIG_FRAC)
+    third, third_shift, f_3 = product("1/3", 1.0 / 3.0, TRIG_FRAC, TRIG_FRAC)
+    e = 2.0 ** -(TRIG_FRAC + 1)
+    hm = math.pi / (4.0 * (1 << bits)) * (1.0 + 2.0 ** -20)
+    half = 2.0 ** (sh - 1)
+    d_h = e + half * _err(omega, h, f_h)
+    d_h2 = d_h / 2.0 + e
+    d_h3 = d_h / 3.0 + e + hm * _err(1.0 / 3.0, third, f_3)
+    k = 1.0 + hm
+    trunc = hm ** 4 / 24.0
+    err = (2.0 * e * k + d_h * k + d_h2 * hm * k + d_h3 * hm * hm * k
+           + e * hm * hm / 2.0 + e * hm + e + trunc)
+    max_abs = (1 << TRIG_FRAC) + math.ceil(err * 2.0 ** TRIG_FRAC)
+    return Trig(bits=bits, table=sine_table(bits), h=h, h_shift=h_shift, third=third, third_shift=third_shift,
+                truncation=trunc, error=err, max_abs=max_abs)
+
+
 def trig_bits_for(target: float) -> int:
-    for b in range(4, 17):
-        if (0.5 * math.pi / (1 << b)) ** 2 / 8.0 <= target:
+    """The smallest table whose sin_bam error is <= target."""
+    for b in range(2, 17):
+        if design_trig(b).error <= target:
             return b
     return 16
 
 
-def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
+def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int, trig_bits: int | None = None):
     p = fw.refgen
     f_pos = frac_for64(rg.position)
     step = rg.speed * p.r * p.ts  # longest admissible pose step: a wheel at full admissible speed
@@ -194,17 +239,19 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
     d_shift = f_pos - f_s
     if not 0 <= d_shift <= MAX_SHIFT:
         raise DesignError(f"fixed-point scaling: position-difference shift {d_shift} out of range")
-    bits = trig_bits_for(TRIG_ERROR)
+    bits = trig_bits_for(TRIG_ERROR) if trig_bits is None else trig_bits
+    tr = design_trig(bits)
     a_lin = 1.0 / (p.r * p.ts)
     a_rot = p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD
     a_lin_q, a_lin_shift, f_alin = product("1/(r Ts)", a_lin, f_s, f_speed)
     a_rot_q, a_rot_shift, f_arot = product("d/(2 r Ts)", a_rot, 0, f_speed)
     params = RefGenQParams(pos_frac=f_pos, speed_frac=f_speed, trig_frac=TRIG_FRAC, trig_bits=bits,
-                           sin_table=sine_table(bits), s_frac=f_s, d_shift=d_shift, a_lin=a_lin_q,
+                           sin_table=tr.table, trig_h=tr.h, trig_h_shift=tr.h_shift, trig_third=tr.third,
+                           trig_third_shift=tr.third_shift, s_frac=f_s, d_shift=d_shift, a_lin=a_lin_q,
                            a_lin_shift=a_lin_shift, a_rot=a_rot_q, a_rot_shift=a_rot_shift)
     # Error bound, admissible poses: |x|,|y| <= position, step length <= `step`, |theta| <= ANGLE_RANGE.
     bam_err = 0.5 + ANGLE_RANGE * BAM_PER_RAD * 2.0 ** -52  # per angle conversion [BAM units]
-    trig_err = (0.5 * math.pi / (1 << bits)) ** 2 / 8.0 + 2.0 ** -31 + 2.0 ** -31 + bam_err / BAM_PER_RAD
+    trig_err = tr.error + bam_err / BAM_PER_RAD
     d_pos = 2.0 * _half(f_pos) + _half(f_s)  # dx from two quantized positions, rounded to s format
     d_s = math.sqrt(2.0) * (1.0 + trig_err) * d_pos + trig_err * math.sqrt(2.0) * step + _half(f_s)
     d_lin = abs(a_lin_q) * 2.0 ** -f_alin * d_s + _err(a_lin, a_lin_q, f_alin) * step + _half(f_speed)
@@ -212,7 +259,7 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
     d_rot = abs(a_rot_q) * 2.0 ** -f_arot * 2.0 * bam_err + _err(a_rot, a_rot_q, f_arot) * dth_max + _half(f_speed)
     bound = Bound(d_lin + d_rot + FLOAT_SLACK, 0.0, "rad/s",
                   "per output; poses within +-position, steps no longer than a wheel at full admissible speed")
-    headroom = [Headroom("refgen cos dx + sin dy", 2 * (1 << TRIG_FRAC) * (1 << 31) + (1 << (TRIG_FRAC - 1))),
+    headroom = [Headroom("refgen cos dx + sin dy", 2 * tr.max_abs * (1 << 31) + (1 << (TRIG_FRAC - 1))),
                 Headroom("refgen position difference (+ rounding)",
                          2 * POS_LIMIT + ((1 << (d_shift - 1)) if d_shift > 0 else 0))]
     formats = [QFormat("position", f_pos, 64), QFormat("displacement", f_s), QFormat("sine", TRIG_FRAC)]
@@ -696,14 +743,15 @@ def design_outer(fw: FirmwareParams, rg: SignalRanges, f_w: int, rgq: RefGenQPar
     if dw_max < 0:
         raise DesignError("fixed-point scaling: beyond.wheel_accel_max must not be negative")
     params = OuterQParams(pos_frac=f_pos, speed_frac=f_w, trig_frac=TRIG_FRAC, trig_bits=rgq.trig_bits,
-                          sin_table=rgq.sin_table, estimator=p.estimator, ds_frac=f_ds, k_ds=k_ds,
+                          sin_table=rgq.sin_table, trig_h=rgq.trig_h, trig_h_shift=rgq.trig_h_shift,
+                          trig_third=rgq.trig_third, trig_third_shift=rgq.trig_third_shift, estimator=p.estimator, ds_frac=f_ds, k_ds=k_ds,
                           k_ds_shift=k_ds_shift, k_th=k_th, k_th_shift=k_th_shift, dth_max=dth_max, g_shift=g_shift,
                           h2_frac=f_h2, k_h2=k_h2, k_h2_shift=k_h2_shift, c20=c20, c20_shift=c20_shift, c6=c6,
                           c6_shift=c6_shift, inc_shift=inc_shift, l_frac=L_FRAC, l_xy=l_xy, l_th=l_th, e_frac=f_e,
                           e_shift=e_shift, kx=kx, kx_shift=kx_shift, du_max=du_max, p_frac=f_p, p_shift=p_shift,
                           ky=ky, ky_shift=ky_shift, kth=kth, kth_shift=kth_shift, dq_max=dq_max, dw_max=dw_max,
                           scale_frac=SLEW_FRAC)
-    i31, t30 = 1 << 31, 1 << TRIG_FRAC
+    i31, t30 = 1 << 31, design_trig(rgq.trig_bits).max_abs  # |sin|, |cos| as integers
     headroom = [
         Headroom("outer ds = k_ds sum4", _shift_hr(abs(k_ds) * in4, k_ds_shift)),
         Headroom("outer dth = k_th diff4", _shift_hr(abs(k_th) * in4, k_th_shift)),

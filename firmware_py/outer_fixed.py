@@ -124,8 +124,8 @@ class PoseEstimatorQ:
             sinc = (1 << 30) - rshift_round(q.c6 * t, q.c6_shift)
             ch = rshift_round(ds * sinc, 30)
             c = (p.theta + rshift_round(dth, 1)) & MASK32
-            p.x = clamp_pos(p.x + rshift_round(ch * cos_bam(c, q.sin_table, q.trig_bits), q.inc_shift))
-            p.y = clamp_pos(p.y + rshift_round(ch * sin_bam(c, q.sin_table, q.trig_bits), q.inc_shift))
+            p.x = clamp_pos(p.x + rshift_round(ch * cos_bam(c, q), q.inc_shift))
+            p.y = clamp_pos(p.y + rshift_round(ch * sin_bam(c, q), q.inc_shift))
             p.theta = (p.theta + dth) & MASK32
         self._w_r_prev = m.w_r
         self._w_l_prev = m.w_l
@@ -183,20 +183,19 @@ class PoseLawQ:
 
     def step_q(self, ff: WheelRefQ, zd: PoseQ, est: PoseQ) -> WheelRefQ:
         q = self.q
-        tb, bits = q.sin_table, q.trig_bits
         su = ff.w_r + ff.w_l
         u_d = rshift_round(su, 1)
         q_d = sat32(rshift_round(ff.w_r - ff.w_l, 1))
-        c = cos_bam(est.theta, tb, bits)
-        s = sin_bam(est.theta, tb, bits)
+        c = cos_bam(est.theta, q)
+        s = sin_bam(est.theta, q)
         dx = sat32(rshift_round(zd.x - est.x, q.e_shift))
         dy = sat32(rshift_round(zd.y - est.y, q.e_shift))
         e_x = sat32(rshift_round(c * dx + s * dy, q.trig_frac))
         e_y = sat32(rshift_round(c * dy - s * dx, q.trig_frac))
         e_th = wrap_bam(zd.theta - est.theta)
         self.e_x, self.e_y, self.e_th = e_x, e_y, e_th
-        cos_e = cos_bam(e_th & MASK32, tb, bits)
-        sin_e = sin_bam(e_th & MASK32, tb, bits)
+        cos_e = cos_bam(e_th & MASK32, q)
+        sin_e = sin_bam(e_th & MASK32, q)
         limited = False
         du = rshift_round(q.kx * e_x, q.kx_shift)
         if du > q.du_max:

@@ -162,6 +162,10 @@ class RefGenQParams:
     trig_frac: int  # sine table values (Q1.30)
     trig_bits: int  # the table has 2**trig_bits intervals over [0, pi/2]
     sin_table: tuple[int, ...]  # 2**trig_bits + 1 entries
+    trig_h: int  # 2 pi / 2**32: binary-angle offset from the nearest node -> rad (trig_frac)
+    trig_h_shift: int
+    trig_third: int  # 1/3 (trig_frac -> trig_frac)
+    trig_third_shift: int
     s_frac: int  # dx, dy and the displacement along the heading
     d_shift: int  # position difference (int64, pos_frac) -> dx (s_frac)
     a_lin: int  # 1/(r Ts)
@@ -273,6 +277,10 @@ class OuterQParams:
     trig_frac: int  # sine table values (the reference generator's table)
     trig_bits: int
     sin_table: tuple[int, ...]
+    trig_h: int  # the reference generator's sine constants (shared)
+    trig_h_shift: int
+    trig_third: int
+    trig_third_shift: int
     estimator: int  # ESTIMATOR_ODOMETRY or ESTIMATOR_EXTERNAL (the designed default)
     # estimator: ds = rnd(k_ds sum4), dth = clamp(rnd(k_th diff4)), sums of the last two samples
     ds_frac: int  # path increment ds and ch = ds sinc(h)

@@ -10,8 +10,9 @@
 
 Angles are 32-bit binary angles (2**32 = 2 pi): the modular difference is the
 heading change for |dth| < pi, whatever the unwrapped input angles were.
-sin and cos come from a quarter-wave table of 2**trig_bits intervals (Q1.30)
-with linear interpolation; the design step states its error.
+sin and cos come from a quarter-wave table of 2**trig_bits intervals (Q1.30):
+the nearest node, then a third-order Taylor step (the table gives the node's sin
+and cos both); the design step states its error.
 """
 from __future__ import annotations
 
@@ -22,24 +23,52 @@ from .signals import Pose, PoseQ, WheelRef, WheelRefQ
 QUARTER = 1 << 30  # binary angle of pi/2
 
 
-def sin_bam(b: int, table: tuple[int, ...], bits: int) -> int:
-    """sin of the binary angle b (0 .. 2**32 - 1), Q1.30, table lookup + linear interpolation."""
-    quad = b >> 30
-    r = b & (QUARTER - 1)
-    if quad & 1:
-        r = QUARTER - r
+def _node(b: int, q) -> tuple[int, int, int]:
+    """The nearest table node of b on the whole circle: (sin, cos at the node, offset r in BAM units)."""
+    bits = q.trig_bits
     sh = 30 - bits
-    idx = r >> sh
-    if idx >= (1 << bits):
-        v = table[1 << bits]
-    else:
-        lo = table[idx]
-        v = lo + rshift_round((table[idx + 1] - lo) * (r & ((1 << sh) - 1)), sh)
-    return -v if quad & 2 else v
+    half = 1 << (sh - 1)
+    u = (b + half) & 0xFFFFFFFF
+    k = u >> sh  # node 0 .. 4 2**bits - 1
+    r = (u & ((1 << sh) - 1)) - half  # -half <= r < half
+    j = k & ((1 << bits) - 1)
+    quad = k >> bits
+    t = q.sin_table
+    a = t[j]
+    c = t[(1 << bits) - j]
+    if quad == 0:
+        return a, c, r
+    if quad == 1:
+        return c, -a, r
+    if quad == 2:
+        return -a, -c, r
+    return -c, a, r
 
 
-def cos_bam(b: int, table: tuple[int, ...], bits: int) -> int:
-    return sin_bam((b + QUARTER) & 0xFFFFFFFF, table, bits)
+def sin_bam(b: int, q) -> int:
+    """sin of the binary angle b (0 .. 2**32 - 1), Q1.30: the nearest node of a quarter-wave
+    table of 2**trig_bits intervals, then Taylor to third order in h = the offset in rad:
+    sin = s0 + h (c0 - h/2 (s0 + h/3 c0)). `q`: RefGenQParams or OuterQParams."""
+    s0, c0, r = _node(b, q)
+    f = q.trig_frac
+    h = rshift_round(r * q.trig_h, q.trig_h_shift)
+    h2 = rshift_round(h, 1)
+    h3 = rshift_round(h * q.trig_third, q.trig_third_shift)
+    t = s0 + rshift_round(h3 * c0, f)
+    t = c0 - rshift_round(h2 * t, f)
+    return s0 + rshift_round(h * t, f)
+
+
+def cos_bam(b: int, q) -> int:
+    """cos of the binary angle b, Q1.30: cos = c0 - h (s0 + h/2 (c0 - h/3 s0)) (as sin_bam)."""
+    s0, c0, r = _node(b, q)
+    f = q.trig_frac
+    h = rshift_round(r * q.trig_h, q.trig_h_shift)
+    h2 = rshift_round(h, 1)
+    h3 = rshift_round(h * q.trig_third, q.trig_third_shift)
+    t = c0 - rshift_round(h3 * s0, f)
+    t = s0 + rshift_round(h2 * t, f)
+    return c0 - rshift_round(h * t, f)
 
 
 class RefGenQ:
@@ -66,8 +95,8 @@ class RefGenQ:
         q = self.q
         dx = sat32(rshift_round(p1.x - p0.x, q.d_shift))
         dy = sat32(rshift_round(p1.y - p0.y, q.d_shift))
-        c = cos_bam(p0.theta, q.sin_table, q.trig_bits)
-        s = sin_bam(p0.theta, q.sin_table, q.trig_bits)
+        c = cos_bam(p0.theta, q)
+        s = sin_bam(p0.theta, q)
         disp = sat32(rshift_round(c * dx + s * dy, q.trig_frac))
         lin = sat32(rshift_round(q.a_lin * disp, q.a_lin_shift))
         rot = sat32(rshift_round(q.a_rot * wrap_bam(p1.theta - p0.theta), q.a_rot_shift))

@@ -177,7 +177,7 @@ def _with(params, **changes):
     ({"pid": {"acc_shift": 25}}, "PidQParams.acc_shift = 25: must be acc_frac - volt frac = 26"),
     ({"flc": {"lut": (0,) * 10}}, "FLC LUT has 10 values for 97 x 97 nodes"),
     ({"flc": {"grid_lo": (-1,) * 100}}, "FLC output grid membership -1 outside"),
-    ({"refgen": {"sin_table": (0,) * 4097}}, "sine table entry 1 = 0"),
+    ({"refgen": {"sin_table": (0,) * 65}}, "sine table entry 1 = 0"),  # 2^6 + 1 entries (trig_bits 6)
     ({"pid": {"speed_frac": 20}}, "PidQParams.speed_frac = 20: the speed format is Q.21"),
 ])
 def test_generator_refuses_integers_that_are_not_their_q_format(cal_design, tmp_path, changes, message):

@@ -274,15 +274,46 @@ def test_refgen_within_bound(d, x, y, th, length, phi, turn):
 def test_sine_table_error(d, b):
     q = d.firmware.fixed.refgen
     ang = 2 * math.pi * b / 2 ** 32
-    tol = (0.5 * math.pi / (1 << q.trig_bits)) ** 2 / 8 + 2 * 2.0 ** -31
-    assert abs(sin_bam(b, q.sin_table, q.trig_bits) / 2 ** 30 - math.sin(ang)) <= tol
-    assert abs(cos_bam(b, q.sin_table, q.trig_bits) / 2 ** 30 - math.cos(ang)) <= tol
+    # Taylor remainder of the third-order step from the nearest node, plus six roundings of 2^-31
+    tol = (math.pi / (4 << q.trig_bits)) ** 4 / 24 + 6 * 2.0 ** -31
+    assert abs(sin_bam(b, q) / 2 ** 30 - math.sin(ang)) <= tol
+    assert abs(cos_bam(b, q) / 2 ** 30 - math.cos(ang)) <= tol
 
 
 def test_sine_table_is_exact_at_quadrants(d):
     q = d.firmware.fixed.refgen
-    vals = [sin_bam(k << 30, q.sin_table, q.trig_bits) for k in range(4)]
+    vals = [sin_bam(k << 30, q) for k in range(4)]
     assert vals == [0, 1 << 30, 0, -(1 << 30)]
+    assert [cos_bam(k << 30, q) for k in range(4)] == [1 << 30, 0, -(1 << 30), 0]
+
+
+def test_sine_table_fits_1k_and_the_reference_bound_holds(d):
+    q = d.firmware.fixed.refgen
+    assert 4 * len(q.sin_table) <= 1024
+    assert d.scaling.bounds["refgen"].at(1) <= 2e-5
+
+
+@pytest.mark.parametrize("bits", [3, 4, 5, 6, 8])
+def test_every_trig_bits_option_keeps_its_stated_error(d, bits):
+    """The codegen option trig_bits: the design's error bound holds against math.sin on angles
+    near every node, every node-switch point and at random."""
+    import dataclasses
+    import random
+
+    from codegen.scaling import design_trig
+
+    tr = design_trig(bits)
+    q = dataclasses.replace(d.firmware.fixed.refgen, trig_bits=bits, sin_table=tr.table, trig_h=tr.h,
+                            trig_h_shift=tr.h_shift, trig_third=tr.third, trig_third_shift=tr.third_shift)
+    sub = 30 - bits
+    rnd = random.Random(bits)
+    pts = [((k << sub) + dd) & 0xFFFFFFFF for k in range(4 << bits) for dd in (-1, 0, 1, 1 << (sub - 1))]
+    pts += [rnd.getrandbits(32) for _ in range(3000)]
+    worst = max(max(abs(sin_bam(b, q) / 2 ** 30 - math.sin(2 * math.pi * b / 2 ** 32)),
+                    abs(cos_bam(b, q) / 2 ** 30 - math.cos(2 * math.pi * b / 2 ** 32))) for b in pts)
+    assert worst <= tr.error
+    assert worst >= 0.05 * tr.truncation  # the bound is not vacuous where the truncation dominates
+    assert max(abs(sin_bam(b, q)) for b in pts) <= tr.max_abs
 
 
 def test_refgen_huge_steps_saturate_with_the_right_sign(d):

@@ -18,19 +18,40 @@
 
 #include <stdint.h>
 
+/* Saturating int32 add / subtract: the portable C below is the reference. Selected at compile
+ * time unless DDT_PORTABLE is defined: on a core with the DSP extension (Cortex-M4/M7) the ACLE
+ * intrinsics __qadd / __qsub (one QADD / QSUB instruction each); on gcc / clang elsewhere the
+ * overflow builtins (an add and a branch on the overflow flag). All give the same bits
+ * (tests/test_c_fixed_paths.py builds both and compares them). */
+#if !defined(DDT_PORTABLE) && defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP
+#include <arm_acle.h>
+#define DDT_SAT_ACLE 1
+#elif !defined(DDT_PORTABLE) && defined(__GNUC__) && (__GNUC__ >= 5)
+#define DDT_SAT_BUILTIN 1
+#endif
+
 /* Compile-time check: >> on negative int32/int64 is arithmetic (a negative size is an error). */
 typedef char ddt_check_arithmetic_right_shift[(((int64_t)-5 >> 1) == -3 && ((int32_t)-5 >> 1) == -3) ? 1 : -1];
 
-/* int64 -> int32, saturating. */
+/* int64 -> int32, saturating. One unsigned compare decides "out of range" (x + 2^31 outside
+ * [0, 2^32 - 1], modulo 2^64: exactly x < INT32_MIN or x > INT32_MAX), the sign which limit. */
 static inline int32_t ddt_sat32(int64_t x)
 {
-    if (x > INT32_MAX) {
-        return INT32_MAX;
-    }
-    if (x < INT32_MIN) {
-        return INT32_MIN;
+    if (((uint64_t)x + UINT64_C(0x80000000)) > UINT64_C(0xFFFFFFFF)) {
+        return (x < 0) ? INT32_MIN : INT32_MAX;
     }
     return (int32_t)x;
+}
+
+/* x clamped to [lo, hi] (lo <= hi); *clamped set to 1 when it was outside. One unsigned compare
+ * decides "outside" (x - lo > hi - lo modulo 2^64), the rare branch which limit. */
+static inline int64_t ddt_clamp64(int64_t x, int64_t lo, int64_t hi, uint8_t *clamped)
+{
+    if (((uint64_t)x - (uint64_t)lo) > ((uint64_t)hi - (uint64_t)lo)) {
+        *clamped = 1u;
+        return (x < lo) ? lo : hi;
+    }
+    return x;
 }
 
 /* x * 2^-s rounded 'Nearest' (ties toward +inf), 0 <= s <= 62; x + 2^(s-1) must fit int64. */
@@ -48,14 +69,35 @@ static inline int32_t ddt_mul_shift(int32_t a, int32_t b, int s)
     return ddt_sat32(ddt_rshift_round((int64_t)a * b, s));
 }
 
+/* sat32(a + b), sat32(a - b). An int32 sum or difference overflows only towards the sign of a. */
 static inline int32_t ddt_add_sat(int32_t a, int32_t b)
 {
+#if defined(DDT_SAT_ACLE)
+    return __qadd(a, b);
+#elif defined(DDT_SAT_BUILTIN)
+    int32_t r;
+    if (__builtin_add_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+#else
     return ddt_sat32((int64_t)a + b);
+#endif
 }
 
 static inline int32_t ddt_sub_sat(int32_t a, int32_t b)
 {
+#if defined(DDT_SAT_ACLE)
+    return __qsub(a, b);
+#elif defined(DDT_SAT_BUILTIN)
+    int32_t r;
+    if (__builtin_sub_overflow(a, b, &r)) {
+        return (a < 0) ? INT32_MIN : INT32_MAX;
+    }
+    return r;
+#else
     return ddt_sat32((int64_t)a - b);
+#endif
 }
 
 /* x * 2^s without shifting a negative value; the product must fit int64. */

@@ -6,7 +6,8 @@
  *   lin = sat32(rnd(A_LIN s)),  rot = sat32(rnd(A_ROT dth))     dth: modular angle difference
  *   w_r = sat32(lin + rot),     w_l = sat32(lin - rot)
  *
- * sin/cos: quarter-wave table (generated/ddtrack_sin_table.h) with linear interpolation.
+ * sin/cos: the nearest node of a quarter-wave table (generated/ddtrack_sin_table.h), then a
+ * third-order Taylor step from it (the table gives the node's sin and cos both).
  * Contract: |x|, |y| <= DDT_RG_POS_LIMIT (quantize_pos saturates there); outputs saturate.
  */
 #ifndef DDT_REFGEN_H
@@ -23,8 +24,9 @@ void ddt_refgen_reset(ddt_refgen_t *s);
 /* Desired poses Z_d(k), Z_d(k+1) -> desired wheel speeds; returns &s->out. */
 const ddt_wheel_ref_q_t *ddt_refgen_step(ddt_refgen_t *s, const ddt_pose_q_t *zd_now, const ddt_pose_q_t *zd_next);
 
-/* sin / cos of a binary angle, Q1.30 (DDT_RG_TRIG_FRAC). */
+/* sin / cos of a binary angle, Q1.30 (DDT_RG_TRIG_FRAC); ddt_sincos_bam gives both (same bits). */
 int32_t ddt_sin_bam(uint32_t b);
 int32_t ddt_cos_bam(uint32_t b);
+void ddt_sincos_bam(uint32_t b, int32_t *s, int32_t *c);
 
 #endif /* DDT_REFGEN_H */

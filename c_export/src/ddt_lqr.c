@@ -28,23 +28,11 @@ const ddt_volt_q_t *ddt_lqr_step(ddt_lqr_t *s, const ddt_meas_q_t *m, const ddt_
                     + (int64_t)DDT_LQR_K12 * e2 + (int64_t)DDT_LQR_K13 * e3;
     int64_t u_r = ddt_rshift_round(acc_r, DDT_LQR_ACC_SHIFT);
     int64_t u_l = ddt_rshift_round(acc_l, DDT_LQR_ACC_SHIFT);
-    uint8_t status = DDT_STATUS_OK;
-    if (u_r > DDT_LQR_U_MAX) {
-        u_r = DDT_LQR_U_MAX;
-        status = DDT_STATUS_SATURATED;
-    } else if (u_r < -DDT_LQR_U_MAX) {
-        u_r = -DDT_LQR_U_MAX;
-        status = DDT_STATUS_SATURATED;
-    }
-    if (u_l > DDT_LQR_U_MAX) {
-        u_l = DDT_LQR_U_MAX;
-        status = DDT_STATUS_SATURATED;
-    } else if (u_l < -DDT_LQR_U_MAX) {
-        u_l = -DDT_LQR_U_MAX;
-        status = DDT_STATUS_SATURATED;
-    }
+    uint8_t sat = 0u;
+    u_r = ddt_clamp64(u_r, -DDT_LQR_U_MAX, DDT_LQR_U_MAX, &sat);
+    u_l = ddt_clamp64(u_l, -DDT_LQR_U_MAX, DDT_LQR_U_MAX, &sat);
     s->out.v_r = (int32_t)u_r;
     s->out.v_l = (int32_t)u_l;
-    s->out.status = status;
+    s->out.status = sat; /* DDT_STATUS_SATURATED is 1 */
     return &s->out;
 }

@@ -66,6 +66,7 @@ const ddt_pose_q_t *ddt_pose_est_step(ddt_pose_est_t *s, const ddt_meas_q_t *m, 
         int64_t dth = ddt_rshift_round((int64_t)DDT_OUT_K_TH * (sr - sl), DDT_OUT_K_TH_SHIFT);
         int64_t g, h2, inner, t, sinc, ch;
         uint32_t c;
+        int32_t sn, cs;
         if (dth > DDT_OUT_DTH_MAX) {
             dth = DDT_OUT_DTH_MAX;
         } else if (dth < -DDT_OUT_DTH_MAX) {
@@ -78,8 +79,9 @@ const ddt_pose_q_t *ddt_pose_est_step(ddt_pose_est_t *s, const ddt_meas_q_t *m, 
         sinc = ONE_Q30 - ddt_rshift_round((int64_t)DDT_OUT_C6 * t, DDT_OUT_C6_SHIFT);
         ch = ddt_rshift_round((int64_t)ds * sinc, 30);
         c = bam_add(p->theta, ddt_rshift_round(dth, 1));
-        p->x = clamp_pos(p->x + ddt_rshift_round(ch * ddt_cos_bam(c), DDT_OUT_INC_SHIFT));
-        p->y = clamp_pos(p->y + ddt_rshift_round(ch * ddt_sin_bam(c), DDT_OUT_INC_SHIFT));
+        ddt_sincos_bam(c, &sn, &cs);
+        p->x = clamp_pos(p->x + ddt_rshift_round(ch * cs, DDT_OUT_INC_SHIFT));
+        p->y = clamp_pos(p->y + ddt_rshift_round(ch * sn, DDT_OUT_INC_SHIFT));
         p->theta = bam_add(p->theta, dth);
     }
     s->w_r_prev = m->w_r;

@@ -8,32 +8,70 @@
 #define QUARTER (UINT32_C(1) << 30) /* binary angle of pi/2 */
 #define TABLE_N (UINT32_C(1) << DDT_RG_TRIG_BITS)
 #define SUB_SHIFT (30 - DDT_RG_TRIG_BITS) /* binary-angle bits below one table interval */
+#define HALF_SUB (UINT32_C(1) << (SUB_SHIFT - 1))
 
 typedef char ddt_check_sin_table[(sizeof ddt_sin_table / sizeof ddt_sin_table[0] == TABLE_N + 1u) ? 1 : -1];
 
+/* sin and cos of b (refgen_fixed.sin_bam / cos_bam op for op): the nearest node of b on the
+ * whole circle, its sin s0 and cos c0 from the quarter-wave table, h = the offset from it in rad
+ * (Q1.30, |h| <= pi / 2^(TRIG_BITS + 2)), then the third-order Taylor step
+ *   sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0)).
+ * |sin|, |cos| <= 2^30 + 4 (codegen/scaling.py design_trig). */
+static inline void sincos_q(uint32_t b, int32_t *s, int32_t *c)
+{
+    uint32_t u = b + HALF_SUB; /* modulo 2^32 */
+    uint32_t k = u >> SUB_SHIFT;
+    int64_t r = (int64_t)(u & ((UINT32_C(1) << SUB_SHIFT) - 1u)) - (int64_t)HALF_SUB;
+    uint32_t j = k & (TABLE_N - 1u);
+    int64_t a = ddt_sin_table[j];
+    int64_t bb = ddt_sin_table[TABLE_N - j];
+    int64_t s0, c0, h, h2, h3, t;
+    switch (k >> DDT_RG_TRIG_BITS) {
+    case 0u:
+        s0 = a;
+        c0 = bb;
+        break;
+    case 1u:
+        s0 = bb;
+        c0 = -a;
+        break;
+    case 2u:
+        s0 = -a;
+        c0 = -bb;
+        break;
+    default:
+        s0 = -bb;
+        c0 = a;
+        break;
+    }
+    h = ddt_rshift_round(r * DDT_RG_TRIG_H, DDT_RG_TRIG_H_SHIFT);
+    h2 = ddt_rshift_round(h, 1);
+    h3 = ddt_rshift_round(h * DDT_RG_TRIG_THIRD, DDT_RG_TRIG_THIRD_SHIFT);
+    t = s0 + ddt_rshift_round(h3 * c0, DDT_RG_TRIG_FRAC);
+    t = c0 - ddt_rshift_round(h2 * t, DDT_RG_TRIG_FRAC);
+    *s = (int32_t)(s0 + ddt_rshift_round(h * t, DDT_RG_TRIG_FRAC));
+    t = c0 - ddt_rshift_round(h3 * s0, DDT_RG_TRIG_FRAC);
+    t = s0 + ddt_rshift_round(h2 * t, DDT_RG_TRIG_FRAC);
+    *c = (int32_t)(c0 - ddt_rshift_round(h * t, DDT_RG_TRIG_FRAC));
+}
+
 int32_t ddt_sin_bam(uint32_t b)
 {
-    uint32_t quad = b >> 30;
-    uint32_t r = b & (QUARTER - 1u);
-    uint32_t idx;
-    int32_t v;
-    if (quad & 1u) {
-        r = QUARTER - r;
-    }
-    idx = r >> SUB_SHIFT;
-    if (idx >= TABLE_N) {
-        v = ddt_sin_table[TABLE_N];
-    } else {
-        int32_t lo = ddt_sin_table[idx];
-        int64_t frac = (int64_t)(r & ((UINT32_C(1) << SUB_SHIFT) - 1u));
-        v = (int32_t)(lo + ddt_rshift_round(((int64_t)ddt_sin_table[idx + 1u] - lo) * frac, SUB_SHIFT));
-    }
-    return (quad & 2u) ? -v : v;
+    int32_t s, c;
+    sincos_q(b, &s, &c);
+    return s;
 }
 
 int32_t ddt_cos_bam(uint32_t b)
 {
-    return ddt_sin_bam(b + QUARTER); /* uint32 arithmetic: modulo 2^32 */
+    int32_t s, c;
+    sincos_q(b, &s, &c);
+    return c;
+}
+
+void ddt_sincos_bam(uint32_t b, int32_t *s, int32_t *c)
+{
+    sincos_q(b, s, c);
 }
 
 void ddt_refgen_reset(ddt_refgen_t *s)
@@ -51,12 +89,12 @@ const ddt_wheel_ref_q_t *ddt_refgen_step(ddt_refgen_t *s, const ddt_pose_q_t *zd
 {
     int32_t dx = ddt_sat32(ddt_rshift_round(zd_next->x - zd_now->x, DDT_RG_D_SHIFT));
     int32_t dy = ddt_sat32(ddt_rshift_round(zd_next->y - zd_now->y, DDT_RG_D_SHIFT));
-    int32_t c = ddt_cos_bam(zd_now->theta);
-    int32_t sn = ddt_sin_bam(zd_now->theta);
-    int32_t disp = ddt_sat32(ddt_rshift_round((int64_t)c * dx + (int64_t)sn * dy, DDT_RG_TRIG_FRAC));
-    int32_t lin = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_LIN * disp, DDT_RG_A_LIN_SHIFT));
-    int32_t dth = ddt_wrap_bam(zd_next->theta - zd_now->theta);
-    int32_t rot = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_ROT * dth, DDT_RG_A_ROT_SHIFT));
+    int32_t c, sn, disp, lin, dth, rot;
+    sincos_q(zd_now->theta, &sn, &c);
+    disp = ddt_sat32(ddt_rshift_round((int64_t)c * dx + (int64_t)sn * dy, DDT_RG_TRIG_FRAC));
+    lin = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_LIN * disp, DDT_RG_A_LIN_SHIFT));
+    dth = ddt_wrap_bam(zd_next->theta - zd_now->theta);
+    rot = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_ROT * dth, DDT_RG_A_ROT_SHIFT));
     s->out.w_r = ddt_add_sat(lin, rot);
     s->out.w_l = ddt_sub_sat(lin, rot);
     return &s->out;
