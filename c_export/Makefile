@@ -11,10 +11,14 @@
 #   make clean
 #
 # GEN is the folder of the generated headers (`ddtrack codegen --out DIR`), BUILD the output folder.
+# TRACKER_LUT=0 builds ddt_tracker without the FLC LUT path (DDT_CTL_FLC_LUT then gives FAULT).
+# Every build folder keeps a flags stamp (.flags): a change of compiler, flags, PROBE, SANITIZE or
+# TRACKER_LUT rewrites it and rebuilds what depends on it; the generated headers are prerequisites.
 
 GEN      ?= generated
 BUILD    ?= build
 SANITIZE ?=
+TRACKER_LUT ?= 1
 HOST_CC  ?= gcc
 ARM_PREFIX ?= arm-none-eabi-
 ARM_CC   := $(ARM_PREFIX)gcc
@@ -29,7 +33,7 @@ WARN     := -std=c99 -Wall -Wextra -Werror -pedantic
 # What MCU projects commonly add; the firmware is clean under it (the test shim is built with WARN only).
 FW_WARN  := $(WARN) -Wconversion -Wsign-conversion -Wshadow -Wstrict-prototypes -Wmissing-prototypes -Wundef \
             -Wdouble-promotion -Wcast-qual
-INC      := -Iinclude -I$(GEN)
+INC      := -Iinclude -I$(GEN) -DDDT_TRACKER_FLC_LUT=$(TRACKER_LUT)
 
 HOST_CFLAGS := $(FW_WARN) $(INC) -O2 -fPIC
 ifneq ($(strip $(SANITIZE)),)
@@ -51,17 +55,25 @@ SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 # (AEABI single/double: __aeabi_f*, __aeabi_d*, __aeabi_[ui]2[fd], __aeabi_l2f...; GCC's __*sf*/__*df*).
 FORBIDDEN := '^(malloc|calloc|realloc|free|_?printf|puts|putchar|sprintf|snprintf|memset|memcpy|memmove|_sbrk|__aeabi_[fd][a-z0-9]+|__aeabi_[a-z0-9]*2[fd]|__aeabi_[fd]2[a-z0-9]*|__[a-z]+[sd]f[0-9]?|__[a-z]+[sd]f[a-z0-9]*)$$'
 
-.PHONY: all host host-test cm4f cm0 size check-symbols clean
+.PHONY: all host host-test cm4f cm0 size check-symbols clean FORCE
 all: host cm4f cm0
+
+# $(1): stamp file, $(2): the flags it records. Rewritten only when they change.
+define flags_stamp
+$(1): FORCE
+	@mkdir -p $$(@D); echo '$(2)' | cmp -s - $$@ || echo '$(2)' > $$@
+endef
 
 # ---- host ----------------------------------------------------------------------------------------
 host: $(BUILD)/host/libddtrack.so
-$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS)
+$(eval $(call flags_stamp,$(BUILD)/host/.flags,$(HOST_CC) $(HOST_CFLAGS)))
+$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS) $(BUILD)/host/.flags
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_CFLAGS) -shared -o $@ $(SRCS)
 
 host-test: $(BUILD)/host-test/libddtrack_test.so
-$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c
+$(eval $(call flags_stamp,$(BUILD)/host-test/.flags,$(HOST_CC) $(HOST_TEST_CFLAGS)))
+$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c $(BUILD)/host-test/.flags
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_TEST_CFLAGS) -shared -o $@ $(SRCS) test/ddt_test_shim.c
 
@@ -69,13 +81,15 @@ $(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c
 define arm_target
 # $(1): name, $(2): CPU flags
 $(1): $$(BUILD)/$(1)/libddtrack.a
-$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS)
+$$(eval $$(call flags_stamp,$$(BUILD)/$(1)/.flags,$$(ARM_CC) $(2) $$(ARM_CFLAGS)))
+$$(eval $$(call flags_stamp,$$(BUILD)/$(1)/.size_flags,$$(SIZE_DEFS) $$(ARM_LDFLAGS)))
+$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS) $$(BUILD)/$(1)/.flags
 	@mkdir -p $$(@D)
 	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -c -o $$@ $$<
 $$(BUILD)/$(1)/libddtrack.a: $$(patsubst src/%.c,$$(BUILD)/$(1)/obj/%.o,$$(SRCS))
 	@rm -f $$@
 	$$(ARM_AR) rcs $$@ $$^
-$$(BUILD)/$(1)/size_%.elf: test/size_main.c $$(BUILD)/$(1)/libddtrack.a
+$$(BUILD)/$(1)/size_%.elf: test/size_main.c $$(BUILD)/$(1)/libddtrack.a $$(BUILD)/$(1)/.size_flags
 	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -DDDT_SIZE_$$(shell echo $$* | tr a-z A-Z) $$(SIZE_DEFS) $$(ARM_LDFLAGS) \
 		-Wl,-Map,$$(@:.elf=.map) -o $$@ $$< $$(BUILD)/$(1)/libddtrack.a -lgcc
 endef

@@ -317,6 +317,7 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.coef("DDT_FLC_LUT_DE_SCALE", fq.lut_de_scale, fq.lut_de_shift + fq.mu_frac - f_w,
            3 * ((fq.lut_n_de - 1) // 6) / fp.de_max, "3 sub / de_max")
     o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
+    o.count("DDT_FLC_LUT_LSHIFT", fq.lut_lshift, f"LUT entries (int{fq.lut_word}, Q.{f_v - fq.lut_lshift}) -> volt format")
     if fx.outer is not None:
         _fixed_outer(o, params, fx)
     o.text(f"\n#endif /* {g} */\n")
@@ -474,9 +475,17 @@ def generate_flc_tables_header(params: FirmwareParams) -> str:
             raise CodegenError(f"FLC output grid membership {lo} outside [0, {one}]")
     out.append(f"static const int32_t ddt_flc_grid_lo[{m}] = {{\n" + _rows(fq.grid_lo, 10, c_table_int) + "};\n")
     out.append("static const int32_t ddt_flc_grid_seg[7] = {" + ", ".join(c_table_int(s) for s in seg) + "};\n\n")
-    out.append(f"/* Control surface of the exact FLC at the LUT nodes, volt format Q.{f_v}, row-major [iE][idE]:\n"
-               f" * E node i = -e_max + 2 e_max i / (N_E - 1), dE node j likewise. */\n")
-    out.append(f"static const int32_t ddt_flc_lut[{fq.lut_n_e * fq.lut_n_de}] = {{\n")
+    if fq.lut_word not in (16, 32):
+        raise CodegenError(f"FLC LUT word {fq.lut_word}: must be 16 or 32")
+    top = (1 << (fq.lut_word - 1)) - 1
+    for v in fq.lut:
+        if isinstance(v, bool) or not isinstance(v, int) or not -top - 1 <= v <= top:
+            raise CodegenError(f"FLC LUT entry {v!r} does not fit int{fq.lut_word}")
+    f_l = f_v - fq.lut_lshift
+    out.append(f"/* Control surface of the exact FLC at the LUT nodes, Q.{f_l} in int{fq.lut_word} (x 2^DDT_FLC_LUT_LSHIFT:\n"
+               f" * volt format Q.{f_v}), row-major [iE][idE]: E node i = -e_max + 2 e_max i / (N_E - 1), dE node j likewise. */\n")
+    out.append(f"typedef int{fq.lut_word}_t ddt_flc_lut_entry_t;\n")
+    out.append(f"static const ddt_flc_lut_entry_t ddt_flc_lut[{fq.lut_n_e * fq.lut_n_de}] = {{\n")
     for i in range(fq.lut_n_e):
         row = fq.lut[i * fq.lut_n_de:(i + 1) * fq.lut_n_de]
         out.append(f"    /* E node {i} */\n" + _rows(row, 12, c_table_int))

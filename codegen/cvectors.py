@@ -129,7 +129,7 @@ def lut_ties(fq, per_power: int = 24, limit: int = 64) -> list[tuple[int, int]]:
             i = min(pe >> fq.mu_frac, fq.lut_n_e - 2)
             t = pe - (i << fq.mu_frac)
             for jj in cells:
-                du = fq.lut[(i + 1) * n_de + jj] - fq.lut[i * n_de + jj]
+                du = (fq.lut[(i + 1) * n_de + jj] - fq.lut[i * n_de + jj]) << fq.lut_lshift  # volt format
                 if (du * t) % one == one >> 1:
                     out.append((e, d_nodes[jj]))
             if len(out) >= limit:

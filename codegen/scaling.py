@@ -35,7 +35,8 @@ TRIG_ERROR = 2.0 ** -27  # target for the sine's error (sin_bam vs sin): picks t
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
-LUT_SUB = 16  # LUT cells per membership-function interval, both axes
+LUT_SUB = 6  # LUT cells per membership-function interval, both axes (even: the MF midlines are grid lines)
+LUT_WORD = 16  # LUT entry storage: int16 (37 x 37 nodes = 2,738 B) or 32
 LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
 FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
 MAX_SHIFT = 62
@@ -541,7 +542,18 @@ def _lut_nodes(p: FlcParams, sub: int) -> tuple[float, ...]:
     return tuple(wheel.infer(e, d) for e in es for d in ds)
 
 
-def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
+def lut_format(nodes, f_v: int, word: int) -> int:
+    """Fraction bits of the LUT entries: the volt format's, lowered until every node fits `word` bits."""
+    if word not in (16, 32):
+        raise DesignError(f"fixed-point scaling: lut_word = {word} must be 16 or 32")
+    top = (1 << (word - 1)) - 1
+    f = f_v
+    while f > 0 and max((abs(math.floor(u * 2.0 ** f + 0.5)) for u in nodes), default=0) > top:
+        f -= 1
+    return f
+
+
+def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB, word: int = LUT_WORD):
     p = fw.flc
     f_mu, fg, gq, worst = _output_scale(p, f_v)
     one = 1 << f_mu
@@ -551,14 +563,19 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
     d_sq, d_shift, d_fsc, d_scale = _axis("3/flc.de_max", p.de_max, 3, f_w, f_mu)
     le_sq, le_shift, le_fsc, le_scale = _axis(f"{3 * sub}/flc.e_max (LUT)", p.e_max, 3 * sub, f_w, f_mu)
     ld_sq, ld_shift, ld_fsc, ld_scale = _axis(f"{3 * sub}/flc.de_max (LUT)", p.de_max, 3 * sub, f_w, f_mu)
+    if not 1 <= sub <= 64:
+        raise DesignError(f"fixed-point scaling: lut_sub = {sub} must lie in 1..64")
     n_nodes = 6 * sub + 1
-    lut = tuple(q(u, f_v) for u in _lut_nodes(p, sub))
+    nodes = _lut_nodes(p, sub)
+    f_l = lut_format(nodes, f_v, word)
+    lut = tuple(q(u, f_l) for u in nodes)
     e_off, de_off = q(p.e_max, f_w, "flc.e_max"), q(p.de_max, f_w, "flc.de_max")
     params = FlcQParams(speed_frac=f_w, volt_frac=f_v, mu_frac=f_mu, e_off=e_off, e_scale=e_sq, e_shift=e_shift,
                         de_off=de_off, de_scale=d_sq, de_shift=d_shift, rules=p.rules, grid_j=tuple(js),
                         grid_lo=grid_lo, out_scale=gq, out_scale_frac=fg, incremental=p.incremental,
                         u_max=q(p.u_max, f_v, "control.u_max"), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
-                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut)
+                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut, lut_word=word,
+                        lut_lshift=f_v - f_l)
     # Exact path bound: membership error eta, then the centroid's sensitivity to it.
     d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
     off_e, off_de = _err(p.e_max, e_off, f_w), _err(p.de_max, de_off, f_w)
@@ -651,8 +668,11 @@ def lut_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> 
     pd = _pos_error(p.de_max, d_de, _err(p.de_max, fq.de_off, f_w), fq.lut_de_scale,
                     fq.lut_de_shift + f_mu - f_w, 3.0 * sub / p.de_max, f_mu)
     lsb_v = 2.0 ** -f_v
-    # Node quantization (half an LSB) + two rounding steps of the interpolation + position error x slope.
-    arith = _half(f_v) + 2.0 * _half(f_v) + (step_e + lsb_v) * pe + (step_d + lsb_v) * pd
+    f_l = f_v - fq.lut_lshift
+    # Node quantization (half an LSB of the LUT format) + two rounding steps of the interpolation
+    # + position error x slope (the slope of the quantized nodes: one LUT LSB more than the surface's).
+    lsb_l = 2.0 ** -f_l
+    arith = _half(f_l) + 2.0 * _half(f_v) + (step_e + lsb_l) * pe + (step_d + lsb_l) * pd
     per = interp + arith + FLOAT_SLACK
     return LutBound(interp=interp, measured=measured, remainder=remainder, arith=arith, per_step=per, sub=sub,
                     verify=verify)
@@ -809,17 +829,29 @@ def design_outer(fw: FirmwareParams, rg: SignalRanges, f_w: int, rgq: RefGenQPar
 
 # ---- the whole design ----------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class FixedOptions:
+    """The generator's choices for the tables (`ddtrack codegen --trig-bits/--lut-sub/--lut-word`)."""
+
+    trig_bits: int | None = None  # sine table intervals 2**trig_bits (None: smallest with error <= TRIG_ERROR)
+    lut_sub: int = LUT_SUB  # FLC LUT cells per MF interval
+    lut_word: int = LUT_WORD  # FLC LUT entries: 16 or 32 bits
+
+
 def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: SignalRanges | None = None,
-          lut_sub: int = LUT_SUB) -> tuple[FixedParams, ScalingReport]:
+          lut_sub: int | None = None, options: FixedOptions | None = None) -> tuple[FixedParams, ScalingReport]:
     """Q formats and integer parameters for `fw` (float parameters from `codegen.design`)."""
     rg = ranges or SignalRanges.from_robot(cfg)
     f_w = frac_for(2.0 * rg.speed)  # speeds and speed errors share one format
     f_i = frac_for(fw.lqr.i_per_w * rg.speed + rg.current)  # currents and current errors
     f_v = frac_for(rg.volt)
-    rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w)
+    opt = options or FixedOptions()
+    if lut_sub is not None:
+        opt = FixedOptions(trig_bits=opt.trig_bits, lut_sub=lut_sub, lut_word=opt.lut_word)
+    rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w, opt.trig_bits)
     lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
     pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)
-    flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, lut_sub)
+    flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, opt.lut_sub, opt.lut_word)
     lqi_p = lqi_b = lqi_facts = None
     lqi_h, lqi_f = [], []
     if fw.lqi is not None:

@@ -16,8 +16,9 @@ number (exact), not a rounding. `den` is 0 only if no sample is covered
 (resolution < 3); then out = 0, as in the float code.
 
 LUT path: the same position arithmetic on the LUT grid (nodes at every MF peak,
-`sub` cells per MF interval), then bilinear interpolation with three Nearest
-rounding shifts:
+`sub` cells per MF interval), the four nodes (stored in the LUT format, int16 by
+default) scaled exactly to the volt format, then bilinear interpolation with three
+Nearest rounding shifts:
 
     a0 = u00 + rnd((u10 - u00) t);  a1 = u01 + rnd((u11 - u01) t);  out = a0 + rnd((a1 - a0) s)
 
@@ -136,11 +137,12 @@ class FlcWheelQ:
             j = n_de - 2
         s = pd - (j << mf)
         lut = q.lut
+        ls = q.lut_lshift  # LUT format -> volt format (exact: a multiplication by 2**ls in C)
         base = i * n_de + j
-        u00 = lut[base]
-        u01 = lut[base + 1]
-        u10 = lut[base + n_de]
-        u11 = lut[base + n_de + 1]
+        u00 = lut[base] << ls
+        u01 = lut[base + 1] << ls
+        u10 = lut[base + n_de] << ls
+        u11 = lut[base + n_de + 1] << ls
         a0 = u00 + rshift_round((u10 - u00) * t, mf)
         a1 = u01 + rshift_round((u11 - u01) * t, mf)
         return a0 + rshift_round((a1 - a0) * s, mf)

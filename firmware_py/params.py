@@ -262,7 +262,9 @@ class FlcQParams:
     lut_e_shift: int
     lut_de_scale: int
     lut_de_shift: int
-    lut: tuple[int, ...]  # row-major [iE][idE], volt
+    lut: tuple[int, ...]  # row-major [iE][idE], lut format (volt_frac - lut_lshift fraction bits)
+    lut_word: int = 32  # storage word of the LUT entries: 16 or 32
+    lut_lshift: int = 0  # lut format -> volt format: x * 2**lut_lshift
 
 
 @dataclass(frozen=True, slots=True)

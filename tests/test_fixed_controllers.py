@@ -220,8 +220,9 @@ def test_lut_is_exact_at_its_nodes(d):
     n = fq.lut_n_e
     # Node coordinates are not dyadic: the quantized input sits up to half a speed LSB off the node,
     # which moves the result by that fraction of a cell times the steepest node step (plus rounding).
-    step = max(abs(fq.lut[k + 1] - fq.lut[k]) for k in range(len(fq.lut) - 1))
-    step = max(step, max(abs(fq.lut[k + n] - fq.lut[k]) for k in range(len(fq.lut) - n)))
+    lut = [v << fq.lut_lshift for v in fq.lut]  # the nodes in the volt format
+    step = max(abs(lut[k + 1] - lut[k]) for k in range(len(lut) - 1))
+    step = max(step, max(abs(lut[k + n] - lut[k]) for k in range(len(lut) - n)))
     cells_per_lsb = 3 * (n - 1) / 6 / min(p.e_max, p.de_max) * 2.0 ** -(fq.speed_frac + 1)
     tol = 2 * cells_per_lsb * step + 2
     rnd = random.Random(3)
@@ -230,7 +231,7 @@ def test_lut_is_exact_at_its_nodes(d):
         e = -p.e_max + 2 * p.e_max * i / (n - 1)
         de = -p.de_max + 2 * p.de_max * j / (n - 1)
         got = wq.infer_lut(quantize(e, fq.speed_frac), quantize(de, fq.speed_frac))
-        assert abs(got - fq.lut[i * n + j]) <= tol
+        assert abs(got - lut[i * n + j]) <= tol
     assert tol < step / 1000  # far below one node step: an index off by one would show
 
 

@@ -106,10 +106,10 @@ int32_t ddt_flc_infer_lut(int32_t e, int32_t de)
     t = pe - (int64_t)i * ONE;
     u = pd - (int64_t)j * ONE;
     base = i * DDT_FLC_LUT_N_DE + j;
-    u00 = ddt_flc_lut[base];
-    u01 = ddt_flc_lut[base + 1];
-    u10 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE];
-    u11 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE + 1];
+    u00 = ddt_lshift(ddt_flc_lut[base], DDT_FLC_LUT_LSHIFT); /* LUT format -> volt format, exact */
+    u01 = ddt_lshift(ddt_flc_lut[base + 1], DDT_FLC_LUT_LSHIFT);
+    u10 = ddt_lshift(ddt_flc_lut[base + DDT_FLC_LUT_N_DE], DDT_FLC_LUT_LSHIFT);
+    u11 = ddt_lshift(ddt_flc_lut[base + DDT_FLC_LUT_N_DE + 1], DDT_FLC_LUT_LSHIFT);
     a0 = u00 + ddt_rshift_round((u10 - u00) * t, DDT_FLC_MU_FRAC);
     a1 = u01 + ddt_rshift_round((u11 - u01) * t, DDT_FLC_MU_FRAC);
     /* A convex combination of LUT values: fits int32. */

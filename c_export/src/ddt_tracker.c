@@ -1,9 +1,24 @@
 /* ddt_tracker.c: the firmware's top level (see ddt_tracker.h). */
 #include "ddt_tracker.h"
 
+/* DDT_TRACKER_FLC_LUT 0: a build without the FLC LUT path (its table and code are not linked);
+ * init then treats DDT_CTL_FLC_LUT as an unknown kind (FAULT). */
+#ifndef DDT_TRACKER_FLC_LUT
+#define DDT_TRACKER_FLC_LUT 1
+#endif
+
+static uint8_t kind_ok(uint8_t kind)
+{
+#if DDT_TRACKER_FLC_LUT
+    return (uint8_t)(kind <= DDT_CTL_LQI);
+#else
+    return (uint8_t)(kind <= DDT_CTL_LQI && kind != DDT_CTL_FLC_LUT);
+#endif
+}
+
 void ddt_tracker_init(ddt_tracker_t *s, uint8_t kind, uint8_t outer, uint8_t estimator)
 {
-    s->kind = kind <= DDT_CTL_LQI ? kind : (uint8_t)DDT_CTL_INVALID;
+    s->kind = kind_ok(kind) ? kind : (uint8_t)DDT_CTL_INVALID;
     s->outer = outer ? 1u : 0u;
     ddt_pose_est_init(&s->est, estimator);
     ddt_tracker_reset(s);
@@ -55,8 +70,10 @@ const ddt_volt_q_t *ddt_tracker_step(ddt_tracker_t *s, const ddt_meas_q_t *m, co
         return ddt_pid_step(&s->ctl.pid, m, r);
     case DDT_CTL_FLC_EXACT:
         return ddt_flc_step_exact(&s->ctl.flc, m, r);
+#if DDT_TRACKER_FLC_LUT
     case DDT_CTL_FLC_LUT:
         return ddt_flc_step_lut(&s->ctl.flc, m, r);
+#endif
     case DDT_CTL_LQI:
         return ddt_lqi_step(&s->ctl.lqi, m, r);
     default:
