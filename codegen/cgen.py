@@ -27,10 +27,16 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from firmware_py.fixed import BAM_PER_RAD, INT32_MAX, INT32_MIN, INT64_MAX, INT64_MIN, POS_LIMIT
-from firmware_py.params import FUZZY_TERMS, FirmwareParams, FixedParams, QFormat
-
-from .errors import DdtrackError
+from ddtrack.codegen.errors import DdtrackError
+from ddtrack.firmware.fixed import (
+    BAM_PER_RAD,
+    INT32_MAX,
+    INT32_MIN,
+    INT64_MAX,
+    INT64_MIN,
+    POS_LIMIT,
+)
+from ddtrack.firmware.params import FUZZY_TERMS, FirmwareParams, FixedParams, QFormat
 
 GENERATOR_VERSION = "ddtrack-codegen 2"
 
@@ -361,7 +367,7 @@ def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
     if (oq.trig_bits, oq.trig_h, oq.trig_h_shift, oq.trig_third, oq.trig_third_shift) != \
             (rg.trig_bits, rg.trig_h, rg.trig_h_shift, rg.trig_third, rg.trig_third_shift):  # table: sin header
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table")
-    from firmware_py.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
+    from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
 
     if oq.estimator not in (ESTIMATOR_ODOMETRY, ESTIMATOR_EXTERNAL):
         raise CodegenError(f"OuterQParams.estimator = {oq.estimator!r}")
