@@ -135,7 +135,8 @@ class Design:
         return bool(np.max(np.abs(self.pid_poles)) < 1.0)
 
 
-def design(cfg: Config) -> Design:
+def design(cfg: Config, options=None) -> Design:
+    """`options`: scaling.FixedOptions, the generator's table choices (None: the defaults)."""
     robot, ts = cfg.robot, cfg.control.Ts
     ad, bd = discretize(robot, ts)
     q = np.array(cfg.lqr.Q, dtype=float)
@@ -157,7 +158,7 @@ def design(cfg: Config) -> Design:
     bey = design_beyond(cfg, ad, bd)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,
                         lqi=bey.lqi, outer=bey.outer)
-    fixed, scaling = scale(cfg, fw, ad, bd)
+    fixed, scaling = scale(cfg, fw, ad, bd, options=options)
     fw = replace(fw, fixed=fixed)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
                   lqr_poles=np.linalg.eigvals(ad - bd @ k),

@@ -292,3 +292,22 @@ def test_other_parameter_sets(request, which, c_build_root):
     lib = cbuild.load(d.firmware, "undefined", c_build_root)
     assert lib.sha256 == cgen.provenance(d.firmware)
     assert_conform(cvectors.vector_set(d.firmware, seed=3, with_helpers=False), PyBackend(d.firmware), CBackend(lib))
+
+
+# ---- the generator's table options (`ddtrack codegen --trig-bits/--lut-sub/--lut-word`) ----------------
+
+@pytest.mark.parametrize("opts", [dict(trig_bits=4, lut_sub=7, lut_word=16), dict(trig_bits=8, lut_sub=4, lut_word=32)])
+def test_table_options_conform(cfg, opts, c_build_root):
+    """Other table choices: the C built from their headers equals the Python fixed point on the
+    vector set (sine nodes and node switches, LUT cells and ties, every controller)."""
+    from ddtrack.codegen.design import design
+    from ddtrack.codegen.scaling import FixedOptions
+
+    d = design(cfg.robot_set("calibrated"), FixedOptions(**opts))
+    fq, rg = d.firmware.fixed.flc, d.firmware.fixed.refgen
+    assert rg.trig_bits == opts["trig_bits"] and len(rg.sin_table) == (1 << opts["trig_bits"]) + 1
+    assert fq.lut_n_e == 6 * opts["lut_sub"] + 1 and fq.lut_word == opts["lut_word"]
+    assert all(abs(v) < 1 << (opts["lut_word"] - 1) for v in fq.lut)
+    lib = cbuild.load(d.firmware, "undefined", c_build_root)
+    assert lib.sha256 == cgen.provenance(d.firmware)
+    assert_conform(cvectors.vector_set(d.firmware, seed=5, with_helpers=False), PyBackend(d.firmware), CBackend(lib))

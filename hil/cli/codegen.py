@@ -4,6 +4,8 @@ from __future__ import annotations
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.cgen import generate, write_outputs
 from ddtrack.codegen.design import design
+from ddtrack.codegen.errors import ParamError
+from ddtrack.codegen.scaling import LUT_SUB, LUT_WORD, FixedOptions
 
 DEFAULT_OUT = "c_export/generated"
 
@@ -13,12 +15,23 @@ def register(sub) -> None:
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
     p.add_argument("--set", dest="param_set", default="calibrated", choices=("calibrated", "printed"))
     p.add_argument("--out", metavar="DIR", default=DEFAULT_OUT, help=f"output folder (default {DEFAULT_OUT})")
+    p.add_argument("--trig-bits", type=int, default=None, metavar="B",
+                   help="sine table of 2^B intervals per quarter wave, 2..16 (default: the smallest with error <= 2^-27, 6)")
+    p.add_argument("--lut-sub", type=int, default=LUT_SUB, metavar="N",
+                   help=f"FLC LUT cells per membership-function interval, 1..64 (default {LUT_SUB}: 37 x 37 nodes)")
+    p.add_argument("--lut-word", type=int, default=LUT_WORD, choices=(16, 32),
+                   help=f"FLC LUT entry width in bits (default {LUT_WORD})")
     p.set_defaults(func=cmd_codegen)
 
 
 def cmd_codegen(args) -> int:
     cfg = config_mod.load(args.params).robot_set(args.param_set)
-    files = generate(design(cfg).firmware)  # all text first: a failure leaves nothing behind
+    if args.trig_bits is not None and not 2 <= args.trig_bits <= 16:
+        raise ParamError("--trig-bits", args.trig_bits, "must lie in 2..16")
+    if not 1 <= args.lut_sub <= 64:
+        raise ParamError("--lut-sub", args.lut_sub, "must lie in 1..64")
+    opt = FixedOptions(trig_bits=args.trig_bits, lut_sub=args.lut_sub, lut_word=args.lut_word)
+    files = generate(design(cfg, opt).firmware)  # all text first: a failure leaves nothing behind
     for path in write_outputs(files, args.out):
         print(f"wrote {path}")
     return 0
