@@ -15,11 +15,8 @@ typedef char ddt_check_flc_grid[(sizeof ddt_flc_grid_lo / sizeof ddt_flc_grid_lo
 static int64_t term_pos(int32_t x, int32_t off, int32_t scale, int shift, int64_t top)
 {
     int64_t pos = ddt_rshift_round((int64_t)ddt_add_sat(x, off) * scale, shift);
-    if (pos < 0) {
-        return 0;
-    }
-    if (pos > top) {
-        return top;
+    if ((uint64_t)pos > (uint64_t)top) { /* pos < 0 or pos > top: one unsigned compare (top >= 0) */
+        return (pos < 0) ? 0 : top;
     }
     return pos;
 }
@@ -86,7 +83,7 @@ int32_t ddt_flc_infer_exact(int32_t e, int32_t de)
     return (int32_t)ddt_div_nearest(num * DDT_FLC_OUT_SCALE, ddt_lshift(den, DDT_FLC_OUT_SCALE_FRAC));
 }
 
-int32_t ddt_flc_infer_lut(int32_t e, int32_t de)
+static inline int32_t infer_lut(int32_t e, int32_t de)
 {
     int64_t pe = term_pos(e, DDT_FLC_E_OFF, DDT_FLC_LUT_E_SCALE, DDT_FLC_LUT_E_SHIFT,
                           (int64_t)(DDT_FLC_LUT_N_E - 1) * ONE);
@@ -106,14 +103,21 @@ int32_t ddt_flc_infer_lut(int32_t e, int32_t de)
     t = pe - (int64_t)i * ONE;
     u = pd - (int64_t)j * ONE;
     base = i * DDT_FLC_LUT_N_DE + j;
-    u00 = ddt_lshift(ddt_flc_lut[base], DDT_FLC_LUT_LSHIFT); /* LUT format -> volt format, exact */
-    u01 = ddt_lshift(ddt_flc_lut[base + 1], DDT_FLC_LUT_LSHIFT);
-    u10 = ddt_lshift(ddt_flc_lut[base + DDT_FLC_LUT_N_DE], DDT_FLC_LUT_LSHIFT);
-    u11 = ddt_lshift(ddt_flc_lut[base + DDT_FLC_LUT_N_DE + 1], DDT_FLC_LUT_LSHIFT);
-    a0 = u00 + ddt_rshift_round((u10 - u00) * t, DDT_FLC_MU_FRAC);
-    a1 = u01 + ddt_rshift_round((u11 - u01) * t, DDT_FLC_MU_FRAC);
+    /* The nodes in the LUT format; x 2^LSHIFT is the volt format, and rnd((d 2^LSHIFT) t >> MU_FRAC) equals
+     * rnd(d t >> (MU_FRAC - LSHIFT)) exactly, so only u00 and u01 are scaled. */
+    u00 = ddt_flc_lut[base];
+    u01 = ddt_flc_lut[base + 1];
+    u10 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE];
+    u11 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE + 1];
+    a0 = ddt_lshift(u00, DDT_FLC_LUT_LSHIFT) + ddt_rshift_round((u10 - u00) * t, DDT_FLC_MU_FRAC - DDT_FLC_LUT_LSHIFT);
+    a1 = ddt_lshift(u01, DDT_FLC_LUT_LSHIFT) + ddt_rshift_round((u11 - u01) * t, DDT_FLC_MU_FRAC - DDT_FLC_LUT_LSHIFT);
     /* A convex combination of LUT values: fits int32. */
     return (int32_t)(a0 + ddt_rshift_round((a1 - a0) * u, DDT_FLC_MU_FRAC));
+}
+
+int32_t ddt_flc_infer_lut(int32_t e, int32_t de)
+{
+    return infer_lut(e, de);
 }
 
 static void wheel_reset(ddt_flc_wheel_t *w)
@@ -142,26 +146,22 @@ static int32_t wheel_output(ddt_flc_wheel_t *w, int32_t e, int32_t out)
 {
     int64_t u_raw;
     int64_t u;
+    uint8_t sat = 0u;
     w->e_prev = e;
 #if DDT_FLC_INCREMENTAL
     u_raw = (int64_t)w->u_prev + out;
 #else
     u_raw = out;
 #endif
-    u = u_raw;
-    if (u > DDT_FLC_U_MAX) {
-        u = DDT_FLC_U_MAX;
-    } else if (u < -DDT_FLC_U_MAX) {
-        u = -DDT_FLC_U_MAX;
-    }
-    w->saturated = u != u_raw;
+    u = ddt_clamp64(u_raw, -DDT_FLC_U_MAX, DDT_FLC_U_MAX, &sat);
+    w->saturated = sat != 0u;
     w->u_prev = (int32_t)u;
     return (int32_t)u;
 }
 
 static void finish(ddt_flc_t *s)
 {
-    s->out.status = (s->right.saturated || s->left.saturated) ? DDT_STATUS_SATURATED : DDT_STATUS_OK;
+    s->out.status = (uint8_t)((s->right.saturated || s->left.saturated) ? DDT_STATUS_SATURATED : DDT_STATUS_OK);
 }
 
 const ddt_volt_q_t *ddt_flc_step_exact(ddt_flc_t *s, const ddt_meas_q_t *m, const ddt_wheel_ref_q_t *r)
@@ -178,8 +178,8 @@ const ddt_volt_q_t *ddt_flc_step_lut(ddt_flc_t *s, const ddt_meas_q_t *m, const 
 {
     int32_t e_r = ddt_sub_sat(r->w_r, m->w_r);
     int32_t e_l = ddt_sub_sat(r->w_l, m->w_l);
-    s->out.v_r = wheel_output(&s->right, e_r, ddt_flc_infer_lut(e_r, ddt_sub_sat(e_r, s->right.e_prev)));
-    s->out.v_l = wheel_output(&s->left, e_l, ddt_flc_infer_lut(e_l, ddt_sub_sat(e_l, s->left.e_prev)));
+    s->out.v_r = wheel_output(&s->right, e_r, infer_lut(e_r, ddt_sub_sat(e_r, s->right.e_prev)));
+    s->out.v_l = wheel_output(&s->left, e_l, infer_lut(e_l, ddt_sub_sat(e_l, s->left.e_prev)));
     finish(s);
     return &s->out;
 }

@@ -25,35 +25,35 @@ void ddt_pid_init(ddt_pid_t *s)
     ddt_pid_reset(s);
 }
 
-int32_t ddt_pid_wheel_step(ddt_pid_wheel_t *w, int32_t e)
+/* Inlined into ddt_pid_step (no call per wheel); ddt_pid_wheel_step is the exported form. */
+static inline int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
 {
     int32_t x = ddt_mul_shift(DDT_PID_KD, e, DDT_PID_KD_SHIFT);
     int32_t dx = ddt_sub_sat(x, w->filt);
     int64_t acc = (int64_t)DDT_PID_KP * e + ddt_lshift(w->integ, DDT_PID_INTEG_LSHIFT) + (int64_t)DDT_PID_N * dx;
     int64_t u_raw = ddt_rshift_round(acc, DDT_PID_ACC_SHIFT);
-    int64_t u = u_raw;
+    uint8_t sat = 0u;
+    int64_t u = ddt_clamp64(u_raw, DDT_PID_U_MIN, DDT_PID_U_MAX, &sat);
     int32_t di;
-    bool sat;
-    if (u > DDT_PID_U_MAX) {
-        u = DDT_PID_U_MAX;
-    } else if (u < DDT_PID_U_MIN) {
-        u = DDT_PID_U_MIN;
-    }
-    sat = u != u_raw;
-    w->saturated = sat;
+    w->saturated = sat != 0u;
     di = ddt_mul_shift(DDT_PID_KI_TS, e, DDT_PID_KI_TS_SHIFT);
     /* Clamping anti-windup: hold I while clamped if di pushes further into the limit. */
-    if (!(sat && ((di > 0 && u_raw > 0) || (di < 0 && u_raw < 0)))) {
+    if (sat == 0u || !((di > 0 && u_raw > 0) || (di < 0 && u_raw < 0))) {
         w->integ = ddt_add_sat(w->integ, di);
     }
     w->filt = ddt_add_sat(w->filt, ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT));
     return (int32_t)u;
 }
 
+int32_t ddt_pid_wheel_step(ddt_pid_wheel_t *w, int32_t e)
+{
+    return wheel_step(w, e);
+}
+
 const ddt_volt_q_t *ddt_pid_step(ddt_pid_t *s, const ddt_meas_q_t *m, const ddt_wheel_ref_q_t *r)
 {
-    s->out.v_r = ddt_pid_wheel_step(&s->right, ddt_sub_sat(r->w_r, m->w_r));
-    s->out.v_l = ddt_pid_wheel_step(&s->left, ddt_sub_sat(r->w_l, m->w_l));
+    s->out.v_r = wheel_step(&s->right, ddt_sub_sat(r->w_r, m->w_r));
+    s->out.v_l = wheel_step(&s->left, ddt_sub_sat(r->w_l, m->w_l));
     s->out.status = (s->right.saturated || s->left.saturated) ? DDT_STATUS_SATURATED : DDT_STATUS_OK;
     return &s->out;
 }
