@@ -136,3 +136,7 @@ check-symbols: $(ELFS)
 
 clean:
 	rm -rf $(BUILD)
+
+# make print-FW_WARN: a variable's value (the tests read the warning flags from here)
+print-%:
+	@echo '$($*)'

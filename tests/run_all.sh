@@ -9,7 +9,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi)
+apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind)
 missing=()
 for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then

@@ -12,6 +12,9 @@ int32_t ddt_test_mul_shift(int32_t a, int32_t b, int s) { return ddt_mul_shift(a
 int64_t ddt_test_div_nearest(int64_t n, int64_t d) { return ddt_div_nearest(n, d); }
 int32_t ddt_test_wrap_bam(uint32_t b) { return ddt_wrap_bam(b); }
 int64_t ddt_test_lshift(int64_t x, int s) { return ddt_lshift(x, s); }
+int32_t ddt_test_add_sat(int32_t a, int32_t b) { return ddt_add_sat(a, b); }
+int32_t ddt_test_sub_sat(int32_t a, int32_t b) { return ddt_sub_sat(a, b); }
+int64_t ddt_test_clamp64(int64_t x, int64_t lo, int64_t hi, uint8_t *clamped) { return ddt_clamp64(x, lo, hi, clamped); }
 
 /* sizeof and offsetof of every record, in one table the bindings compare with ctypes. */
 size_t ddt_test_layout(int i)
