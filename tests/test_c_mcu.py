@@ -257,7 +257,8 @@ def test_cortex_m4_example_builds(tmp_path):
 def documented_misra_deviations() -> set[str]:
     text = (ROOT / "docs" / "c_export.md").read_text(encoding="utf-8")
     sec = text.split("### MISRA C:2012 deviations", 1)[1].split("\n## ", 1)[0]
-    return set(re.findall(r"^\| (\d+\.\d+) \|", sec, re.M))
+    rows = re.findall(r"^\| ([\d., ]+) \|", sec, re.M)  # "| 10.1, 10.4 | where | reason |"
+    return {r.strip() for row in rows for r in row.split(",") if r.strip()}
 
 
 @pytest.mark.skipif(shutil.which("cppcheck") is None, reason="cppcheck not installed (apt-get install cppcheck)")
