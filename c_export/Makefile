@@ -27,6 +27,7 @@ ARM_SIZE := $(ARM_PREFIX)size
 ARM_NM   := $(ARM_PREFIX)nm
 ARM_OBJDUMP := $(ARM_PREFIX)objdump
 
+CAN_SRCS := can/ddtrack_can.c can/ddtrack_e2e.c
 SRCS     := src/ddt_refgen.c src/ddt_lqr.c src/ddt_pid.c src/ddt_flc.c src/ddt_lqi.c src/ddt_outer.c src/ddt_tracker.c src/ddt_params_id.c
 HDRS     := $(wildcard include/*.h) $(GEN)/ddtrack_fixed_params.h $(GEN)/ddtrack_flc_tables.h $(GEN)/ddtrack_sin_table.h
 WARN     := -std=c99 -Wall -Wextra -Werror -pedantic
@@ -86,6 +87,9 @@ $$(eval $$(call flags_stamp,$$(BUILD)/$(1)/.size_flags,$$(SIZE_DEFS) $$(ARM_LDFL
 $$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS) $$(BUILD)/$(1)/.flags
 	@mkdir -p $$(@D)
 	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -c -o $$@ $$<
+$$(BUILD)/$(1)/can/%.o: can/%.c $$(wildcard can/*.h) $$(BUILD)/$(1)/.flags
+	@mkdir -p $$(@D)
+	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -Ican -c -o $$@ $$<
 $$(BUILD)/$(1)/libddtrack.a: $$(patsubst src/%.c,$$(BUILD)/$(1)/obj/%.o,$$(SRCS))
 	@rm -f $$@
 	$$(ARM_AR) rcs $$@ $$^
@@ -97,6 +101,7 @@ $(eval $(call arm_target,cm4f,$(CM4F_CPU)))
 $(eval $(call arm_target,cm0,$(CM0_CPU)))
 
 ELFS := $(foreach t,cm4f cm0,$(foreach p,$(SIZE_PROGS),$(BUILD)/$(t)/size_$(p).elf))
+CAN_OBJS := $(foreach t,cm4f cm0,$(patsubst can/%.c,$(BUILD)/$(t)/can/%.o,$(CAN_SRCS)))
 
 # flash: text + data over the baseline program (size_none); state: the caller-owned structs
 # (nm -S of the program's static state objects; the library itself has no .data/.bss);
@@ -115,8 +120,17 @@ size: $(ELFS)
 	  done; \
 	done
 
-check-symbols: $(ELFS)
-	@fail=0; for e in $(ELFS); do \
+check-symbols: $(ELFS) $(CAN_OBJS)
+	@fail=0; for o in $(CAN_OBJS); do \
+	  bad=$$($(ARM_NM) -u $$o | awk '{print $$NF}' | grep -E '^(__aeabi_[fd][a-z0-9]+|__aeabi_[a-z0-9]*2[fd]|__aeabi_[fd]2[a-z0-9]*|__[a-z]+[sd]f[0-9]?|__[a-z]+[sd]f[a-z0-9]*|[a-z]*round[f]?|nearbyint|isnan)$$' | tr '\n' ' '); \
+	  if [ -n "$$bad" ]; then echo "$$o (CAN) references floating-point helpers: $$bad"; fail=1; fi; \
+	  if grep -qwE 'double|float' $(CAN_SRCS) can/ddtrack_can.h can/ddtrack_e2e.h; then echo "CAN sources mention double/float"; fail=1; fi; \
+	done; \
+	for o in $(filter $(BUILD)/cm4f/%,$(CAN_OBJS)); do \
+	  fpu=$$($(ARM_OBJDUMP) -d $$o | grep -E '^\s+[0-9a-f]+:\s+([0-9a-f]{4} ?){1,2}\s+v[a-z0-9.]+\s' | head -3); \
+	  if [ -n "$$fpu" ]; then echo "$$o (CAN) uses the FPU:"; echo "$$fpu"; fail=1; fi; \
+	done; \
+	for e in $(ELFS); do \
 	  bad=$$($(ARM_NM) $$e | awk '{print $$NF}' | grep -E $(FORBIDDEN) | tr '\n' ' '); \
 	  if [ -n "$$bad" ]; then echo "$$e links forbidden symbols: $$bad"; fail=1; fi; \
 	done; \
@@ -129,7 +143,7 @@ check-symbols: $(ELFS)
 	  if [ "$$st" != 0 ]; then echo "$$t: the firmware objects have $$st bytes of .data/.bss"; fail=1; fi; \
 	done; \
 	if [ $$fail -ne 0 ]; then exit 1; fi; \
-	echo "check-symbols: OK ($(words $(ELFS)) programs, no libc, no heap, no stdio, no soft float, no FPU instruction, no static RAM)"; \
+	echo "check-symbols: OK ($(words $(ELFS)) programs, no libc, no heap, no stdio, no soft float, no FPU instruction, no static RAM; CAN objects ($(words $(CAN_OBJS))): no float, no double, no soft-float helper, no FPU instruction)"; \
 	for t in cm4f cm0; do \
 	  echo "$$t: libgcc integer helpers linked: $$($(ARM_NM) $(BUILD)/$$t/size_all.elf | awk '$$2 ~ /^[Tt]$$/ && $$3 ~ /^__/ {print $$3}' | sort | tr '\n' ' ')"; \
 	done

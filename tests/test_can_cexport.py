@@ -75,3 +75,62 @@ def test_c_test_catches_a_wrong_byte(tmp_path, generated):
                    check=True)
     run = subprocess.run([str(exe)], capture_output=True, text=True, timeout=60)
     assert run.returncode == 1 and "FAIL pack + protect bytes" in run.stdout
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not installed")
+def test_integer_scaling_is_exact(tmp_path):
+    """ddtrack_can_scale with the generated constants equals exact rational rounding (Python Fraction,
+    Nearest with ties toward +inf) of raw * scale * 2^frac for every raw value of every received signal,
+    and of q * 2^-frac / scale for voltages across the int32 range (ties included)."""
+    import random
+    from fractions import Fraction
+
+    from ddtrack.codegen import config
+    from ddtrack.codegen.design import design
+
+    fx = design(config.load().robot_set("calibrated")).firmware.fixed
+    rows = can_cexport.scaling_table(fx)
+    db = cantools.database.load_file(str(can_cexport.DBC_PATH))
+    scales = {s.name: float(s.scale) for m in db.messages for s in m.signals}
+    rnd = random.Random(4)
+    cases = []
+    for r in rows:
+        if r["direction"] == "rx":
+            xs = range(-(1 << 15), 1 << 15)
+        else:  # voltages: around the limits, ties of q * 125 / 2^24, random int32
+            ties = [((1 << 23) * pow(125, -1, 1 << 24)) % (1 << 24) + k * (1 << 24) for k in range(-5, 5)]
+            xs = ties + [-(1 << 31), (1 << 31) - 1, 0, 1, -1] + [rnd.randint(-(1 << 31), (1 << 31) - 1) for _ in range(3000)]
+        cases.append((r, list(xs)))
+    prog = ['#include <stdio.h>', '#include "ddtrack_e2e.h"']
+    for i, (r, xs) in enumerate(cases):
+        prog.append(f"static const long long xs{i}[{len(xs)}] = {{{', '.join(str(x) for x in xs)}}};")
+    prog.append("int main(void) {\n    unsigned long i;")
+    for i, (r, xs) in enumerate(cases):
+        if r["direction"] == "rx":
+            prog.append(f"    for (i = 0; i < {len(xs)}u; ++i) printf(\"%lld\\n\", (long long)ddtrack_can_scale(xs{i}[i], "
+                        f"{r['mul']}, {r['shift']}, {r['div']}));")
+        else:
+            prog.append(f"    for (i = 0; i < {len(xs)}u; ++i) printf(\"%ld\\n\", (long)ddtrack_can_scale_sat(xs{i}[i], "
+                        f"{r['mul']}, {r['shift']}, {r['div']}, {r['raw_min']}, {r['raw_max']}, 0));")
+    prog.append("    return 0;\n}")
+    (tmp_path / "scale_test.c").write_text("\n".join(prog), encoding="utf-8")
+    exe = tmp_path / "scale_test"
+    cc = subprocess.run(["gcc", *CFLAGS, "-I", str(C_DIR), str(C_DIR / "ddtrack_e2e.c"), str(tmp_path / "scale_test.c"),
+                         "-o", str(exe)], capture_output=True, text=True)
+    assert cc.returncode == 0, cc.stderr
+    got = iter(int(v) for v in subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout.split())
+    for r, xs in cases:
+        for x in xs:
+            scale = Fraction(repr(scales[r["signal"]]))  # the DBC's decimal, independent of the generator's split
+            if r["fmt"] == "bam":
+                exact = Fraction(x * 65536)  # 2 pi / 2^16 rad = 2^16 binary-angle units
+            elif r["direction"] == "rx":
+                exact = Fraction(x) * scale * 2 ** r["frac"]
+            else:
+                exact = Fraction(x, 2 ** r["frac"]) / scale
+            want = int((exact + Fraction(1, 2)).__floor__())
+            if r["direction"] == "tx":
+                want = min(max(want, r["raw_min"]), r["raw_max"])
+            assert next(got) == want, (r["stem"], x)
+    # the speeds and currents also equal the Python float path for every raw value (checked by the generator)
+    assert all(r["float_path_diffs"] == 0 for r in rows if r["fmt"] in ("speed", "current", "bam"))

@@ -29,7 +29,6 @@
  * SOFTWARE.
  */
 
-#include <math.h>
 #include <string.h>
 
 #include "ddtrack_can.h"
@@ -80,15 +79,6 @@ static inline uint16_t unpack_right_shift_u16(
     uint8_t mask)
 {
     return (uint16_t)((uint16_t)(value & mask) >> shift);
-}
-
-static uint64_t cantools_unsigned_from_double(double value)
-{
-    if (value < 0) {
-        return 0;
-    }
-
-    return (uint64_t)value;
 }
 
 int ddtrack_can_ctrl_motor_voltage_pack(
@@ -156,16 +146,6 @@ int ddtrack_can_ctrl_motor_voltage_init(struct ddtrack_can_ctrl_motor_voltage_t 
     return 0;
 }
 
-uint8_t ddtrack_can_ctrl_motor_voltage_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_motor_voltage_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_motor_voltage_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -173,39 +153,9 @@ bool ddtrack_can_ctrl_motor_voltage_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_ctrl_motor_voltage_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_ctrl_motor_voltage_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_motor_voltage_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_motor_voltage_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
-}
-
-bool ddtrack_can_ctrl_motor_voltage_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-uint8_t ddtrack_can_ctrl_motor_voltage_cmd_status_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_motor_voltage_cmd_status_decode(uint8_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_ctrl_motor_voltage_cmd_status_is_in_range(uint8_t value)
@@ -213,39 +163,9 @@ bool ddtrack_can_ctrl_motor_voltage_cmd_status_is_in_range(uint8_t value)
     return (value <= 2u);
 }
 
-bool ddtrack_can_ctrl_motor_voltage_cmd_status_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 2.0));
-}
-
-int16_t ddtrack_can_ctrl_motor_voltage_voltage_r_encode(double value)
-{
-    return (int16_t)(round(value / 0.001));
-}
-
-double ddtrack_can_ctrl_motor_voltage_voltage_r_decode(int16_t value)
-{
-    return ((double)value * 0.001);
-}
-
 bool ddtrack_can_ctrl_motor_voltage_voltage_r_is_in_range(int16_t value)
 {
     return ((value >= -24000) && (value <= 24000));
-}
-
-bool ddtrack_can_ctrl_motor_voltage_voltage_r_is_in_phys_range(double value)
-{
-    return ((value >= -24.0) && (value <= 24.0));
-}
-
-int16_t ddtrack_can_ctrl_motor_voltage_voltage_l_encode(double value)
-{
-    return (int16_t)(round(value / 0.001));
-}
-
-double ddtrack_can_ctrl_motor_voltage_voltage_l_decode(int16_t value)
-{
-    return ((double)value * 0.001);
 }
 
 bool ddtrack_can_ctrl_motor_voltage_voltage_l_is_in_range(int16_t value)
@@ -253,31 +173,11 @@ bool ddtrack_can_ctrl_motor_voltage_voltage_l_is_in_range(int16_t value)
     return ((value >= -24000) && (value <= 24000));
 }
 
-bool ddtrack_can_ctrl_motor_voltage_voltage_l_is_in_phys_range(double value)
-{
-    return ((value >= -24.0) && (value <= 24.0));
-}
-
-uint16_t ddtrack_can_ctrl_motor_voltage_sample_tick_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_motor_voltage_sample_tick_decode(uint16_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_motor_voltage_sample_tick_is_in_range(uint16_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_ctrl_motor_voltage_sample_tick_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int ddtrack_can_plant_wheel_speed_pack(
@@ -343,16 +243,6 @@ int ddtrack_can_plant_wheel_speed_init(struct ddtrack_can_plant_wheel_speed_t *m
     return 0;
 }
 
-uint8_t ddtrack_can_plant_wheel_speed_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_wheel_speed_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_wheel_speed_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -360,39 +250,9 @@ bool ddtrack_can_plant_wheel_speed_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_wheel_speed_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_wheel_speed_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_wheel_speed_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_wheel_speed_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
-}
-
-bool ddtrack_can_plant_wheel_speed_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-int16_t ddtrack_can_plant_wheel_speed_wheel_speed_r_encode(double value)
-{
-    return (int16_t)(round(value / 0.01));
-}
-
-double ddtrack_can_plant_wheel_speed_wheel_speed_r_decode(int16_t value)
-{
-    return ((double)value * 0.01);
 }
 
 bool ddtrack_can_plant_wheel_speed_wheel_speed_r_is_in_range(int16_t value)
@@ -400,39 +260,9 @@ bool ddtrack_can_plant_wheel_speed_wheel_speed_r_is_in_range(int16_t value)
     return ((value >= -30000) && (value <= 30000));
 }
 
-bool ddtrack_can_plant_wheel_speed_wheel_speed_r_is_in_phys_range(double value)
-{
-    return ((value >= -300.0) && (value <= 300.0));
-}
-
-int16_t ddtrack_can_plant_wheel_speed_wheel_speed_l_encode(double value)
-{
-    return (int16_t)(round(value / 0.01));
-}
-
-double ddtrack_can_plant_wheel_speed_wheel_speed_l_decode(int16_t value)
-{
-    return ((double)value * 0.01);
-}
-
 bool ddtrack_can_plant_wheel_speed_wheel_speed_l_is_in_range(int16_t value)
 {
     return ((value >= -30000) && (value <= 30000));
-}
-
-bool ddtrack_can_plant_wheel_speed_wheel_speed_l_is_in_phys_range(double value)
-{
-    return ((value >= -300.0) && (value <= 300.0));
-}
-
-uint16_t ddtrack_can_plant_wheel_speed_sample_tick_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_wheel_speed_sample_tick_decode(uint16_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_plant_wheel_speed_sample_tick_is_in_range(uint16_t value)
@@ -440,11 +270,6 @@ bool ddtrack_can_plant_wheel_speed_sample_tick_is_in_range(uint16_t value)
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_wheel_speed_sample_tick_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int ddtrack_can_plant_motor_current_pack(
@@ -510,16 +335,6 @@ int ddtrack_can_plant_motor_current_init(struct ddtrack_can_plant_motor_current_
     return 0;
 }
 
-uint8_t ddtrack_can_plant_motor_current_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_motor_current_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_motor_current_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -527,39 +342,9 @@ bool ddtrack_can_plant_motor_current_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_motor_current_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_motor_current_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_motor_current_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_motor_current_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
-}
-
-bool ddtrack_can_plant_motor_current_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-int16_t ddtrack_can_plant_motor_current_current_r_encode(double value)
-{
-    return (int16_t)(round(value / 0.01));
-}
-
-double ddtrack_can_plant_motor_current_current_r_decode(int16_t value)
-{
-    return ((double)value * 0.01);
 }
 
 bool ddtrack_can_plant_motor_current_current_r_is_in_range(int16_t value)
@@ -567,39 +352,9 @@ bool ddtrack_can_plant_motor_current_current_r_is_in_range(int16_t value)
     return ((value >= -30000) && (value <= 30000));
 }
 
-bool ddtrack_can_plant_motor_current_current_r_is_in_phys_range(double value)
-{
-    return ((value >= -300.0) && (value <= 300.0));
-}
-
-int16_t ddtrack_can_plant_motor_current_current_l_encode(double value)
-{
-    return (int16_t)(round(value / 0.01));
-}
-
-double ddtrack_can_plant_motor_current_current_l_decode(int16_t value)
-{
-    return ((double)value * 0.01);
-}
-
 bool ddtrack_can_plant_motor_current_current_l_is_in_range(int16_t value)
 {
     return ((value >= -30000) && (value <= 30000));
-}
-
-bool ddtrack_can_plant_motor_current_current_l_is_in_phys_range(double value)
-{
-    return ((value >= -300.0) && (value <= 300.0));
-}
-
-uint16_t ddtrack_can_plant_motor_current_sample_tick_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_motor_current_sample_tick_decode(uint16_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_plant_motor_current_sample_tick_is_in_range(uint16_t value)
@@ -607,11 +362,6 @@ bool ddtrack_can_plant_motor_current_sample_tick_is_in_range(uint16_t value)
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_motor_current_sample_tick_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int ddtrack_can_plant_position_pack(
@@ -677,16 +427,6 @@ int ddtrack_can_plant_position_init(struct ddtrack_can_plant_position_t *msg_p)
     return 0;
 }
 
-uint8_t ddtrack_can_plant_position_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_position_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_position_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -694,39 +434,9 @@ bool ddtrack_can_plant_position_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_position_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_position_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_position_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_position_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
-}
-
-bool ddtrack_can_plant_position_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-int16_t ddtrack_can_plant_position_position_x_encode(double value)
-{
-    return (int16_t)(round(value / 0.00025));
-}
-
-double ddtrack_can_plant_position_position_x_decode(int16_t value)
-{
-    return ((double)value * 0.00025);
 }
 
 bool ddtrack_can_plant_position_position_x_is_in_range(int16_t value)
@@ -736,21 +446,6 @@ bool ddtrack_can_plant_position_position_x_is_in_range(int16_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_position_position_x_is_in_phys_range(double value)
-{
-    return ((value >= -8.192) && (value <= 8.19175));
-}
-
-int16_t ddtrack_can_plant_position_position_y_encode(double value)
-{
-    return (int16_t)(round(value / 0.00025));
-}
-
-double ddtrack_can_plant_position_position_y_decode(int16_t value)
-{
-    return ((double)value * 0.00025);
-}
-
 bool ddtrack_can_plant_position_position_y_is_in_range(int16_t value)
 {
     (void)value;
@@ -758,31 +453,11 @@ bool ddtrack_can_plant_position_position_y_is_in_range(int16_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_position_position_y_is_in_phys_range(double value)
-{
-    return ((value >= -8.192) && (value <= 8.19175));
-}
-
-uint16_t ddtrack_can_plant_position_sample_tick_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_position_sample_tick_decode(uint16_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_position_sample_tick_is_in_range(uint16_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_position_sample_tick_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int ddtrack_can_plant_heading_pack(
@@ -840,16 +515,6 @@ int ddtrack_can_plant_heading_init(struct ddtrack_can_plant_heading_t *msg_p)
     return 0;
 }
 
-uint8_t ddtrack_can_plant_heading_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_heading_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_heading_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -857,39 +522,9 @@ bool ddtrack_can_plant_heading_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_heading_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_heading_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_heading_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_heading_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
-}
-
-bool ddtrack_can_plant_heading_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-int16_t ddtrack_can_plant_heading_heading_encode(double value)
-{
-    return (int16_t)(round(value / 9.587379924285257e-05));
-}
-
-double ddtrack_can_plant_heading_heading_decode(int16_t value)
-{
-    return ((double)value * 9.587379924285257e-05);
 }
 
 bool ddtrack_can_plant_heading_heading_is_in_range(int16_t value)
@@ -899,31 +534,11 @@ bool ddtrack_can_plant_heading_heading_is_in_range(int16_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_heading_heading_is_in_phys_range(double value)
-{
-    return ((value >= -3.141592653589793) && (value <= 3.14149677979055));
-}
-
-uint16_t ddtrack_can_plant_heading_sample_tick_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_heading_sample_tick_decode(uint16_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_heading_sample_tick_is_in_range(uint16_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_heading_sample_tick_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
 }
 
 int ddtrack_can_plant_status_pack(
@@ -981,16 +596,6 @@ int ddtrack_can_plant_status_init(struct ddtrack_can_plant_status_t *msg_p)
     return 0;
 }
 
-uint8_t ddtrack_can_plant_status_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_status_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -998,59 +603,14 @@ bool ddtrack_can_plant_status_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_status_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_status_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_status_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
 }
 
-bool ddtrack_can_plant_status_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-uint8_t ddtrack_can_plant_status_plant_state_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_plant_state_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_status_plant_state_is_in_range(uint8_t value)
 {
     return (value <= 4u);
-}
-
-bool ddtrack_can_plant_status_plant_state_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 4.0));
-}
-
-uint16_t ddtrack_can_plant_status_step_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_step_decode(uint16_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_plant_status_step_is_in_range(uint16_t value)
@@ -1060,41 +620,11 @@ bool ddtrack_can_plant_status_step_is_in_range(uint16_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_status_step_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
-}
-
-uint16_t ddtrack_can_plant_status_scenario_id_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_scenario_id_decode(uint16_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_status_scenario_id_is_in_range(uint16_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_status_scenario_id_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
-}
-
-uint8_t ddtrack_can_plant_status_rx_errors_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_rx_errors_decode(uint8_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_plant_status_rx_errors_is_in_range(uint8_t value)
@@ -1104,31 +634,11 @@ bool ddtrack_can_plant_status_rx_errors_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_plant_status_rx_errors_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_plant_status_sat_count_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_plant_status_sat_count_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_plant_status_sat_count_is_in_range(uint8_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_plant_status_sat_count_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
 }
 
 int ddtrack_can_ctrl_status_pack(
@@ -1186,16 +696,6 @@ int ddtrack_can_ctrl_status_init(struct ddtrack_can_ctrl_status_t *msg_p)
     return 0;
 }
 
-uint8_t ddtrack_can_ctrl_status_crc_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_crc_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_status_crc_is_in_range(uint8_t value)
 {
     (void)value;
@@ -1203,59 +703,14 @@ bool ddtrack_can_ctrl_status_crc_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_ctrl_status_crc_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_ctrl_status_alive_counter_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_alive_counter_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_status_alive_counter_is_in_range(uint8_t value)
 {
     return (value <= 14u);
 }
 
-bool ddtrack_can_ctrl_status_alive_counter_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 14.0));
-}
-
-uint8_t ddtrack_can_ctrl_status_ctrl_state_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_ctrl_state_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_status_ctrl_state_is_in_range(uint8_t value)
 {
     return (value <= 4u);
-}
-
-bool ddtrack_can_ctrl_status_ctrl_state_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 4.0));
-}
-
-uint16_t ddtrack_can_ctrl_status_step_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_step_decode(uint16_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_ctrl_status_step_is_in_range(uint16_t value)
@@ -1265,41 +720,11 @@ bool ddtrack_can_ctrl_status_step_is_in_range(uint16_t value)
     return (true);
 }
 
-bool ddtrack_can_ctrl_status_step_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
-}
-
-uint16_t ddtrack_can_ctrl_status_scenario_id_encode(double value)
-{
-    return (uint16_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_scenario_id_decode(uint16_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_status_scenario_id_is_in_range(uint16_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_ctrl_status_scenario_id_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 65535.0));
-}
-
-uint8_t ddtrack_can_ctrl_status_rx_errors_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_rx_errors_decode(uint8_t value)
-{
-    return ((double)value);
 }
 
 bool ddtrack_can_ctrl_status_rx_errors_is_in_range(uint8_t value)
@@ -1309,29 +734,9 @@ bool ddtrack_can_ctrl_status_rx_errors_is_in_range(uint8_t value)
     return (true);
 }
 
-bool ddtrack_can_ctrl_status_rx_errors_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
-}
-
-uint8_t ddtrack_can_ctrl_status_sat_count_encode(double value)
-{
-    return (uint8_t)(cantools_unsigned_from_double(round(value)));
-}
-
-double ddtrack_can_ctrl_status_sat_count_decode(uint8_t value)
-{
-    return ((double)value);
-}
-
 bool ddtrack_can_ctrl_status_sat_count_is_in_range(uint8_t value)
 {
     (void)value;
 
     return (true);
-}
-
-bool ddtrack_can_ctrl_status_sat_count_is_in_phys_range(double value)
-{
-    return ((value >= 0.0) && (value <= 255.0));
 }

@@ -553,24 +553,6 @@ int ddtrack_can_ctrl_motor_voltage_unpack(
 int ddtrack_can_ctrl_motor_voltage_init(struct ddtrack_can_ctrl_motor_voltage_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_motor_voltage_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -578,37 +560,6 @@ double ddtrack_can_ctrl_motor_voltage_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_motor_voltage_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_motor_voltage_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -620,37 +571,6 @@ double ddtrack_can_ctrl_motor_voltage_alive_counter_decode(uint8_t value);
 bool ddtrack_can_ctrl_motor_voltage_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_motor_voltage_cmd_status_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_cmd_status_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -658,37 +578,6 @@ double ddtrack_can_ctrl_motor_voltage_cmd_status_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_motor_voltage_cmd_status_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_cmd_status_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_ctrl_motor_voltage_voltage_r_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_voltage_r_decode(int16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -700,37 +589,6 @@ double ddtrack_can_ctrl_motor_voltage_voltage_r_decode(int16_t value);
 bool ddtrack_can_ctrl_motor_voltage_voltage_r_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_voltage_r_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_ctrl_motor_voltage_voltage_l_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_voltage_l_decode(int16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -740,37 +598,6 @@ double ddtrack_can_ctrl_motor_voltage_voltage_l_decode(int16_t value);
 bool ddtrack_can_ctrl_motor_voltage_voltage_l_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_voltage_l_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_ctrl_motor_voltage_sample_tick_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_motor_voltage_sample_tick_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -778,19 +605,6 @@ double ddtrack_can_ctrl_motor_voltage_sample_tick_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_motor_voltage_sample_tick_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_motor_voltage_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantWheelSpeed.
@@ -830,24 +644,6 @@ int ddtrack_can_plant_wheel_speed_unpack(
 int ddtrack_can_plant_wheel_speed_init(struct ddtrack_can_plant_wheel_speed_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_wheel_speed_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_wheel_speed_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -855,37 +651,6 @@ double ddtrack_can_plant_wheel_speed_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_wheel_speed_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_wheel_speed_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_wheel_speed_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_wheel_speed_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -897,37 +662,6 @@ double ddtrack_can_plant_wheel_speed_alive_counter_decode(uint8_t value);
 bool ddtrack_can_plant_wheel_speed_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_wheel_speed_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_wheel_speed_wheel_speed_r_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_wheel_speed_wheel_speed_r_decode(int16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -935,37 +669,6 @@ double ddtrack_can_plant_wheel_speed_wheel_speed_r_decode(int16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_wheel_speed_wheel_speed_r_is_in_range(int16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_wheel_speed_wheel_speed_r_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_wheel_speed_wheel_speed_l_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_wheel_speed_wheel_speed_l_decode(int16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -977,37 +680,6 @@ double ddtrack_can_plant_wheel_speed_wheel_speed_l_decode(int16_t value);
 bool ddtrack_can_plant_wheel_speed_wheel_speed_l_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_wheel_speed_wheel_speed_l_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_wheel_speed_sample_tick_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_wheel_speed_sample_tick_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1015,19 +687,6 @@ double ddtrack_can_plant_wheel_speed_sample_tick_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_wheel_speed_sample_tick_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_wheel_speed_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantMotorCurrent.
@@ -1067,24 +726,6 @@ int ddtrack_can_plant_motor_current_unpack(
 int ddtrack_can_plant_motor_current_init(struct ddtrack_can_plant_motor_current_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_motor_current_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_motor_current_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1092,37 +733,6 @@ double ddtrack_can_plant_motor_current_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_motor_current_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_motor_current_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_motor_current_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_motor_current_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1134,37 +744,6 @@ double ddtrack_can_plant_motor_current_alive_counter_decode(uint8_t value);
 bool ddtrack_can_plant_motor_current_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_motor_current_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_motor_current_current_r_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_motor_current_current_r_decode(int16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1172,37 +751,6 @@ double ddtrack_can_plant_motor_current_current_r_decode(int16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_motor_current_current_r_is_in_range(int16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_motor_current_current_r_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_motor_current_current_l_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_motor_current_current_l_decode(int16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1214,37 +762,6 @@ double ddtrack_can_plant_motor_current_current_l_decode(int16_t value);
 bool ddtrack_can_plant_motor_current_current_l_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_motor_current_current_l_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_motor_current_sample_tick_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_motor_current_sample_tick_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1252,19 +769,6 @@ double ddtrack_can_plant_motor_current_sample_tick_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_motor_current_sample_tick_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_motor_current_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantPosition.
@@ -1304,24 +808,6 @@ int ddtrack_can_plant_position_unpack(
 int ddtrack_can_plant_position_init(struct ddtrack_can_plant_position_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_position_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_position_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1329,37 +815,6 @@ double ddtrack_can_plant_position_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_position_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_position_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_position_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_position_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1371,37 +826,6 @@ double ddtrack_can_plant_position_alive_counter_decode(uint8_t value);
 bool ddtrack_can_plant_position_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_position_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_position_position_x_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_position_position_x_decode(int16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1409,37 +833,6 @@ double ddtrack_can_plant_position_position_x_decode(int16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_position_position_x_is_in_range(int16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_position_position_x_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_position_position_y_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_position_position_y_decode(int16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1451,37 +844,6 @@ double ddtrack_can_plant_position_position_y_decode(int16_t value);
 bool ddtrack_can_plant_position_position_y_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_position_position_y_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_position_sample_tick_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_position_sample_tick_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1489,19 +851,6 @@ double ddtrack_can_plant_position_sample_tick_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_position_sample_tick_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_position_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantHeading.
@@ -1541,24 +890,6 @@ int ddtrack_can_plant_heading_unpack(
 int ddtrack_can_plant_heading_init(struct ddtrack_can_plant_heading_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_heading_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_heading_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1566,37 +897,6 @@ double ddtrack_can_plant_heading_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_heading_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_heading_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_heading_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_heading_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1608,37 +908,6 @@ double ddtrack_can_plant_heading_alive_counter_decode(uint8_t value);
 bool ddtrack_can_plant_heading_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_heading_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-int16_t ddtrack_can_plant_heading_heading_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_heading_heading_decode(int16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1648,37 +917,6 @@ double ddtrack_can_plant_heading_heading_decode(int16_t value);
 bool ddtrack_can_plant_heading_heading_is_in_range(int16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_heading_heading_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_heading_sample_tick_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_heading_sample_tick_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1686,19 +924,6 @@ double ddtrack_can_plant_heading_sample_tick_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_heading_sample_tick_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_heading_sample_tick_is_in_phys_range(double value);
 
 /**
  * Pack message PlantStatus.
@@ -1738,24 +963,6 @@ int ddtrack_can_plant_status_unpack(
 int ddtrack_can_plant_status_init(struct ddtrack_can_plant_status_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_status_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1763,37 +970,6 @@ double ddtrack_can_plant_status_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_status_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_status_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1805,37 +981,6 @@ double ddtrack_can_plant_status_alive_counter_decode(uint8_t value);
 bool ddtrack_can_plant_status_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_status_plant_state_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_plant_state_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1843,37 +988,6 @@ double ddtrack_can_plant_status_plant_state_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_status_plant_state_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_plant_state_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_status_step_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_step_decode(uint16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1885,37 +999,6 @@ double ddtrack_can_plant_status_step_decode(uint16_t value);
 bool ddtrack_can_plant_status_step_is_in_range(uint16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_step_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_plant_status_scenario_id_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_scenario_id_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -1923,37 +1006,6 @@ double ddtrack_can_plant_status_scenario_id_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_status_scenario_id_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_scenario_id_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_status_rx_errors_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_rx_errors_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -1965,37 +1017,6 @@ double ddtrack_can_plant_status_rx_errors_decode(uint8_t value);
 bool ddtrack_can_plant_status_rx_errors_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_rx_errors_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_plant_status_sat_count_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_plant_status_sat_count_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -2003,19 +1024,6 @@ double ddtrack_can_plant_status_sat_count_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_plant_status_sat_count_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_plant_status_sat_count_is_in_phys_range(double value);
 
 /**
  * Pack message CtrlStatus.
@@ -2055,24 +1063,6 @@ int ddtrack_can_ctrl_status_unpack(
 int ddtrack_can_ctrl_status_init(struct ddtrack_can_ctrl_status_t *msg_p);
 
 /**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_status_crc_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_crc_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -2080,37 +1070,6 @@ double ddtrack_can_ctrl_status_crc_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_status_crc_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_crc_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_status_alive_counter_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_alive_counter_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -2122,37 +1081,6 @@ double ddtrack_can_ctrl_status_alive_counter_decode(uint8_t value);
 bool ddtrack_can_ctrl_status_alive_counter_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_alive_counter_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_status_ctrl_state_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_ctrl_state_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -2160,37 +1088,6 @@ double ddtrack_can_ctrl_status_ctrl_state_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_status_ctrl_state_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_ctrl_state_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_ctrl_status_step_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_step_decode(uint16_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -2202,37 +1099,6 @@ double ddtrack_can_ctrl_status_step_decode(uint16_t value);
 bool ddtrack_can_ctrl_status_step_is_in_range(uint16_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_step_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint16_t ddtrack_can_ctrl_status_scenario_id_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_scenario_id_decode(uint16_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -2240,37 +1106,6 @@ double ddtrack_can_ctrl_status_scenario_id_decode(uint16_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_status_scenario_id_is_in_range(uint16_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_scenario_id_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_status_rx_errors_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_rx_errors_decode(uint8_t value);
 
 /**
  * Check that given signal is in allowed range.
@@ -2282,37 +1117,6 @@ double ddtrack_can_ctrl_status_rx_errors_decode(uint8_t value);
 bool ddtrack_can_ctrl_status_rx_errors_is_in_range(uint8_t value);
 
 /**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_rx_errors_is_in_phys_range(double value);
-
-/**
- * Encode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to encode.
- *
- * @return Encoded signal.
- */
-uint8_t ddtrack_can_ctrl_status_sat_count_encode(double value);
-
-/**
- * Decode given signal by applying scaling and offset.
- *
- * @param[in] value Signal to decode.
- *
- * @return Decoded signal.
- */
-double ddtrack_can_ctrl_status_sat_count_decode(uint8_t value);
-
-/**
  * Check that given signal is in allowed range.
  *
  * @param[in] value Signal to check.
@@ -2320,19 +1124,6 @@ double ddtrack_can_ctrl_status_sat_count_decode(uint8_t value);
  * @return true if in range, false otherwise.
  */
 bool ddtrack_can_ctrl_status_sat_count_is_in_range(uint8_t value);
-
-/**
- * Check that given physical value is in allowed range before encoding.
- *
- * Use this BEFORE calling _encode() to avoid silent integer overflow:
- *   encode(-1.0) on a [0,100] signal wraps to 255 and passes is_in_range().
- *   is_in_phys_range(-1.0) correctly returns false.
- *
- * @param[in] value Physical signal value to check.
- *
- * @return true if in range, false otherwise.
- */
-bool ddtrack_can_ctrl_status_sat_count_is_in_phys_range(double value);
 
 
 #ifdef __cplusplus

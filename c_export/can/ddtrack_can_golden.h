@@ -12,15 +12,34 @@
 #define GOLDEN_MAX_SIGNALS (6)
 #define GOLDEN_N_MESSAGES (7)
 
+/* physical -> raw as the Python codec does it (test code only; nearbyint = round half to even) */
+static int32_t golden_phys_to_raw(double value, double scale, double offset, double phys_min, double phys_max,
+                                  uint32_t *sat)
+{
+    double v = value;
+
+    if (isnan(v)) {
+        v = (phys_min <= 0.0 && 0.0 <= phys_max) ? 0.0 : phys_min;
+        (*sat)++;
+    } else if (v > phys_max) {
+        v = phys_max;
+        (*sat)++;
+    } else if (v < phys_min) {
+        v = phys_min;
+        (*sat)++;
+    }
+    return (int32_t)nearbyint((v - offset) / scale);
+}
+
 static int golden_encode_ctrl_motor_voltage(const double *phys, uint8_t counter, uint8_t *out, uint32_t *sat)
 {
     struct ddtrack_can_ctrl_motor_voltage_t m;
 
     (void)ddtrack_can_ctrl_motor_voltage_init(&m);
-    m.cmd_status = (uint8_t)ddtrack_can_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+1, sat);
-    m.voltage_r = (int16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.0624dd2f1a9fcp-10, 0x0.0p+0, -0x1.8000000000000p+4, 0x1.8000000000000p+4, sat);
-    m.voltage_l = (int16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0624dd2f1a9fcp-10, 0x0.0p+0, -0x1.8000000000000p+4, 0x1.8000000000000p+4, sat);
-    m.sample_tick = (uint16_t)ddtrack_can_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.cmd_status = (uint8_t)golden_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+1, sat);
+    m.voltage_r = (int16_t)golden_phys_to_raw(phys[1], 0x1.0624dd2f1a9fcp-10, 0x0.0p+0, -0x1.8000000000000p+4, 0x1.8000000000000p+4, sat);
+    m.voltage_l = (int16_t)golden_phys_to_raw(phys[2], 0x1.0624dd2f1a9fcp-10, 0x0.0p+0, -0x1.8000000000000p+4, 0x1.8000000000000p+4, sat);
+    m.sample_tick = (uint16_t)golden_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_ctrl_motor_voltage_pack(out, &m, 8u) != 8) {
@@ -30,21 +49,17 @@ static int golden_encode_ctrl_motor_voltage(const double *phys, uint8_t counter,
     return 0;
 }
 
-static int golden_decode_ctrl_motor_voltage(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_ctrl_motor_voltage(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_ctrl_motor_voltage_t m;
 
     if (ddtrack_can_ctrl_motor_voltage_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_ctrl_motor_voltage_cmd_status_decode(m.cmd_status);
-    generated_encode_raw_err[0] = (double)ddtrack_can_ctrl_motor_voltage_cmd_status_encode(phys_in[0]) - (double)m.cmd_status;
-    phys[1] = ddtrack_can_ctrl_motor_voltage_voltage_r_decode(m.voltage_r);
-    generated_encode_raw_err[1] = (double)ddtrack_can_ctrl_motor_voltage_voltage_r_encode(phys_in[1]) - (double)m.voltage_r;
-    phys[2] = ddtrack_can_ctrl_motor_voltage_voltage_l_decode(m.voltage_l);
-    generated_encode_raw_err[2] = (double)ddtrack_can_ctrl_motor_voltage_voltage_l_encode(phys_in[2]) - (double)m.voltage_l;
-    phys[3] = ddtrack_can_ctrl_motor_voltage_sample_tick_decode(m.sample_tick);
-    generated_encode_raw_err[3] = (double)ddtrack_can_ctrl_motor_voltage_sample_tick_encode(phys_in[3]) - (double)m.sample_tick;
+    phys[0] = (double)m.cmd_status * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[1] = (double)m.voltage_r * 0x1.0624dd2f1a9fcp-10 + 0x0.0p+0;
+    phys[2] = (double)m.voltage_l * 0x1.0624dd2f1a9fcp-10 + 0x0.0p+0;
+    phys[3] = (double)m.sample_tick * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -53,9 +68,9 @@ static int golden_encode_plant_wheel_speed(const double *phys, uint8_t counter, 
     struct ddtrack_can_plant_wheel_speed_t m;
 
     (void)ddtrack_can_plant_wheel_speed_init(&m);
-    m.wheel_speed_r = (int16_t)ddtrack_can_phys_to_raw(phys[0], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
-    m.wheel_speed_l = (int16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
-    m.sample_tick = (uint16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.wheel_speed_r = (int16_t)golden_phys_to_raw(phys[0], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
+    m.wheel_speed_l = (int16_t)golden_phys_to_raw(phys[1], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
+    m.sample_tick = (uint16_t)golden_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_plant_wheel_speed_pack(out, &m, 8u) != 8) {
@@ -65,19 +80,16 @@ static int golden_encode_plant_wheel_speed(const double *phys, uint8_t counter, 
     return 0;
 }
 
-static int golden_decode_plant_wheel_speed(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_plant_wheel_speed(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_plant_wheel_speed_t m;
 
     if (ddtrack_can_plant_wheel_speed_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_plant_wheel_speed_wheel_speed_r_decode(m.wheel_speed_r);
-    generated_encode_raw_err[0] = (double)ddtrack_can_plant_wheel_speed_wheel_speed_r_encode(phys_in[0]) - (double)m.wheel_speed_r;
-    phys[1] = ddtrack_can_plant_wheel_speed_wheel_speed_l_decode(m.wheel_speed_l);
-    generated_encode_raw_err[1] = (double)ddtrack_can_plant_wheel_speed_wheel_speed_l_encode(phys_in[1]) - (double)m.wheel_speed_l;
-    phys[2] = ddtrack_can_plant_wheel_speed_sample_tick_decode(m.sample_tick);
-    generated_encode_raw_err[2] = (double)ddtrack_can_plant_wheel_speed_sample_tick_encode(phys_in[2]) - (double)m.sample_tick;
+    phys[0] = (double)m.wheel_speed_r * 0x1.47ae147ae147bp-7 + 0x0.0p+0;
+    phys[1] = (double)m.wheel_speed_l * 0x1.47ae147ae147bp-7 + 0x0.0p+0;
+    phys[2] = (double)m.sample_tick * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -86,9 +98,9 @@ static int golden_encode_plant_motor_current(const double *phys, uint8_t counter
     struct ddtrack_can_plant_motor_current_t m;
 
     (void)ddtrack_can_plant_motor_current_init(&m);
-    m.current_r = (int16_t)ddtrack_can_phys_to_raw(phys[0], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
-    m.current_l = (int16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
-    m.sample_tick = (uint16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.current_r = (int16_t)golden_phys_to_raw(phys[0], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
+    m.current_l = (int16_t)golden_phys_to_raw(phys[1], 0x1.47ae147ae147bp-7, 0x0.0p+0, -0x1.2c00000000000p+8, 0x1.2c00000000000p+8, sat);
+    m.sample_tick = (uint16_t)golden_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_plant_motor_current_pack(out, &m, 8u) != 8) {
@@ -98,19 +110,16 @@ static int golden_encode_plant_motor_current(const double *phys, uint8_t counter
     return 0;
 }
 
-static int golden_decode_plant_motor_current(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_plant_motor_current(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_plant_motor_current_t m;
 
     if (ddtrack_can_plant_motor_current_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_plant_motor_current_current_r_decode(m.current_r);
-    generated_encode_raw_err[0] = (double)ddtrack_can_plant_motor_current_current_r_encode(phys_in[0]) - (double)m.current_r;
-    phys[1] = ddtrack_can_plant_motor_current_current_l_decode(m.current_l);
-    generated_encode_raw_err[1] = (double)ddtrack_can_plant_motor_current_current_l_encode(phys_in[1]) - (double)m.current_l;
-    phys[2] = ddtrack_can_plant_motor_current_sample_tick_decode(m.sample_tick);
-    generated_encode_raw_err[2] = (double)ddtrack_can_plant_motor_current_sample_tick_encode(phys_in[2]) - (double)m.sample_tick;
+    phys[0] = (double)m.current_r * 0x1.47ae147ae147bp-7 + 0x0.0p+0;
+    phys[1] = (double)m.current_l * 0x1.47ae147ae147bp-7 + 0x0.0p+0;
+    phys[2] = (double)m.sample_tick * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -119,9 +128,9 @@ static int golden_encode_plant_position(const double *phys, uint8_t counter, uin
     struct ddtrack_can_plant_position_t m;
 
     (void)ddtrack_can_plant_position_init(&m);
-    m.position_x = (int16_t)ddtrack_can_phys_to_raw(phys[0], 0x1.0624dd2f1a9fcp-12, 0x0.0p+0, -0x1.0624dd2f1a9fcp+3, 0x1.0622d0e560419p+3, sat);
-    m.position_y = (int16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.0624dd2f1a9fcp-12, 0x0.0p+0, -0x1.0624dd2f1a9fcp+3, 0x1.0622d0e560419p+3, sat);
-    m.sample_tick = (uint16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.position_x = (int16_t)golden_phys_to_raw(phys[0], 0x1.0624dd2f1a9fcp-12, 0x0.0p+0, -0x1.0624dd2f1a9fcp+3, 0x1.0622d0e560419p+3, sat);
+    m.position_y = (int16_t)golden_phys_to_raw(phys[1], 0x1.0624dd2f1a9fcp-12, 0x0.0p+0, -0x1.0624dd2f1a9fcp+3, 0x1.0622d0e560419p+3, sat);
+    m.sample_tick = (uint16_t)golden_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_plant_position_pack(out, &m, 8u) != 8) {
@@ -131,19 +140,16 @@ static int golden_encode_plant_position(const double *phys, uint8_t counter, uin
     return 0;
 }
 
-static int golden_decode_plant_position(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_plant_position(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_plant_position_t m;
 
     if (ddtrack_can_plant_position_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_plant_position_position_x_decode(m.position_x);
-    generated_encode_raw_err[0] = (double)ddtrack_can_plant_position_position_x_encode(phys_in[0]) - (double)m.position_x;
-    phys[1] = ddtrack_can_plant_position_position_y_decode(m.position_y);
-    generated_encode_raw_err[1] = (double)ddtrack_can_plant_position_position_y_encode(phys_in[1]) - (double)m.position_y;
-    phys[2] = ddtrack_can_plant_position_sample_tick_decode(m.sample_tick);
-    generated_encode_raw_err[2] = (double)ddtrack_can_plant_position_sample_tick_encode(phys_in[2]) - (double)m.sample_tick;
+    phys[0] = (double)m.position_x * 0x1.0624dd2f1a9fcp-12 + 0x0.0p+0;
+    phys[1] = (double)m.position_y * 0x1.0624dd2f1a9fcp-12 + 0x0.0p+0;
+    phys[2] = (double)m.sample_tick * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -152,8 +158,8 @@ static int golden_encode_plant_heading(const double *phys, uint8_t counter, uint
     struct ddtrack_can_plant_heading_t m;
 
     (void)ddtrack_can_plant_heading_init(&m);
-    m.heading = (int16_t)ddtrack_can_phys_to_raw(phys[0], 0x1.921fb54442d18p-14, 0x0.0p+0, -0x1.921fb54442d18p+1, 0x1.921c9104d848fp+1, sat);
-    m.sample_tick = (uint16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.heading = (int16_t)golden_phys_to_raw(phys[0], 0x1.921fb54442d18p-14, 0x0.0p+0, -0x1.921fb54442d18p+1, 0x1.921c9104d848fp+1, sat);
+    m.sample_tick = (uint16_t)golden_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_plant_heading_pack(out, &m, 8u) != 8) {
@@ -163,17 +169,15 @@ static int golden_encode_plant_heading(const double *phys, uint8_t counter, uint
     return 0;
 }
 
-static int golden_decode_plant_heading(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_plant_heading(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_plant_heading_t m;
 
     if (ddtrack_can_plant_heading_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_plant_heading_heading_decode(m.heading);
-    generated_encode_raw_err[0] = (double)ddtrack_can_plant_heading_heading_encode(phys_in[0]) - (double)m.heading;
-    phys[1] = ddtrack_can_plant_heading_sample_tick_decode(m.sample_tick);
-    generated_encode_raw_err[1] = (double)ddtrack_can_plant_heading_sample_tick_encode(phys_in[1]) - (double)m.sample_tick;
+    phys[0] = (double)m.heading * 0x1.921fb54442d18p-14 + 0x0.0p+0;
+    phys[1] = (double)m.sample_tick * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -182,11 +186,11 @@ static int golden_encode_plant_status(const double *phys, uint8_t counter, uint8
     struct ddtrack_can_plant_status_t m;
 
     (void)ddtrack_can_plant_status_init(&m);
-    m.plant_state = (uint8_t)ddtrack_can_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+2, sat);
-    m.step = (uint16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
-    m.scenario_id = (uint16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
-    m.rx_errors = (uint8_t)ddtrack_can_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
-    m.sat_count = (uint8_t)ddtrack_can_phys_to_raw(phys[4], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
+    m.plant_state = (uint8_t)golden_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+2, sat);
+    m.step = (uint16_t)golden_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.scenario_id = (uint16_t)golden_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.rx_errors = (uint8_t)golden_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
+    m.sat_count = (uint8_t)golden_phys_to_raw(phys[4], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_plant_status_pack(out, &m, 8u) != 8) {
@@ -196,23 +200,18 @@ static int golden_encode_plant_status(const double *phys, uint8_t counter, uint8
     return 0;
 }
 
-static int golden_decode_plant_status(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_plant_status(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_plant_status_t m;
 
     if (ddtrack_can_plant_status_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_plant_status_plant_state_decode(m.plant_state);
-    generated_encode_raw_err[0] = (double)ddtrack_can_plant_status_plant_state_encode(phys_in[0]) - (double)m.plant_state;
-    phys[1] = ddtrack_can_plant_status_step_decode(m.step);
-    generated_encode_raw_err[1] = (double)ddtrack_can_plant_status_step_encode(phys_in[1]) - (double)m.step;
-    phys[2] = ddtrack_can_plant_status_scenario_id_decode(m.scenario_id);
-    generated_encode_raw_err[2] = (double)ddtrack_can_plant_status_scenario_id_encode(phys_in[2]) - (double)m.scenario_id;
-    phys[3] = ddtrack_can_plant_status_rx_errors_decode(m.rx_errors);
-    generated_encode_raw_err[3] = (double)ddtrack_can_plant_status_rx_errors_encode(phys_in[3]) - (double)m.rx_errors;
-    phys[4] = ddtrack_can_plant_status_sat_count_decode(m.sat_count);
-    generated_encode_raw_err[4] = (double)ddtrack_can_plant_status_sat_count_encode(phys_in[4]) - (double)m.sat_count;
+    phys[0] = (double)m.plant_state * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[1] = (double)m.step * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[2] = (double)m.scenario_id * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[3] = (double)m.rx_errors * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[4] = (double)m.sat_count * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
@@ -221,11 +220,11 @@ static int golden_encode_ctrl_status(const double *phys, uint8_t counter, uint8_
     struct ddtrack_can_ctrl_status_t m;
 
     (void)ddtrack_can_ctrl_status_init(&m);
-    m.ctrl_state = (uint8_t)ddtrack_can_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+2, sat);
-    m.step = (uint16_t)ddtrack_can_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
-    m.scenario_id = (uint16_t)ddtrack_can_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
-    m.rx_errors = (uint8_t)ddtrack_can_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
-    m.sat_count = (uint8_t)ddtrack_can_phys_to_raw(phys[4], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
+    m.ctrl_state = (uint8_t)golden_phys_to_raw(phys[0], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.0000000000000p+2, sat);
+    m.step = (uint16_t)golden_phys_to_raw(phys[1], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.scenario_id = (uint16_t)golden_phys_to_raw(phys[2], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fffe000000000p+15, sat);
+    m.rx_errors = (uint8_t)golden_phys_to_raw(phys[3], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
+    m.sat_count = (uint8_t)golden_phys_to_raw(phys[4], 0x1.0000000000000p+0, 0x0.0p+0, 0x0.0p+0, 0x1.fe00000000000p+7, sat);
     m.crc = 0u;
     m.alive_counter = (uint8_t)(counter % DDTRACK_E2E_COUNTER_MODULO);
     if (ddtrack_can_ctrl_status_pack(out, &m, 8u) != 8) {
@@ -235,28 +234,23 @@ static int golden_encode_ctrl_status(const double *phys, uint8_t counter, uint8_
     return 0;
 }
 
-static int golden_decode_ctrl_status(const uint8_t *in, const double *phys_in, double *phys, double *generated_encode_raw_err)
+static int golden_decode_ctrl_status(const uint8_t *in, double *phys)
 {
     struct ddtrack_can_ctrl_status_t m;
 
     if (ddtrack_can_ctrl_status_unpack(&m, in, 8u) != 0) {
         return -1;
     }
-    phys[0] = ddtrack_can_ctrl_status_ctrl_state_decode(m.ctrl_state);
-    generated_encode_raw_err[0] = (double)ddtrack_can_ctrl_status_ctrl_state_encode(phys_in[0]) - (double)m.ctrl_state;
-    phys[1] = ddtrack_can_ctrl_status_step_decode(m.step);
-    generated_encode_raw_err[1] = (double)ddtrack_can_ctrl_status_step_encode(phys_in[1]) - (double)m.step;
-    phys[2] = ddtrack_can_ctrl_status_scenario_id_decode(m.scenario_id);
-    generated_encode_raw_err[2] = (double)ddtrack_can_ctrl_status_scenario_id_encode(phys_in[2]) - (double)m.scenario_id;
-    phys[3] = ddtrack_can_ctrl_status_rx_errors_decode(m.rx_errors);
-    generated_encode_raw_err[3] = (double)ddtrack_can_ctrl_status_rx_errors_encode(phys_in[3]) - (double)m.rx_errors;
-    phys[4] = ddtrack_can_ctrl_status_sat_count_decode(m.sat_count);
-    generated_encode_raw_err[4] = (double)ddtrack_can_ctrl_status_sat_count_encode(phys_in[4]) - (double)m.sat_count;
+    phys[0] = (double)m.ctrl_state * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[1] = (double)m.step * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[2] = (double)m.scenario_id * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[3] = (double)m.rx_errors * 0x1.0000000000000p+0 + 0x0.0p+0;
+    phys[4] = (double)m.sat_count * 0x1.0000000000000p+0 + 0x0.0p+0;
     return 0;
 }
 
 typedef int (*golden_encode_fn)(const double *, uint8_t, uint8_t *, uint32_t *);
-typedef int (*golden_decode_fn)(const uint8_t *, const double *, double *, double *);
+typedef int (*golden_decode_fn)(const uint8_t *, double *);
 
 static const struct {
     const char *name;

@@ -4,7 +4,6 @@
  */
 #include "ddtrack_e2e.h"
 
-#include <math.h>
 
 #ifndef EINVAL
 #define EINVAL 22
@@ -115,26 +114,29 @@ ddtrack_rx_class_t ddtrack_e2e_check(ddtrack_e2e_channel_t *ch, const uint8_t *d
     return cls;
 }
 
-int32_t ddtrack_can_phys_to_raw(double value, double scale, double offset, double phys_min, double phys_max,
-                                uint32_t *sat)
+int64_t ddtrack_can_scale(int64_t x, int32_t mul, int shift, int64_t div)
 {
-    double v = value;
+    int64_t t = x * mul;
+    int64_t b = t / div; /* C truncates toward zero: make it floor */
+    int64_t c = t % div;
+    int64_t p = (int64_t)1 << shift;
 
-    if (isnan(v)) {
-        v = (phys_min <= 0.0 && 0.0 <= phys_max) ? 0.0 : phys_min;
-        if (sat != NULL) {
-            (*sat)++;
-        }
-    } else if (v > phys_max) {
-        v = phys_max;
-        if (sat != NULL) {
-            (*sat)++;
-        }
-    } else if (v < phys_min) {
-        v = phys_min;
-        if (sat != NULL) {
-            (*sat)++;
-        }
+    if (c < 0) {
+        c += div;
+        b -= 1;
     }
-    return (int32_t)nearbyint((v - offset) / scale);
+    return b * p + (c * p + div / 2) / div; /* c >= 0: / is floor; floor(n / d + 1/2) = (n + floor(d/2)) / d */
+}
+
+int32_t ddtrack_can_scale_sat(int64_t x, int32_t mul, int shift, int64_t div, int32_t lo, int32_t hi, uint32_t *sat)
+{
+    int64_t v = ddtrack_can_scale(x, mul, shift, div);
+
+    if (v > hi || v < lo) {
+        if (sat != NULL) {
+            (*sat)++;
+        }
+        return (v > hi) ? hi : lo;
+    }
+    return (int32_t)v;
 }

@@ -60,14 +60,16 @@ int ddtrack_e2e_channel_init(ddtrack_e2e_channel_t *ch, uint16_t data_id, uint8_
 ddtrack_rx_class_t ddtrack_e2e_check(ddtrack_e2e_channel_t *ch, const uint8_t *data, size_t len);
 
 /**
- * Physical value to raw signal value, as the Python sender does it: NaN -> 0
- * (or raw_min if 0 is out of range), values outside [phys_min, phys_max]
- * clamped to the limit, then round half to even of (value - offset) / scale
- * (nearbyint in the default rounding mode = Python's round()). Every NaN or
- * clamp increments *sat (if not NULL). Never wraps.
+ * Integer scaling between the firmware's Q formats and raw CAN signal values (no floating point):
+ * Nearest(x * mul * 2^shift / div), rounding to nearest with ties toward +inf (the firmware's rule),
+ * computed exactly: x * mul = div * b + c with 0 <= c < div, result b * 2^shift + Nearest(c 2^shift / div).
+ * Preconditions (the constants of ddtrack_can_scale.h meet them): div > 0, |x * mul| and
+ * |b| 2^shift fit int64, c 2^shift + div fits int64.
  */
-int32_t ddtrack_can_phys_to_raw(double value, double scale, double offset, double phys_min, double phys_max,
-                                uint32_t *sat);
+int64_t ddtrack_can_scale(int64_t x, int32_t mul, int shift, int64_t div);
+
+/** ddtrack_can_scale, saturated to [lo, hi]; a clamp increments *sat (if not NULL). */
+int32_t ddtrack_can_scale_sat(int64_t x, int32_t mul, int shift, int64_t div, int32_t lo, int32_t hi, uint32_t *sat);
 
 #ifdef __cplusplus
 }

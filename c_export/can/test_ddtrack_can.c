@@ -52,7 +52,6 @@ static void test_vectors(void)
         const struct golden_vector *v = &golden_vectors[i];
         uint8_t out[8];
         double phys[GOLDEN_MAX_SIGNALS];
-        double enc_err[GOLDEN_MAX_SIGNALS];
         uint32_t sat = 0u;
         int n = golden_messages[v->msg].n_signals;
 
@@ -60,13 +59,9 @@ static void test_vectors(void)
         check(golden_messages[v->msg].encode(v->phys, v->counter, out, &sat) == 0, "pack returns 8", (int)i);
         check(memcmp(out, v->bytes, 8u) == 0, "pack + protect bytes equal the Python encoder's", (int)i);
         check(sat == v->sat, "saturation count", (int)i);
-        check(golden_messages[v->msg].decode(v->bytes, v->phys, phys, enc_err) == 0, "unpack", (int)i);
+        check(golden_messages[v->msg].decode(v->bytes, phys) == 0, "unpack", (int)i);
         for (s = 0; s < n; s++) {
             check(same_double(phys[s], v->decoded[s]), "decoded value equals Python's (exact)", (int)i);
-            if (v->sat == 0u && !v->tie) {
-                /* Where nothing saturates and no value is a tie, the generated encode() gives the same raw value. */
-                check(enc_err[s] == 0.0, "generated encode() of the physical value", (int)i);
-            }
         }
     }
 }

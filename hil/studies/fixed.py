@@ -26,7 +26,7 @@ def facts(d, lut: bool = True) -> dict:
         "pid_gains_q": rep.pid_gains_q,
         "refgen": {"sine_table_intervals": 1 << fx.refgen.trig_bits, "trig_error": rep.trig_error},
         "flc": {"mu_frac": fx.flc.mu_frac, "out_scale": fx.flc.out_scale, "out_scale_frac": fx.flc.out_scale_frac,
-                "lut_nodes": [fx.flc.lut_n_e, fx.flc.lut_n_de], "lut_bytes": 4 * len(fx.flc.lut),
+                "lut_nodes": [fx.flc.lut_n_e, fx.flc.lut_n_de], "lut_bytes": fx.flc.lut_word // 8 * len(fx.flc.lut),
                 "centroid_den_min": rep.flc_d_min},
         "lqi": None if rep.lqi is None else {
             "K": rep.lqi.k.tolist(), "K_q": rep.lqi.k_q.tolist(), "max_abs_dK": float(np.max(np.abs(rep.lqi.k - rep.lqi.k_q))),
@@ -63,7 +63,8 @@ def text(d, f: dict) -> str:
                   f"s_max = {f['lqi']['s_max']:.6g} rad, LSB {f['lqi']['integral_lsb']:.3g} rad "
                   f"(Ts x one speed LSB = {f['lqi']['ts_times_speed_lsb']:.3g} rad)"]),
               "PID gains as quantized: " + ", ".join(f"{k} = {v:.9g}" for k, v in f["pid_gains_q"].items()),
-              f"Reference: sine table of {f['refgen']['sine_table_intervals']} intervals per quarter wave, "
+              f"Reference: sine table of {f['refgen']['sine_table_intervals']} intervals per quarter wave (nearest node, "
+              "third-order Taylor step), "
               f"error <= {f['refgen']['trig_error']:.3g}",
               f"FLC: memberships Q1.{f['flc']['mu_frac']}, centroid denominator >= {f['flc']['centroid_den_min']:.4g} "
               f"(units of one sample), LUT {f['flc']['lut_nodes'][0]}x{f['flc']['lut_nodes'][1]} nodes "
