@@ -82,8 +82,9 @@ def test_cortex_m_libraries_and_no_forbidden_symbols(arm_build):
 
 
 @needs_arm
-def test_size_table(arm_build):
+def test_size_table(arm_build, cal_design):
     tables = _size_table(arm_build[1])
+    fq, rg = cal_design.firmware.fixed.flc, cal_design.firmware.fixed.refgen
     state = {"refgen": ctypes.sizeof(RefGenS), "lqr": ctypes.sizeof(LqrS), "pid": ctypes.sizeof(PidS),
              "flc_exact": ctypes.sizeof(FlcS), "flc_lut": ctypes.sizeof(FlcS), "lqi": ctypes.sizeof(LqiS),
              "outer": ctypes.sizeof(PoseEstS) + ctypes.sizeof(PoseLawS), "tracker": ctypes.sizeof(TrackerS)}
@@ -95,9 +96,10 @@ def test_size_table(arm_build):
         for prog, (flash, ram, stack) in t.items():
             assert ram == state[prog], (core, prog)  # the struct sizes of the host ABI: same on Cortex-M
             assert 0 < flash and 0 < int(stack.rstrip("+")) < 512, (core, prog)
-        lut_bytes = 4 * 97 * 97
-        assert t["flc_lut"][0] > lut_bytes > t["flc_exact"][0]  # the LUT path carries its table, exact does not
-        assert t["refgen"][0] > 4 * 4097  # the sine table
+        lut_bytes = fq.lut_word // 8 * fq.lut_n_e * fq.lut_n_de
+        assert t["flc_lut"][0] > lut_bytes + t["flc_exact"][0] // 4  # the LUT path carries its table
+        assert t["flc_exact"][0] < lut_bytes  # exact does not
+        assert t["refgen"][0] > 4 * len(rg.sin_table)  # the sine table
         assert t["all"][0] < sum(v[0] for k, v in t.items() if k not in ("all", "tracker"))
 
 
@@ -146,7 +148,9 @@ def test_fixed_build_includes_only_stdint_and_stdbool():
     for f in _fixed_build_sources():
         for m in re.finditer(r'#\s*include\s*(<[^>]+>|"[^"]+")', f.read_text()):
             name = m.group(1)
-            assert name in ("<stdint.h>", "<stdbool.h>") or name.strip('"') in own, (f, name)
+            # <arm_acle.h>: the compiler's intrinsics (no library code), in ddt_fixed.h on DSP cores only
+            acle = name == "<arm_acle.h>" and f.name == "ddt_fixed.h"
+            assert name in ("<stdint.h>", "<stdbool.h>") or acle or name.strip('"') in own, (f, name)
 
 
 def test_firmware_has_no_malloc_or_io_and_no_recursion(tmp_path):
