@@ -244,7 +244,8 @@ def test_cortex_m4_example_builds(tmp_path):
                           f"-I{C / 'include'}", f"-I{C / 'generated'}", f"-I{C / 'can'}", "-ffunction-sections",
                           "-fdata-sections", "-nostartfiles", "-Wl,--gc-sections", "-T", str(ex / "cortex_m4.ld"),
                           "--specs=nano.specs", str(ex / "main.c"), *sorted(str(p) for p in (C / "src").glob("*.c")),
-                          str(C / "can" / "ddtrack_can.c"), "-o", str(out)], capture_output=True, text=True)
+                          str(C / "can" / "ddtrack_can.c"), str(C / "can" / "ddtrack_e2e.c"), "-o", str(out)],
+                         capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     syms = subprocess.run(["arm-none-eabi-nm", str(out)], capture_output=True, text=True).stdout
     names = {ln.split()[-1] for ln in syms.splitlines()}

@@ -7,13 +7,14 @@
  *   arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -mfloat-abi=hard -mfpu=fpv4-sp-d16 -std=c99 -Os \
  *     -I../../include -I../../generated -I../../can -ffunction-sections -fdata-sections \
  *     -nostartfiles -Wl,--gc-sections -T cortex_m4.ld --specs=nano.specs \
- *     main.c ../../src/ddt_*.c ../../can/ddtrack_can.c -o app.elf
+ *     main.c ../../src/ddt_*.c ../../can/ddtrack_can.c ../../can/ddtrack_e2e.c -o app.elf
  */
 #include <stdint.h>
 
-#include "ddt_fixed.h"
 #include "ddtrack.h"
 #include "ddtrack_can.h"
+#include "ddtrack_can_scale.h"
+#include "ddtrack_e2e.h"
 #include "ddtrack_fixed_params.h"
 
 #define CORE_HZ UINT32_C(16000000) /* the core clock after reset on many parts; set yours */
@@ -25,20 +26,28 @@ static ddt_tracker_t tracker;         /* all controller state: caller-owned, sta
 static volatile ddt_meas_q_t meas;    /* the latest measurement, written by the CAN RX path */
 static ddt_pose_q_t zd[2];            /* desired poses Z_d(k), Z_d(k+1): your trajectory source */
 static volatile int32_t motor_cmd[2]; /* the voltages for the PWM driver, volt format */
+static uint32_t tx_saturations;       /* voltages clamped to the CAN signal range */
 
-/* CAN raw -> Q formats, integer only. The DBC scales 0.01 rad/s and 0.01 A are not dyadic: the
- * exact value raw * 2^FRAC / 100 is rounded Nearest with one 64-bit division (raw 2^FRAC mod 100
- * is never 50, so there is no tie, and the result equals the float path's rounding). */
-static int32_t raw_centi_to_q(int16_t raw, int frac)
+/* CAN raw <-> Q formats, integer only, with the generated constants of ddtrack_can_scale.h:
+ * Nearest(x mul 2^shift / div) in exact int64 arithmetic (hil/can/cexport.py proves each: for
+ * speeds and currents it equals the Python float path for every raw value). */
+static int32_t speed_q(int16_t raw)
 {
-    return (int32_t)ddt_div_nearest(ddt_lshift(raw, frac), 100);
+    return (int32_t)ddtrack_can_scale(raw, DDTRACK_CAN_WHEEL_SPEED_TO_Q_MUL, DDTRACK_CAN_WHEEL_SPEED_TO_Q_SHIFT,
+                                      DDTRACK_CAN_WHEEL_SPEED_TO_Q_DIV);
 }
 
-/* Volt format -> CAN raw (0.001 V): rnd(q 1000 >> VOLT_FRAC), exact, saturated to int16. */
-static int16_t q_to_raw_milli(int32_t q)
+static int32_t current_q(int16_t raw)
 {
-    int64_t r = ddt_rshift_round((int64_t)q * 1000, DDT_Q_VOLT_FRAC);
-    return (int16_t)(r > INT16_MAX ? INT16_MAX : (r < INT16_MIN ? INT16_MIN : r));
+    return (int32_t)ddtrack_can_scale(raw, DDTRACK_CAN_CURRENT_TO_Q_MUL, DDTRACK_CAN_CURRENT_TO_Q_SHIFT,
+                                      DDTRACK_CAN_CURRENT_TO_Q_DIV);
+}
+
+static int16_t voltage_raw(int32_t q, uint32_t *sat)
+{
+    return (int16_t)ddtrack_can_scale_sat(q, DDTRACK_CAN_VOLTAGE_FROM_Q_MUL, DDTRACK_CAN_VOLTAGE_FROM_Q_SHIFT,
+                                          DDTRACK_CAN_VOLTAGE_FROM_Q_DIV, DDTRACK_CAN_VOLTAGE_RAW_MIN,
+                                          DDTRACK_CAN_VOLTAGE_RAW_MAX, sat);
 }
 
 /* Called by the CAN driver for each received frame (check CRC / alive counter with ddtrack_e2e first). */
@@ -48,14 +57,14 @@ void can_rx(uint32_t id, const uint8_t *data, uint8_t len)
     if (id == DDTRACK_CAN_PLANT_WHEEL_SPEED_FRAME_ID) {
         struct ddtrack_can_plant_wheel_speed_t f;
         if (ddtrack_can_plant_wheel_speed_unpack(&f, data, len) == 0) {
-            meas.w_r = raw_centi_to_q(f.wheel_speed_r, DDT_Q_SPEED_FRAC);
-            meas.w_l = raw_centi_to_q(f.wheel_speed_l, DDT_Q_SPEED_FRAC);
+            meas.w_r = speed_q(f.wheel_speed_r);
+            meas.w_l = speed_q(f.wheel_speed_l);
         }
     } else if (id == DDTRACK_CAN_PLANT_MOTOR_CURRENT_FRAME_ID) {
         struct ddtrack_can_plant_motor_current_t f;
         if (ddtrack_can_plant_motor_current_unpack(&f, data, len) == 0) {
-            meas.i_r = raw_centi_to_q(f.current_r, DDT_Q_CURRENT_FRAC);
-            meas.i_l = raw_centi_to_q(f.current_l, DDT_Q_CURRENT_FRAC);
+            meas.i_r = current_q(f.current_r);
+            meas.i_l = current_q(f.current_l);
         }
     } else {
         /* other frames: not for the controller */
@@ -93,8 +102,8 @@ void SysTick_Handler(void)
     motor_cmd[0] = u->v_r;
     motor_cmd[1] = u->v_l;
     (void)ddtrack_can_ctrl_motor_voltage_init(&tx);
-    tx.voltage_r = q_to_raw_milli(u->v_r);
-    tx.voltage_l = q_to_raw_milli(u->v_l);
+    tx.voltage_r = voltage_raw(u->v_r, &tx_saturations);
+    tx.voltage_l = voltage_raw(u->v_l, &tx_saturations);
     tx.cmd_status = u->status;
     (void)ddtrack_can_ctrl_motor_voltage_pack(frame, &tx, sizeof frame); /* then CRC, counter, send */
     /* advance zd[] to the next desired poses here */
