@@ -847,15 +847,13 @@ class FixedOptions:
 
 
 def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: SignalRanges | None = None,
-          lut_sub: int | None = None, options: FixedOptions | None = None) -> tuple[FixedParams, ScalingReport]:
+          options: FixedOptions | None = None) -> tuple[FixedParams, ScalingReport]:
     """Q formats and integer parameters for `fw` (float parameters from `codegen.design`)."""
     rg = ranges or SignalRanges.from_robot(cfg)
     f_w = frac_for(2.0 * rg.speed)  # speeds and speed errors share one format
     f_i = frac_for(fw.lqr.i_per_w * rg.speed + rg.current)  # currents and current errors
     f_v = frac_for(rg.volt)
     opt = options or FixedOptions()
-    if lut_sub is not None:
-        opt = FixedOptions(trig_bits=opt.trig_bits, lut_sub=lut_sub, lut_word=opt.lut_word)
     rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w, opt.trig_bits)
     lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
     pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)

@@ -174,7 +174,7 @@ def _with(params, **changes):
     ({"lqr": {"c_ff": 37938879}}, "DDT_LQR_C_FF (kb + Ra B/km [V s/rad]) = 37938879 does not represent its design value"),
     ({"lqr": {"acc_shift": 70}}, "DDT_LQR_ACC_SHIFT = 70: must be an integer in [0, 62]"),
     ({"pid": {"acc_shift": 25}}, "PidQParams.acc_shift = 25: must be acc_frac - volt frac = 26"),
-    ({"flc": {"lut": (0,) * 10}}, "FLC LUT has 10 values for 97 x 97 nodes"),
+    ({"flc": {"lut": (0,) * 10}}, "FLC LUT has 10 values for 37 x 37 nodes"),
     ({"flc": {"grid_lo": (-1,) * 100}}, "FLC output grid membership -1 outside"),
     ({"refgen": {"sin_table": (0,) * 65}}, "sine table entry 1 = 0"),  # 2^6 + 1 entries (trig_bits 6)
     ({"pid": {"speed_frac": 20}}, "PidQParams.speed_frac = 20: the speed format is Q.21"),

@@ -299,7 +299,7 @@ def test_every_trig_bits_option_keeps_its_stated_error(d, bits):
     import dataclasses
     import random
 
-    from codegen.scaling import design_trig
+    from ddtrack.codegen.scaling import design_trig
 
     tr = design_trig(bits)
     q = dataclasses.replace(d.firmware.fixed.refgen, trig_bits=bits, sin_table=tr.table, trig_h=tr.h,
