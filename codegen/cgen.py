@@ -238,7 +238,12 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.count("DDT_RG_S_FRAC", rg.s_frac, "dx, dy, displacement", hi=63)
     o.count("DDT_RG_D_SHIFT", rg.d_shift, "position difference -> displacement")
     o.count("DDT_RG_TRIG_FRAC", rg.trig_frac, "sine table values")
-    o.count("DDT_RG_TRIG_BITS", rg.trig_bits, "2^TRIG_BITS table intervals over [0, pi/2]", lo=1, hi=rg.trig_frac)
+    o.count("DDT_RG_TRIG_BITS", rg.trig_bits, "2^TRIG_BITS table intervals over [0, pi/2]", lo=2, hi=16)
+    o.coef("DDT_RG_TRIG_H", rg.trig_h, rg.trig_h_shift + rg.trig_frac, 2.0 * math.pi / 2.0 ** 32,
+           "2 pi / 2^32: binary-angle offset -> rad")
+    o.count("DDT_RG_TRIG_H_SHIFT", rg.trig_h_shift)
+    o.coef("DDT_RG_TRIG_THIRD", rg.trig_third, rg.trig_third_shift, 1.0 / 3.0, "1/3 (Taylor step)")
+    o.count("DDT_RG_TRIG_THIRD_SHIFT", rg.trig_third_shift)
     o.coef("DDT_RG_A_LIN", rg.a_lin, rg.a_lin_shift + f_w - rg.s_frac, 1.0 / (p.r * p.ts), "1/(r Ts) [1/m s]")
     o.count("DDT_RG_A_LIN_SHIFT", rg.a_lin_shift)
     o.coef("DDT_RG_A_ROT", rg.a_rot, rg.a_rot_shift + f_w, p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD,
@@ -318,6 +323,7 @@ def generate_fixed_header(params: FirmwareParams) -> str:
     o.coef("DDT_FLC_LUT_DE_SCALE", fq.lut_de_scale, fq.lut_de_shift + fq.mu_frac - f_w,
            3 * ((fq.lut_n_de - 1) // 6) / fp.de_max, "3 sub / de_max")
     o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
+    o.count("DDT_FLC_LUT_LSHIFT", fq.lut_lshift, f"LUT entries (int{fq.lut_word}, Q.{f_v - fq.lut_lshift}) -> volt format")
     if fx.outer is not None:
         _fixed_outer(o, params, fx)
     o.text(f"\n#endif /* {g} */\n")
@@ -358,7 +364,8 @@ def _fixed_outer(o: _Fixed, params: FirmwareParams, fx: FixedParams) -> None:
     f_w = fx.format("speed").frac
     if oq.speed_frac != f_w or oq.pos_frac != rg.pos_frac or oq.trig_frac != rg.trig_frac:
         raise CodegenError("OuterQParams: speed, position and sine formats must be those of the reference generator")
-    if oq.trig_bits != rg.trig_bits:  # the table itself: generate_sin_table_header
+    if (oq.trig_bits, oq.trig_h, oq.trig_h_shift, oq.trig_third, oq.trig_third_shift) != \
+            (rg.trig_bits, rg.trig_h, rg.trig_h_shift, rg.trig_third, rg.trig_third_shift):  # table: sin header
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table")
     from ddtrack.firmware.params import ESTIMATOR_EXTERNAL, ESTIMATOR_ODOMETRY
 
@@ -474,9 +481,17 @@ def generate_flc_tables_header(params: FirmwareParams) -> str:
             raise CodegenError(f"FLC output grid membership {lo} outside [0, {one}]")
     out.append(f"static const int32_t ddt_flc_grid_lo[{m}] = {{\n" + _rows(fq.grid_lo, 10, c_table_int) + "};\n")
     out.append("static const int32_t ddt_flc_grid_seg[7] = {" + ", ".join(c_table_int(s) for s in seg) + "};\n\n")
-    out.append(f"/* Control surface of the exact FLC at the LUT nodes, volt format Q.{f_v}, row-major [iE][idE]:\n"
-               f" * E node i = -e_max + 2 e_max i / (N_E - 1), dE node j likewise. */\n")
-    out.append(f"static const int32_t ddt_flc_lut[{fq.lut_n_e * fq.lut_n_de}] = {{\n")
+    if fq.lut_word not in (16, 32):
+        raise CodegenError(f"FLC LUT word {fq.lut_word}: must be 16 or 32")
+    top = (1 << (fq.lut_word - 1)) - 1
+    for v in fq.lut:
+        if isinstance(v, bool) or not isinstance(v, int) or not -top - 1 <= v <= top:
+            raise CodegenError(f"FLC LUT entry {v!r} does not fit int{fq.lut_word}")
+    f_l = f_v - fq.lut_lshift
+    out.append(f"/* Control surface of the exact FLC at the LUT nodes, Q.{f_l} in int{fq.lut_word} (x 2^DDT_FLC_LUT_LSHIFT:\n"
+               f" * volt format Q.{f_v}), row-major [iE][idE]: E node i = -e_max + 2 e_max i / (N_E - 1), dE node j likewise. */\n")
+    out.append(f"typedef int{fq.lut_word}_t ddt_flc_lut_entry_t;\n")
+    out.append(f"static const ddt_flc_lut_entry_t ddt_flc_lut[{fq.lut_n_e * fq.lut_n_de}] = {{\n")
     for i in range(fq.lut_n_e):
         row = fq.lut[i * fq.lut_n_de:(i + 1) * fq.lut_n_de]
         out.append(f"    /* E node {i} */\n" + _rows(row, 12, c_table_int))
@@ -499,7 +514,7 @@ def generate_sin_table_header(params: FirmwareParams) -> str:
     oq = params.fixed.outer
     if oq is not None and (oq.trig_bits != rg.trig_bits or oq.sin_table != rg.sin_table):
         raise CodegenError("OuterQParams: the outer loop shares the reference generator's sine table (ddt_sin_bam)")
-    out = [_banner(name, params, "quarter-wave sine table of the reference generator"),
+    out = [_banner(name, params, "quarter-wave sine table of the reference generator (nodes of the Taylor step)"),
            f"#ifndef {g}\n#define {g}\n\n#include <stdint.h>\n\n",
            "/* Included by ddt_refgen.c only. */\n",
            f"/* ddt_sin_table[i] = round(sin(pi/2 i / {n}) 2^{rg.trig_frac}), i = 0..{n} (Nearest) */\n",

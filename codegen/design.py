@@ -161,7 +161,8 @@ class Design:
         return control.ss(loop, inputs=["w_d"], outputs=["w"], name="pid_loop")
 
 
-def design(cfg: Config) -> Design:
+def design(cfg: Config, options=None) -> Design:
+    """`options`: scaling.FixedOptions, the generator's table choices (None: the defaults)."""
     robot, ts = cfg.robot, cfg.control.Ts
     ad, bd = discretize(robot, ts)
     q = np.array(cfg.lqr.Q, dtype=float)
@@ -183,7 +184,7 @@ def design(cfg: Config) -> Design:
     bey = design_beyond(cfg, ad, bd)
     fw = FirmwareParams(refgen=RefGenParams(ts=ts, r=robot.r, d=robot.d), lqr=lqr, pid=pid, flc=flc,
                         lqi=bey.lqi, outer=bey.outer)
-    fixed, scaling = scale(cfg, fw, ad, bd)
+    fixed, scaling = scale(cfg, fw, ad, bd, options=options)
     fw = replace(fw, fixed=fixed)
     return Design(config=cfg, firmware=fw, ad=ad, bd=bd, k=k,
                   lqr_poles=np.linalg.eigvals(ad - bd @ k),

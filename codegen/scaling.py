@@ -40,11 +40,12 @@ from ddtrack.firmware.params import (
 RANGE_MARGIN = 2.0  # admissible speed / current = margin x (no-load speed, stall current) at v_sat
 POSITION_RANGE = 128.0  # admissible |x|, |y| of desired poses [m]
 ANGLE_RANGE = 2.0 ** 20  # admissible |theta| of (unwrapped) desired headings [rad]
-TRIG_ERROR = 2.0 ** -24  # target for the sine table's interpolation error (relative error of the reference)
+TRIG_ERROR = 2.0 ** -27  # target for the sine's error (sin_bam vs sin): picks the table size (64 intervals, 260 B)
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
-LUT_SUB = 16  # LUT cells per membership-function interval, both axes
+LUT_SUB = 6  # LUT cells per membership-function interval, both axes (even: the MF midlines are grid lines)
+LUT_WORD = 16  # LUT entry storage: int16 (37 x 37 nodes = 2,738 B) or 32
 LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
 FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
 MAX_SHIFT = 62
@@ -188,14 +189,59 @@ def sine_table(bits: int) -> tuple[int, ...]:
     return tuple(q(math.sin(0.5 * math.pi * i / n), TRIG_FRAC) for i in range(n + 1))
 
 
+@dataclass(frozen=True)
+class Trig:
+    """The sine of the firmware (refgen_fixed.sin_bam): nearest node of a quarter-wave table of
+    2**bits intervals, third-order Taylor step from it. Constants and the error bound."""
+
+    bits: int
+    table: tuple[int, ...]
+    h: int  # 2 pi / 2**32, BAM -> rad (TRIG_FRAC)
+    h_shift: int
+    third: int  # 1/3
+    third_shift: int
+    truncation: float  # h_max^4 / 24
+    error: float  # |sin_bam / 2**30 - sin| for every binary angle (truncation + every rounding)
+    max_abs: int  # bound on |sin_bam|, |cos_bam| as integers (headroom proofs)
+
+
+def design_trig(bits: int) -> Trig:
+    """Error of sin_bam, with e = 2**-31 (half an LSB of Q1.30) and h_max = pi / (4 2**bits):
+    table entries +-e each; h = rnd(r H) with |h - true h| <= e + half * |H_q - H|, half = 2**(29 - bits);
+    h2 = rnd(h, 1) (+e), h3 = rnd(h third) (+e + h_max |third_q - 1/3|); the three Horner
+    roundings e each, the innermost scaled by h_max^2 / 2, the middle by h_max. Each input error
+    moves the result by at most its size times the partial derivative's bound (1 for s0, c0 and h,
+    h_max for h2, h_max^2 for h3, all <= 1 + h_max); plus the series' truncation h_max^4 / 24."""
+    if not 2 <= bits <= 16:
+        raise DesignError(f"fixed-point scaling: trig_bits = {bits} must lie in 2..16")
+    sh = 30 - bits
+    omega = 2.0 * math.pi / 2.0 ** 32
+    h, h_shift, f_h = product("2 pi / 2^32", omega, 0, TRIG_FRAC)
+    third, third_shift, f_3 = product("1/3", 1.0 / 3.0, TRIG_FRAC, TRIG_FRAC)
+    e = 2.0 ** -(TRIG_FRAC + 1)
+    hm = math.pi / (4.0 * (1 << bits)) * (1.0 + 2.0 ** -20)
+    half = 2.0 ** (sh - 1)
+    d_h = e + half * _err(omega, h, f_h)
+    d_h2 = d_h / 2.0 + e
+    d_h3 = d_h / 3.0 + e + hm * _err(1.0 / 3.0, third, f_3)
+    k = 1.0 + hm
+    trunc = hm ** 4 / 24.0
+    err = (2.0 * e * k + d_h * k + d_h2 * hm * k + d_h3 * hm * hm * k
+           + e * hm * hm / 2.0 + e * hm + e + trunc)
+    max_abs = (1 << TRIG_FRAC) + math.ceil(err * 2.0 ** TRIG_FRAC)
+    return Trig(bits=bits, table=sine_table(bits), h=h, h_shift=h_shift, third=third, third_shift=third_shift,
+                truncation=trunc, error=err, max_abs=max_abs)
+
+
 def trig_bits_for(target: float) -> int:
-    for b in range(4, 17):
-        if (0.5 * math.pi / (1 << b)) ** 2 / 8.0 <= target:
+    """The smallest table whose sin_bam error is <= target."""
+    for b in range(2, 17):
+        if design_trig(b).error <= target:
             return b
     return 16
 
 
-def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
+def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int, trig_bits: int | None = None):
     p = fw.refgen
     f_pos = frac_for64(rg.position)
     step = rg.speed * p.r * p.ts  # longest admissible pose step: a wheel at full admissible speed
@@ -203,17 +249,19 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
     d_shift = f_pos - f_s
     if not 0 <= d_shift <= MAX_SHIFT:
         raise DesignError(f"fixed-point scaling: position-difference shift {d_shift} out of range")
-    bits = trig_bits_for(TRIG_ERROR)
+    bits = trig_bits_for(TRIG_ERROR) if trig_bits is None else trig_bits
+    tr = design_trig(bits)
     a_lin = 1.0 / (p.r * p.ts)
     a_rot = p.d / (2.0 * p.r * p.ts) / BAM_PER_RAD
     a_lin_q, a_lin_shift, f_alin = product("1/(r Ts)", a_lin, f_s, f_speed)
     a_rot_q, a_rot_shift, f_arot = product("d/(2 r Ts)", a_rot, 0, f_speed)
     params = RefGenQParams(pos_frac=f_pos, speed_frac=f_speed, trig_frac=TRIG_FRAC, trig_bits=bits,
-                           sin_table=sine_table(bits), s_frac=f_s, d_shift=d_shift, a_lin=a_lin_q,
+                           sin_table=tr.table, trig_h=tr.h, trig_h_shift=tr.h_shift, trig_third=tr.third,
+                           trig_third_shift=tr.third_shift, s_frac=f_s, d_shift=d_shift, a_lin=a_lin_q,
                            a_lin_shift=a_lin_shift, a_rot=a_rot_q, a_rot_shift=a_rot_shift)
     # Error bound, admissible poses: |x|,|y| <= position, step length <= `step`, |theta| <= ANGLE_RANGE.
     bam_err = 0.5 + ANGLE_RANGE * BAM_PER_RAD * 2.0 ** -52  # per angle conversion [BAM units]
-    trig_err = (0.5 * math.pi / (1 << bits)) ** 2 / 8.0 + 2.0 ** -31 + 2.0 ** -31 + bam_err / BAM_PER_RAD
+    trig_err = tr.error + bam_err / BAM_PER_RAD
     d_pos = 2.0 * _half(f_pos) + _half(f_s)  # dx from two quantized positions, rounded to s format
     d_s = math.sqrt(2.0) * (1.0 + trig_err) * d_pos + trig_err * math.sqrt(2.0) * step + _half(f_s)
     d_lin = abs(a_lin_q) * 2.0 ** -f_alin * d_s + _err(a_lin, a_lin_q, f_alin) * step + _half(f_speed)
@@ -221,7 +269,7 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int):
     d_rot = abs(a_rot_q) * 2.0 ** -f_arot * 2.0 * bam_err + _err(a_rot, a_rot_q, f_arot) * dth_max + _half(f_speed)
     bound = Bound(d_lin + d_rot + FLOAT_SLACK, 0.0, "rad/s",
                   "per output; poses within +-position, steps no longer than a wheel at full admissible speed")
-    headroom = [Headroom("refgen cos dx + sin dy", 2 * (1 << TRIG_FRAC) * (1 << 31) + (1 << (TRIG_FRAC - 1))),
+    headroom = [Headroom("refgen cos dx + sin dy", 2 * tr.max_abs * (1 << 31) + (1 << (TRIG_FRAC - 1))),
                 Headroom("refgen position difference (+ rounding)",
                          2 * POS_LIMIT + ((1 << (d_shift - 1)) if d_shift > 0 else 0))]
     formats = [QFormat("position", f_pos, 64), QFormat("displacement", f_s), QFormat("sine", TRIG_FRAC)]
@@ -502,7 +550,18 @@ def _lut_nodes(p: FlcParams, sub: int) -> tuple[float, ...]:
     return tuple(wheel.infer(e, d) for e in es for d in ds)
 
 
-def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
+def lut_format(nodes, f_v: int, word: int) -> int:
+    """Fraction bits of the LUT entries: the volt format's, lowered until every node fits `word` bits."""
+    if word not in (16, 32):
+        raise DesignError(f"fixed-point scaling: lut_word = {word} must be 16 or 32")
+    top = (1 << (word - 1)) - 1
+    f = f_v
+    while f > 0 and max((abs(math.floor(u * 2.0 ** f + 0.5)) for u in nodes), default=0) > top:
+        f -= 1
+    return f
+
+
+def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB, word: int = LUT_WORD):
     p = fw.flc
     f_mu, fg, gq, worst = _output_scale(p, f_v)
     one = 1 << f_mu
@@ -512,14 +571,19 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB):
     d_sq, d_shift, d_fsc, d_scale = _axis("3/flc.de_max", p.de_max, 3, f_w, f_mu)
     le_sq, le_shift, le_fsc, le_scale = _axis(f"{3 * sub}/flc.e_max (LUT)", p.e_max, 3 * sub, f_w, f_mu)
     ld_sq, ld_shift, ld_fsc, ld_scale = _axis(f"{3 * sub}/flc.de_max (LUT)", p.de_max, 3 * sub, f_w, f_mu)
+    if not 1 <= sub <= 64:
+        raise DesignError(f"fixed-point scaling: lut_sub = {sub} must lie in 1..64")
     n_nodes = 6 * sub + 1
-    lut = tuple(q(u, f_v) for u in _lut_nodes(p, sub))
+    nodes = _lut_nodes(p, sub)
+    f_l = lut_format(nodes, f_v, word)
+    lut = tuple(q(u, f_l) for u in nodes)
     e_off, de_off = q(p.e_max, f_w, "flc.e_max"), q(p.de_max, f_w, "flc.de_max")
     params = FlcQParams(speed_frac=f_w, volt_frac=f_v, mu_frac=f_mu, e_off=e_off, e_scale=e_sq, e_shift=e_shift,
                         de_off=de_off, de_scale=d_sq, de_shift=d_shift, rules=p.rules, grid_j=tuple(js),
                         grid_lo=grid_lo, out_scale=gq, out_scale_frac=fg, incremental=p.incremental,
                         u_max=q(p.u_max, f_v, "control.u_max"), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
-                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut)
+                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut, lut_word=word,
+                        lut_lshift=f_v - f_l)
     # Exact path bound: membership error eta, then the centroid's sensitivity to it.
     d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
     off_e, off_de = _err(p.e_max, e_off, f_w), _err(p.de_max, de_off, f_w)
@@ -612,8 +676,11 @@ def lut_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> 
     pd = _pos_error(p.de_max, d_de, _err(p.de_max, fq.de_off, f_w), fq.lut_de_scale,
                     fq.lut_de_shift + f_mu - f_w, 3.0 * sub / p.de_max, f_mu)
     lsb_v = 2.0 ** -f_v
-    # Node quantization (half an LSB) + two rounding steps of the interpolation + position error x slope.
-    arith = _half(f_v) + 2.0 * _half(f_v) + (step_e + lsb_v) * pe + (step_d + lsb_v) * pd
+    f_l = f_v - fq.lut_lshift
+    # Node quantization (half an LSB of the LUT format) + two rounding steps of the interpolation
+    # + position error x slope (the slope of the quantized nodes: one LUT LSB more than the surface's).
+    lsb_l = 2.0 ** -f_l
+    arith = _half(f_l) + 2.0 * _half(f_v) + (step_e + lsb_l) * pe + (step_d + lsb_l) * pd
     per = interp + arith + FLOAT_SLACK
     return LutBound(interp=interp, measured=measured, remainder=remainder, arith=arith, per_step=per, sub=sub,
                     verify=verify)
@@ -704,14 +771,15 @@ def design_outer(fw: FirmwareParams, rg: SignalRanges, f_w: int, rgq: RefGenQPar
     if dw_max < 0:
         raise DesignError("fixed-point scaling: beyond.wheel_accel_max must not be negative")
     params = OuterQParams(pos_frac=f_pos, speed_frac=f_w, trig_frac=TRIG_FRAC, trig_bits=rgq.trig_bits,
-                          sin_table=rgq.sin_table, estimator=p.estimator, ds_frac=f_ds, k_ds=k_ds,
+                          sin_table=rgq.sin_table, trig_h=rgq.trig_h, trig_h_shift=rgq.trig_h_shift,
+                          trig_third=rgq.trig_third, trig_third_shift=rgq.trig_third_shift, estimator=p.estimator, ds_frac=f_ds, k_ds=k_ds,
                           k_ds_shift=k_ds_shift, k_th=k_th, k_th_shift=k_th_shift, dth_max=dth_max, g_shift=g_shift,
                           h2_frac=f_h2, k_h2=k_h2, k_h2_shift=k_h2_shift, c20=c20, c20_shift=c20_shift, c6=c6,
                           c6_shift=c6_shift, inc_shift=inc_shift, l_frac=L_FRAC, l_xy=l_xy, l_th=l_th, e_frac=f_e,
                           e_shift=e_shift, kx=kx, kx_shift=kx_shift, du_max=du_max, p_frac=f_p, p_shift=p_shift,
                           ky=ky, ky_shift=ky_shift, kth=kth, kth_shift=kth_shift, dq_max=dq_max, dw_max=dw_max,
                           scale_frac=SLEW_FRAC)
-    i31, t30 = 1 << 31, 1 << TRIG_FRAC
+    i31, t30 = 1 << 31, design_trig(rgq.trig_bits).max_abs  # |sin|, |cos| as integers
     headroom = [
         Headroom("outer ds = k_ds sum4", _shift_hr(abs(k_ds) * in4, k_ds_shift)),
         Headroom("outer dth = k_th diff4", _shift_hr(abs(k_th) * in4, k_th_shift)),
@@ -769,17 +837,27 @@ def design_outer(fw: FirmwareParams, rg: SignalRanges, f_w: int, rgq: RefGenQPar
 
 # ---- the whole design ----------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class FixedOptions:
+    """The generator's choices for the tables (`ddtrack codegen --trig-bits/--lut-sub/--lut-word`)."""
+
+    trig_bits: int | None = None  # sine table intervals 2**trig_bits (None: smallest with error <= TRIG_ERROR)
+    lut_sub: int = LUT_SUB  # FLC LUT cells per MF interval
+    lut_word: int = LUT_WORD  # FLC LUT entries: 16 or 32 bits
+
+
 def scale(cfg, fw: FirmwareParams, ad: np.ndarray, bd: np.ndarray, ranges: SignalRanges | None = None,
-          lut_sub: int = LUT_SUB) -> tuple[FixedParams, ScalingReport]:
+          options: FixedOptions | None = None) -> tuple[FixedParams, ScalingReport]:
     """Q formats and integer parameters for `fw` (float parameters from `codegen.design`)."""
     rg = ranges or SignalRanges.from_robot(cfg)
     f_w = frac_for(2.0 * rg.speed)  # speeds and speed errors share one format
     f_i = frac_for(fw.lqr.i_per_w * rg.speed + rg.current)  # currents and current errors
     f_v = frac_for(rg.volt)
-    rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w)
+    opt = options or FixedOptions()
+    rg_p, rg_b, rg_h, rg_f, trig_err = design_refgen(fw, rg, f_w, opt.trig_bits)
     lqr_p, lqr_b, lqr_h, k, k_q, rho, rho_q = design_lqr(fw, rg, f_w, f_i, f_v, ad, bd)
     pid_p, pid_b, pid_h, pid_f, pid_gains = design_pid(fw, rg, f_w, f_v)
-    flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, lut_sub)
+    flc_p, flc_b, flc_h, flc_f, d_min, _ = design_flc(fw, f_w, f_v, opt.lut_sub, opt.lut_word)
     lqi_p = lqi_b = lqi_facts = None
     lqi_h, lqi_f = [], []
     if fw.lqi is not None:
