@@ -26,7 +26,7 @@ is_root() { [ "$(id -u)" = 0 ]; }
 
 # -- 1. Debian packages ----------------------------------------------------------------------------------
 in_venv=$(python3 -c 'import sys; print(int(sys.prefix != sys.base_prefix))')
-apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi)
+apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind)
 missing=()
 if command -v dpkg >/dev/null; then
     for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done

@@ -23,11 +23,14 @@ def check_controller(option: str, name: str) -> None:
 
     if name not in CONTROLLER_CHOICES:
         raise ParamError(option, name, f"must be one of {', '.join(CONTROLLER_CHOICES)}")
+from ddtrack.codegen.cbuild import C_ARITHMETICS  # not the loop's SIM_ARITHMETICS: `--help` does not load the loop
 
 
 def common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults; see `ddtrack params`")
-    p.add_argument("--arith", choices=ARITHMETICS, default="float", help="firmware arithmetic (default float)")
+    p.add_argument("--arith", choices=ARITHMETICS + C_ARITHMETICS, default="float",
+                   help="firmware: Python float (default) or fixed point, the C firmware in process (c) or its "
+                        "Cortex-M4F / M0 build on the unicorn emulator (pil-m4, pil-m0)")
 
 
 def parse_start(text: str | None):
