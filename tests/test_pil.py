@@ -117,7 +117,7 @@ def test_simulate_writes_what_fixed_writes(tmp_path, arith):
 
 
 def test_arith_choices_and_errors(capsys, monkeypatch, cal_design):
-    for cmd in ("simulate", "reproduce", "sweep"):
+    for cmd in ("simulate", "reproduce"):
         with pytest.raises(SystemExit) as e:
             cli.main([cmd, "--arith", "pil-m9"])
         assert e.value.code == 2

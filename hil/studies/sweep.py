@@ -24,9 +24,9 @@ import numpy as np
 from ddtrack.codegen.config import TRAJECTORIES, Config, RobotConfig
 from ddtrack.codegen.design import Design, design
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import Measurement
+from ddtrack.firmware import ARITHMETICS, Measurement
 from ddtrack.hil.sim import metrics, scenarios
-from ddtrack.hil.sim.loop import SIM_ARITHMETICS, ControllerSide, fill_measurement, split_controller
+from ddtrack.hil.sim.loop import ControllerSide, fill_measurement, split_controller
 from ddtrack.hil.sim.plant import Plant
 from ddtrack.hil.sim.scenarios import Scenario
 from ddtrack.hil.studies.paper import PAPER
@@ -62,8 +62,8 @@ class SweepSpec:
             raise ParamError("--controllers", "", "must name at least one controller")
         for c in self.controllers:
             split_controller(c)
-        if self.arith not in SIM_ARITHMETICS:
-            raise ParamError("--arith", self.arith, f"must be one of {', '.join(SIM_ARITHMETICS)}")
+        if self.arith not in ARITHMETICS:
+            raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
 
@@ -306,12 +306,12 @@ def box_plot(res: SweepResult, path) -> None:
     ax.set_xticks(range(1, len(s.controllers) + 1), s.controllers, rotation=20)
     ax.set_yscale("log")
     paper_best = min(v[0] for v in PAPER[(s.test, s.trajectory)].values())
-    ax.axhline(paper_best, color="tab:red", ls="--", lw=1, label=f"paper's best EM ({paper_best:g})")
-    ax.axhline(0.1 * paper_best, color="tab:green", ls=":", lw=1, label=f"target, a tenth of it ({0.1 * paper_best:.4g})")
+    ax.axhline(paper_best, color="tab:red", ls="--", lw=1, label=f"paper's best EM ({paper_best:g} m s)")
+    ax.axhline(0.1 * paper_best, color="tab:green", ls=":", lw=1, label=f"target, a tenth of it ({0.1 * paper_best:.4g} m s)")
     ax.legend(fontsize=8, loc="upper right")
-    ax.set_ylabel("EM (log scale)")
+    ax.set_ylabel("EM [m s, heading error in rad counted as m] (log scale)")
     ax.set_title(f"EM over {s.runs} runs: {s.trajectory} / Test {s.test}\nplant +-{s.spread * 100:g} % and noise "
                  f"seeds (seed {s.seed}); whiskers 5-95 %", fontsize=10)
     ax.grid(True, which="both", axis="y", alpha=0.3)
-    fig.savefig(path, dpi=90)
+    fig.savefig(path, dpi=150)
     plt.close(fig)
