@@ -4,14 +4,14 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import sys
 from pathlib import Path
 
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS
-from ddtrack.hil.cli.common import CONTROLLER_HELP, check_controller, note
-from ddtrack.hil.studies import report, sweep
+from ddtrack.hil.studies import sweep
 
 DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
 
@@ -23,7 +23,7 @@ def register(sub) -> None:
     p.add_argument("--runs", type=int, default=100, help="Monte Carlo runs per controller (default 100)")
     p.add_argument("--seed", type=int, default=0, help="sweep seed: fixes every run's plant and noise (default 0)")
     p.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
-                   help=f"comma-separated names, each {CONTROLLER_HELP} (default {DEFAULT_CONTROLLERS})")
+                   help=f"comma-separated, e.g. lqr,pid,flc,lqi,lqr+pose,lqi+pose+ext (default {DEFAULT_CONTROLLERS})")
     p.add_argument("--trajectory", default="circle", help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
     p.add_argument("--test", default="2", help="1 or 2 (default 2)")
     p.add_argument("--spread", type=float, default=0.2, help="relative half-width of the parameter draw (default 0.2)")
@@ -46,13 +46,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
                            controllers=tuple(c.strip() for c in args.controllers.split(",") if c.strip()),
                            trajectory=args.trajectory, test=int(args.test), spread=args.spread,
                            param_set=args.param_set, arith=args.arith)
-    for c in spec.controllers:
-        check_controller("--controllers", c)
     spec.check()
     cfg.robot_set(args.param_set)
-    note(args, f"ddtrack sweep: {spec.runs} runs x {len(spec.controllers)} controllers "
-               f"({spec.trajectory} / Test {spec.test})")
-    res = sweep.run_sweep(cfg, spec, args.jobs, None if args.quiet else sweep.progress_bar())
+    print(f"ddtrack sweep: {spec.runs} runs x {len(spec.controllers)} controllers "
+          f"({spec.trajectory} / Test {spec.test})", file=sys.stderr)
+    res = sweep.run_sweep(cfg, spec, args.jobs, sweep.progress_bar())
     text = sweep.table(res)
     print(text)
     out = Path(args.out)
@@ -62,11 +60,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rows = sweep.csv_rows(res)
     with open(out / "sweep.csv", "w", newline="", encoding="utf-8") as f:
         w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writerow(report.csv_header(rows[0]))  # the names with their units
+        w.writeheader()
         w.writerows(rows)
     written = ["sweep.txt", "sweep.json", "sweep.csv"]
     if not args.no_figure:
         sweep.box_plot(res, out / "sweep_em.png")
         written.append("sweep_em.png")
-    note(args, f"wrote {', '.join(written)} under {out}/")
+    print(f"wrote {', '.join(written)} under {out}/", file=sys.stderr)
     return 0
