@@ -9,8 +9,8 @@ import time
 from collections.abc import Callable
 
 import numpy as np
-from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.cbuild import C_ARITHMETICS
+from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS
 
 CONTROLLER_HELP = (f"{', '.join(CONTROLLER_KINDS[:3])} (the paper's) or {', '.join(CONTROLLER_KINDS[3:])}, each alone or "
@@ -20,7 +20,9 @@ CONTROLLER_HELP = (f"{', '.join(CONTROLLER_KINDS[:3])} (the paper's) or {', '.jo
 
 def check_controller(option: str, name: str) -> None:
     """The one list of controller names (ddtrack.hil.sim.loop.CONTROLLER_CHOICES), for every command."""
-    from ddtrack.hil.sim.loop import CONTROLLER_CHOICES  # here, not at the top: `--help` does not need the loop
+    from ddtrack.hil.sim.loop import (
+        CONTROLLER_CHOICES,  # here, not at the top: `--help` does not need the loop
+    )
 
     if name not in CONTROLLER_CHOICES:
         raise ParamError(option, name, f"must be one of {', '.join(CONTROLLER_CHOICES)}")
