@@ -13,7 +13,7 @@ from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.cli.common import CONTROLLER_HELP, check_controller, note
 from ddtrack.hil.studies import report, sweep
 
-DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext"
+DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext,lqg+pose+ext,lqgi+pose+ext"
 
 
 def register(sub) -> None:

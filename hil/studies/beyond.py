@@ -27,7 +27,8 @@ from ddtrack.hil.studies.report import DPI, EM_LABEL, UNITS, UNITS_NOTE, num, te
 from ddtrack.hil.studies.reproduce import Row, Task, _design
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
-                      "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")
+                      "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext",
+                      "lqg", "lqgi", "lqg+pose", "lqgi+pose", "lqg+pose+ext", "lqgi+pose+ext")
 EM_FACTOR = 0.1  # target: EM <= EM_FACTOR * the paper's best EM in the row
 
 
@@ -53,6 +54,14 @@ EVIDENCE = (
     ("beyond:noise=variance", (("scenario", "noise_convention", "variance"),), ("lqi+pose", "lqi+pose+ext"),
      _ALL_ROWS),
     ("beyond:stiff gains", STIFF, ("lqi+pose+ext",), _ALL_ROWS),
+    # LQG: what the estimator removes and what it cannot (docs/beyond.md section 8)
+    ("beyond:lqg perfect fix", (("beyond", "ext_sigma_xy", 1e-6), ("beyond", "ext_sigma_theta", 1e-6)),
+     ("lqg+pose+ext", "lqgi+pose+ext"), _ROWS_CIRCLE),
+    ("beyond:lqg torque walk x5", (("beyond", "kf_q_tau", 0.05),), ("lqg+pose+ext", "lqgi+pose+ext"), _ALL_ROWS),
+    ("beyond:lqg slew 60", (("beyond", "wheel_accel_max", 60.0),), ("lqgi+pose+ext",), _ALL_ROWS),
+    ("beyond:lqg kth 20", (("beyond", "kth", 20.0),), ("lqgi+pose+ext",), _ROWS_CIRCLE),
+    ("beyond:lqg noise=variance", (("scenario", "noise_convention", "variance"), ("beyond", "kf_sigma_w", 0.0387),
+                                   ("beyond", "kf_sigma_i", 0.0387)), ("lqgi+pose+ext",), _ALL_ROWS),
     ("beyond:stiff, variance, 1 mrad",
      STIFF + (("scenario", "noise_convention", "variance"), ("beyond", "ext_sigma_theta", 1e-3)),
      ("lqi+pose+ext",), _ALL_ROWS),
@@ -154,6 +163,21 @@ def design_text(d: Design, cfg: Config) -> str:
              f"  external-fix filter gains (steady-state Kalman, wheel noise {b.odometry.sigma_w:.4g} rad/s, fix "
              f"{cfg.beyond.ext_sigma_xy * 1e3:g} mm / {cfg.beyond.ext_sigma_theta * 1e3:g} mrad): l_xy {o.l_xy:.4f}, "
              f"l_th {o.l_th:.4f}"]
+    e = b.estimator
+    if e is not None:
+        c = cfg.beyond
+        lines += [f"  LQG wheel estimator (per wheel, [w, I, tauL], observability rank {e.obsv_rank}; noise sigma "
+                  f"{c.kf_sigma_w:g} rad/s, {c.kf_sigma_i:g} A; process std {c.kf_q_w:g} rad/s, {c.kf_q_i:g} A, "
+                  f"{c.kf_q_tau:g} N m per period): M = "
+                  + np.array2string(e.m, precision=4, suppress_small=True).replace("\n", ""),
+                  f"    estimator poles |z| = " + ", ".join(f"{abs(z):.4f}" for z in e.poles)
+                  + f"; a-posteriori std of the speed estimate {np.sqrt(e.p_post[0, 0]):.4f} rad/s (measurement "
+                  f"{c.kf_sigma_w:g}), of the torque {np.sqrt(e.p_post[2, 2]):.4f} N m",
+                  "    at low frequency the estimate cannot beat the sensors: the speed estimate's error takes "
+                  f"{dc_noise(e, c):.4f} rad/s of white noise's worth of the measurement noise at DC (the "
+                  f"measurement alone {c.kf_sigma_w:g}; this is what drives the heading's random walk)",
+                  f"    lqg K row r = {np.array2string(b.k_lqg[0], precision=4)}, lqgi K row r = "
+                  f"{np.array2string(b.k_lqgi[0], precision=4)}"]
     for tr in TRAJECTORIES:
         sc = scenarios.build(d.config, tr, 1)
         dz = np.diff(sc.zd, axis=0)
@@ -163,6 +187,13 @@ def design_text(d: Design, cfg: Config) -> str:
         lines.append(f"  linearised outer-loop poles at the {TRAJECTORY_NAMES[tr]}'s mean v_d {v:.3f} m/s, "
                      f"omega_d {om:.3f} rad/s: " + ", ".join(f"{p.real:.3f}{p.imag:+.3f}j" for p in poles))
     return "\n".join(lines)
+
+
+def dc_noise(e, c) -> float:
+    """The white-noise sigma equivalent at DC of the speed estimate's error from the measurement
+    noise: e(k) = F e(k-1) - M v(k) has the DC gain -(I - F)^-1 M."""
+    g = np.linalg.solve(np.eye(3) - e.f, e.m)[0]
+    return float(np.hypot(g[0] * c.kf_sigma_w, g[1] * c.kf_sigma_i))
 
 
 def _wheel_facts_lines(d: Design, cfg: Config) -> list[str]:
@@ -276,6 +307,9 @@ def summary_text(rows: list[Row]) -> str:
         if ok_em:
             b = min(ok_em, key=lambda r: r.rem + r.lem)
             why.append(f"lowest effort within the EM target {b.rem + b.lem:.3g} ({b.task.controller}) vs {eff_t:.3g}")
+        start = start_share(best_em)
+        if start is not None:
+            why.append(f"of its EM, {start:.4g} is made in the first {START_WINDOW:g} s (the start from rest)")
         out.append(f"  [MISSED]   {name}: " + "; ".join(why))
     # Evidence: what limits the circle (and whatever else is missed).
     missed = [k for k, c in v.items() if not c]
@@ -296,6 +330,20 @@ def summary_text(rows: list[Row]) -> str:
                 out.append(f"  {name.split(':', 1)[1]:22s}: " + "; ".join(parts))
         out.append("  (* = both targets met under that assumption)")
     return "\n".join(out)
+
+
+START_WINDOW = 2.0  # [s]: the start from rest, for the "why" of a missed row
+
+
+def start_share(r: Row) -> float | None:
+    """The part of a run's EM made in its first START_WINDOW seconds (None without a record)."""
+    rec = r.record
+    if rec is None:
+        return None
+    e = rec["zd"] - rec["pose"]
+    err = np.sqrt(e[:, 0] ** 2 + e[:, 1] ** 2 + metrics.wrap_angle(e[:, 2]) ** 2)
+    ts = float(rec["t"][1] - rec["t"][0])
+    return float(np.sum(err[rec["t"] < START_WINDOW - 1e-9]) * ts)
 
 
 def drift_text(drift: list[Drift]) -> str:
