@@ -263,9 +263,12 @@ def documented_misra_deviations() -> set[str]:
 
 
 @pytest.mark.skipif(shutil.which("cppcheck") is None, reason="cppcheck not installed (apt-get install cppcheck)")
-def test_misra_findings_are_the_documented_deviations():
+def test_misra_findings_are_the_documented_deviations(tmp_path):
+    # a copy: the addon writes .dump / .ctu-info files next to the sources it checks
+    for d in ("src", "include", "generated"):
+        shutil.copytree(C / d, tmp_path / d)
     res = subprocess.run(["cppcheck", "--addon=misra", "-q", "--std=c99", "-Iinclude", "-Igenerated", "src", "include"],
-                         cwd=C, capture_output=True, text=True, timeout=600)
+                         cwd=tmp_path, capture_output=True, text=True, timeout=600)
     found = set(re.findall(r"misra-c2012-(\d+\.\d+)", res.stderr + res.stdout))
     assert found, "cppcheck's MISRA addon reported nothing: did it run?"
     doc = documented_misra_deviations()
