@@ -8,8 +8,8 @@ from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.cgen import generate, write_outputs
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
-from ddtrack.hil.cli.common import note
 from ddtrack.codegen.scaling import LUT_SUB, LUT_WORD, FixedOptions
+from ddtrack.hil.cli.common import note
 
 DEFAULT_OUT = "out/codegen"
 COMMITTED = C_EXPORT / "generated"  # the committed headers (default parameters): only with --update-committed

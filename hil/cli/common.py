@@ -26,7 +26,6 @@ def check_controller(option: str, name: str) -> None:
 
     if name not in CONTROLLER_CHOICES:
         raise ParamError(option, name, f"must be one of {', '.join(CONTROLLER_CHOICES)}")
-from ddtrack.codegen.cbuild import C_ARITHMETICS  # not the loop's SIM_ARITHMETICS: `--help` does not load the loop
 
 
 def common_options(p: argparse.ArgumentParser) -> None:
