@@ -21,7 +21,7 @@ from ddtrack.firmware.params import (
     FirmwareParams,
 )
 from ddtrack.firmware.tracker import Tracker
-from ddtrack.hil.sim import metrics
+from ddtrack.hil.sim import cplant, metrics
 from ddtrack.hil.sim.plant import Plant
 from ddtrack.hil.sim.scenarios import Scenario
 
@@ -118,11 +118,15 @@ def fill_measurement(m: Measurement, true_wi, noise, true_pose, pose_noise) -> M
 class PlantSide:
     """Simulator for one run: voltages in, noisy measurements out, true pose logged."""
 
-    def __init__(self, design: Design, scenario: Scenario, robot: RobotConfig | None = None) -> None:
+    def __init__(self, design: Design, scenario: Scenario, robot: RobotConfig | None = None,
+                 plant: str = "auto") -> None:
         cfg = design.config
         self.scenario = scenario
         # `robot`: a plant that differs from the one the controllers were designed for (robustness sweep).
-        self.plant = Plant(robot or cfg.robot, scenario.ts, scenario.substeps, scenario.load)
+        # `plant`: 'c' (compiled, hil/sim/cplant.py), 'python' (plant.py) or 'auto' (C when it can be had).
+        kind = cplant.choose(plant, scenario.load)
+        self.plant = (cplant.CPlant if kind == "c" else Plant)(robot or cfg.robot, scenario.ts, scenario.substeps,
+                                                                scenario.load)
         self.plant.reset(*scenario.start)
         self.meas = Measurement()
         self.record = Record(scenario.n_steps)
@@ -163,23 +167,114 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
              meas_link: MeasLink | None = None, volt_link: VoltLink | None = None,
              flc_path: str = "exact", robot: RobotConfig | None = None,
              observer: Callable[[int, ControllerSide], None] | None = None,
-             tracker: Tracker | None = None) -> CaseResult:
+             tracker: Tracker | None = None, plant: str = "auto") -> CaseResult:
     """One closed-loop run in this process (`robot`: plant parameters other than the design's;
     `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate;
-    `tracker`: see ControllerSide)."""
+    `tracker`: see ControllerSide; `plant`: see PlantSide). Without links and observer, a C plant is
+    stepped by one C call a period that also logs and measures; with the C firmware's top level
+    (`CTopTracker`) the period is two C calls and no float boundary in Python. Every path gives the
+    same numbers to the last bit (tests/test_plant.py)."""
     ctl = ControllerSide(design, scenario, controller, arith, flc_path, tracker)
-    sim = PlantSide(design, scenario, robot)
-    wheel_ref = sim.record.wheel_ref
-    ref = ctl.tracker.ref
-    for k in range(scenario.n_steps):
-        meas = sim.measure()
-        if meas_link is not None:
-            meas_link(meas)
-        out = ctl.step(k, meas)
-        if observer is not None:
-            observer(k, ctl)
-        wheel_ref[k] = (ref.w_r, ref.w_l)
-        if volt_link is not None:
-            volt_link(out)
-        sim.apply(out.v_r, out.v_l)
+    sim = PlantSide(design, scenario, robot, plant)
+    if isinstance(sim.plant, cplant.CPlant) and meas_link is None and volt_link is None and observer is None:
+        if _is_c_top(ctl.tracker) and not _uses_fix(ctl.tracker):
+            _run_c_both(ctl, sim)
+        else:
+            _run_c_plant(ctl, sim)
+    else:
+        wheel_ref = sim.record.wheel_ref
+        ref = ctl.tracker.ref
+        for k in range(scenario.n_steps):
+            meas = sim.measure()
+            if meas_link is not None:
+                meas_link(meas)
+            out = ctl.step(k, meas)
+            if observer is not None:
+                observer(k, ctl)
+            wheel_ref[k] = (ref.w_r, ref.w_l)
+            if volt_link is not None:
+                volt_link(out)
+            sim.apply(out.v_r, out.v_l)
     return CaseResult(controller=controller, arith=arith, scenario=scenario, record=sim.record, metrics=sim.metrics())
+
+
+def _is_c_top(tracker) -> bool:
+    from ddtrack.codegen.cbuild.bindings import CTopTracker  # only when a C plant runs: ctypes records
+
+    return isinstance(tracker, CTopTracker)
+
+
+def _uses_fix(tracker) -> bool:
+    return tracker.estimator is not None and bool(getattr(tracker.estimator, "external", False))
+
+
+def _recorder(sim: PlantSide) -> cplant.Recorder:
+    sc, rec = sim.scenario, sim.record
+    return cplant.Recorder(sim.plant, sc.n_steps, sc.noise, sc.pose_noise, rec.pose, rec.wheel, rec.torque,
+                           rec.volt, rec.wheel_ref)
+
+
+def _run_c_plant(ctl: ControllerSide, sim: PlantSide) -> None:
+    """The Python firmware on the C plant: per period one firmware step and one C call; the measurement
+    record the firmware reads is the C plant's (a CMeas, Measurement's fields in C memory)."""
+    sc = sim.scenario
+    cr = _recorder(sim)
+    pr, dll = cr.ref, sim.plant.lib
+    dll.ddp_sample(pr, 0)
+    adv = dll.ddp_advance
+    m = cr.r.meas
+    tracker = ctl.tracker
+    step, ref = tracker.step, tracker.ref
+    zd = [Pose(*z) for z in ctl._zd]  # N+1 records made once: no per-step copies
+    for k in range(sc.n_steps):
+        out = step(m, zd[k], zd[k + 1])
+        adv(pr, k, out.v_r, out.v_l, ref.w_r, ref.w_l)
+    sim.k = sc.n_steps
+
+
+def _run_c_both(ctl: ControllerSide, sim: PlantSide) -> None:
+    """The C firmware (c_export, fixed point) on the C plant, the whole run in one C call: the desired
+    poses quantized once, then per period `ddt_tracker_step` and the plant, which applies its integer
+    volts and quantizes the measurement into its integer record as CTopTracker.step's boundary does."""
+    import ctypes
+    from ctypes import byref, c_int32
+
+    from ddtrack.codegen.cbuild.bindings import PoseQ_
+    from ddtrack.firmware import fixed as fx
+
+    tr, sc = ctl.tracker, sim.scenario
+    q = tr.q.lqr  # the speed, current and volt formats every controller shares
+    frac = (c_int32 * 3)(q.speed_frac, q.current_frac, q.volt_frac)
+    zq = _quantize_poses(sc.zd, tr.q.refgen.pos_frac, PoseQ_, fx)
+    cr = _recorder(sim)
+    sref = byref(tr.s)
+    fw = ctypes.cast(tr.lib.dll.ddt_tracker_step, ctypes.c_void_p)
+    sim.plant.lib.ddp_run_fw(cr.ref, fw, sref, tr.lib.tracker_ref(sref), zq, ctypes.sizeof(PoseQ_), byref(tr._m),
+                             frac)
+    tr._refs_out()
+    sim.k = sc.n_steps
+
+
+def _quantize_poses(zd: np.ndarray, frac: int, pose_t, fx):
+    """fixed.quantize_pose on every row of zd, into a ctypes array of `pose_t`: vectorized where
+    it is exact (finite, inside the position limit, |theta| < 2^20 rad: ldexp and floor are exact on
+    doubles), else row by row."""
+    import ctypes
+
+    out = (pose_t * len(zd))()
+    dt = np.dtype({"names": ["x", "y", "theta"], "formats": ["<i8", "<i8", "<u4"],
+                   "offsets": [pose_t.x.offset, pose_t.y.offset, pose_t.theta.offset], "itemsize": ctypes.sizeof(pose_t)})
+    view = np.frombuffer(out, dtype=dt)
+    xy = np.ldexp(zd[:, :2], frac)
+    bam = zd[:, 2] * fx.BAM_PER_RAD
+    if np.all(np.isfinite(zd)) and np.abs(xy).max() < fx.POS_LIMIT and np.abs(zd[:, 2]).max() < 2.0**20:
+        n = np.floor(xy)
+        n += (xy - n) >= 0.5
+        view["x"], view["y"] = n[:, 0].astype(np.int64), n[:, 1].astype(np.int64)
+        b = np.floor(bam)
+        b += (bam - b) >= 0.5
+        view["theta"] = (b.astype(np.int64) & 0xFFFFFFFF).astype(np.uint32)
+    else:
+        for k, (x, y, th) in enumerate(zd.tolist()):
+            fx.quantize_pose(out[k], x, y, th, frac)
+    return out
