@@ -99,3 +99,95 @@ def test_straight_line_kinematics(cfg):
     assert plant.x == pytest.approx(1.0 + dist * math.cos(0.7), abs=1e-9)
     assert plant.y == pytest.approx(2.0 + dist * math.sin(0.7), abs=1e-9)
     assert plant.theta == pytest.approx(0.7, abs=1e-12)
+
+
+# ---- the compiled plant (hil/sim/plant_c.c): the same oracle, and the Python plant to the last bit --------
+
+def _c_plant_or_skip():
+    from ddtrack.hil.sim import cplant
+
+    if cplant.lib() is None:
+        pytest.skip(f"no C plant: {cplant.why()}")
+    return cplant
+
+
+@pytest.mark.parametrize("param_set", ["printed", "calibrated"])
+def test_c_plant_matches_solve_ivp(cfg, param_set):
+    cplant = _c_plant_or_skip()
+    robot = cfg.robot_set(param_set).robot
+    rng = np.random.default_rng(3)
+    plant = cplant.CPlant(robot, cfg.control.Ts, 10, torque_test2)
+    plant.reset(0.3, -0.2, 0.5, 1.0, -2.0, 0.1, 0.0)
+    s, t, err, scale = np.array(plant.state()), 0.0, 0.0, 1.0
+    for _ in range(60):
+        v = rng.uniform(-3, 3, size=2)
+        plant.step(*v)
+        sol = solve_ivp(rhs_from_spec(robot, v, torque_test2), (t, t + cfg.control.Ts), s, method="DOP853",
+                        rtol=1e-12, atol=1e-12)
+        s = sol.y[:, -1]
+        t += cfg.control.Ts
+        err = max(err, float(np.abs(np.array(plant.state()) - s).max()))
+        scale = max(scale, float(np.abs(s).max()))
+    assert plant.t == pytest.approx(t)
+    assert err < 1e-8 * scale
+
+
+@pytest.mark.parametrize("load", [torque_test2, no_torque])
+def test_c_plant_is_bit_identical_to_the_python_plant(cfg, load):
+    cplant = _c_plant_or_skip()
+    rng = np.random.default_rng(11)
+    for robot in (cfg.robot, cfg.robot_set("calibrated").robot):
+        py, c = Plant(robot, cfg.control.Ts, 10, load), cplant.CPlant(robot, cfg.control.Ts, 10, load)
+        start = tuple(rng.uniform(-3, 3, size=7))
+        py.reset(*start)
+        c.reset(*start)
+        for v in [*rng.uniform(-20, 20, size=(300, 2)), (float("nan"), 1.0), (1e300, -1e300)]:
+            py.step(*v)
+            c.step(*v)
+            assert c.state() == py.state() and (c.v_r, c.v_l, c.t) == (py.v_r, py.v_l, py.t)
+
+
+def test_every_loop_path_gives_the_same_record(cal_design):
+    """run_case on the Python plant, on the C plant (one C call a period), and with the C firmware's top level
+    on the C plant (one C call a run) against the Python fixed firmware on the Python plant: equal arrays."""
+    _c_plant_or_skip()
+    from ddtrack.codegen.cbuild import build as cbuild
+    from ddtrack.codegen.cbuild.bindings import CTopTracker
+    from ddtrack.hil.sim import loop, scenarios
+
+    fields = ("pose", "wheel", "wheel_ref", "torque", "volt")
+    lib = None
+    for ctl, traj, test in [("lqr", "circle", 2), ("pid", "s", 1), ("flc", "eight", 2), ("lqi+pose+ext", "circle", 2),
+                            ("lqi+pose+odo", "eight", 1)]:
+        sc = scenarios.build(cal_design.config, traj, test)
+        for arith in ("float", "fixed"):
+            ref = loop.run_case(cal_design, sc, ctl, arith, plant="python")
+            got = loop.run_case(cal_design, sc, ctl, arith, plant="c")
+            assert all(np.array_equal(getattr(ref.record, f), getattr(got.record, f)) for f in fields), (ctl, arith)
+            assert got.metrics == ref.metrics
+        if ctl.startswith("lqi+pose+ext"):
+            continue  # the external fix goes the Python way (CTopTracker.step), checked by test_c_tracker
+        lib = lib or cbuild.load(cal_design.firmware, "")
+        kind, outer, est = loop.split_controller(ctl)
+        tr = CTopTracker(lib, loop.firmware_for(cal_design.firmware, est), kind, outer=outer)
+        got = loop.run_case(cal_design, sc, ctl, "fixed", plant="c", tracker=tr)
+        assert all(np.array_equal(getattr(ref.record, f), getattr(got.record, f)) for f in fields), ctl
+
+
+def test_plant_choice_and_fallback(cal_design, monkeypatch):
+    from ddtrack.hil.sim import cplant, loop, scenarios
+
+    sc = scenarios.build(cal_design.config, "circle", 1)
+    assert type(loop.PlantSide(cal_design, sc, plant="python").plant) is Plant
+    with pytest.raises(ValueError):
+        cplant.choose("fortran", no_torque)
+    # An unknown load torque has no C version: 'auto' falls back, 'c' says why.
+    assert cplant.choose("auto", lambda t: (0.0, 0.0)) == "python"
+    with pytest.raises(RuntimeError):
+        cplant.choose("c", lambda t: (0.0, 0.0))
+    # No compiler: 'auto' is the Python plant.
+    monkeypatch.setattr(cplant, "_TRIED", False)
+    monkeypatch.setattr(cplant, "_LIB", None)
+    monkeypatch.setenv("CC", "no-such-compiler-ddtrack")
+    assert cplant.lib() is None and "no C compiler" in cplant.why()
+    assert type(loop.PlantSide(cal_design, sc).plant) is Plant
