@@ -1,4 +1,4 @@
-"""Robustness sweep (hil/studies/sweep.py, `ddtrack sweep`): determinism, the batch plant, end to end."""
+"""Robustness sweep (hil/studies/sweep.py, `ddtrack sweep`): determinism, each run is run_case, the plan, Dask, end to end."""
 from __future__ import annotations
 
 import json
@@ -40,7 +40,9 @@ def test_sweep_is_deterministic_for_a_seed(result, monkeypatch):
         assert np.array_equal(result.rem[c], again.rem[c])
     # Other chunking and two worker processes: the same numbers.
     monkeypatch.setattr(sweep, "MAX_CHUNK", 1)
+    monkeypatch.setattr(sweep, "MIN_RUNS_PER_WORKER", 1)
     split = sweep.run_sweep(CFG, SPEC, jobs=2)
+    assert split.backend == "process pool of 2"
     for c in SPEC.controllers:
         assert np.array_equal(result.em[c], split.em[c])
         assert np.array_equal(result.lem[c], split.lem[c])
@@ -48,8 +50,8 @@ def test_sweep_is_deterministic_for_a_seed(result, monkeypatch):
     assert not np.array_equal(result.em["pid"], other.em["pid"])
 
 
-def test_batch_plant_equals_the_scalar_run(result):
-    """The batch is the one plant model: each run matches run_case on its own perturbed plant."""
+def test_each_run_equals_run_case_on_its_plant(result):
+    """Run i of the sweep is run_case on run i's perturbed plant and noise, on the Python plant too."""
     c = CFG.robot_set("calibrated")
     d = design(c)
     for i in (0, 2):
@@ -57,7 +59,7 @@ def test_batch_plant_equals_the_scalar_run(result):
         robot = replace(c.robot, **{n: getattr(c.robot, n) * f[j] for j, n in enumerate(sweep.SWEPT)})
         sc = scenarios.build(c, SPEC.trajectory, SPEC.test, seed=seed)
         for ctl in SPEC.controllers:
-            m = loop.run_case(d, sc, ctl, robot=robot).metrics
+            m = loop.run_case(d, sc, ctl, robot=robot, plant="python").metrics
             assert (m.em, m.rem, m.lem) == (result.em[ctl][i], result.rem[ctl][i], result.lem[ctl][i])
 
 
@@ -106,3 +108,75 @@ def test_sweep_command_bad_input_is_one_line(capsys):
     assert "ddtrack: error: --runs = 0: must be >= 1" in capsys.readouterr().err
     assert main(["sweep", "--controllers", "lqr,foo"]) == 2
     assert "ddtrack: error: controller = 'foo'" in capsys.readouterr().err
+
+
+def test_plan_follows_runs_and_workers():
+    def plan(runs, jobs, ctls=("lqr",)):
+        workers, work = sweep.plan(replace(SPEC, runs=runs, controllers=ctls), jobs)
+        flat = [p for w in work for p in w]
+        assert flat == [(c, i) for c in ctls for i in range(runs)]  # every run once, in order
+        return workers, len(work), max(map(len, work))
+
+    assert plan(3, 2)[0] == 1  # too few runs to repay a second process
+    assert plan(10, 2) == (2, 5, 2)  # 2 workers, chunks of 2 runs
+    assert plan(100, 2) == (2, 8, 13)
+    assert plan(1000, 2) == (2, 20, sweep.MAX_CHUNK)
+    assert plan(1000, 8)[:2] == (8, 32)
+    assert plan(100, 1)[0] == 1
+
+
+def test_dask_local_cluster_equals_the_process_pool():
+    pytest.importorskip("distributed")
+    spec = replace(SPEC, runs=6)
+    pool = sweep.run_sweep(CFG, spec, jobs=2)
+    seen = []
+    dk = sweep.run_sweep(CFG, spec, dask="local:2", progress=lambda *a: seen.append(a))
+    assert dk.backend.startswith("dask local:2 (2 worker threads)")
+    for c in spec.controllers:
+        for name in ("em", "rem", "lem", "diverged"):
+            assert np.array_equal(getattr(pool, name)[c], getattr(dk, name)[c]), (c, name)
+    assert seen and seen[-1][2:] == (12, 12) and [s[0] for s in seen] == list(range(1, len(seen) + 1))
+
+
+def test_dask_sweep_survives_a_killed_worker():
+    """A worker killed mid-sweep: its chunks run again elsewhere, every run is counted once, the result is
+    the process pool's."""
+    distributed = pytest.importorskip("distributed")
+    import os
+    import signal
+
+    spec = replace(SPEC, runs=8)
+    pool = sweep.run_sweep(CFG, spec, jobs=1)
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                       dashboard_address=None)
+    client = distributed.Client(cluster)
+    killed = {}
+
+    def progress(i, n, done, total):
+        if killed:
+            return
+        busy = {w: keys for w, keys in client.processing().items() if keys}
+        if busy:
+            addr = next(iter(busy))
+            pid = client.run(os.getpid, workers=[addr])[addr]
+            os.kill(pid, signal.SIGKILL)
+            killed.update(addr=addr, pid=pid, lost=len(busy[addr]))
+
+    try:
+        res = sweep.run_sweep(CFG, spec, dask=cluster.scheduler_address, progress=progress)
+        pids_after = set(client.run(os.getpid).values())
+    finally:
+        client.close()
+        cluster.close()
+    assert killed and killed["lost"] >= 1 and killed["pid"] not in pids_after
+    for c in spec.controllers:
+        assert np.array_equal(pool.em[c], res.em[c]) and np.array_equal(pool.lem[c], res.lem[c])
+
+
+def test_dask_option_is_checked(capsys):
+    assert main(["sweep", "--dask", "local:0"]) == 2
+    assert "ddtrack: error: --dask = 'local:0'" in capsys.readouterr().err
+    assert main(["sweep", "--dask", "what"]) == 2
+    assert "--dask" in capsys.readouterr().err
+    assert main(["sweep", "--dask", "local:2", "--jobs", "2"]) == 2
+    assert "--jobs" in capsys.readouterr().err

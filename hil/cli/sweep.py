@@ -31,6 +31,9 @@ def register(sub) -> None:
                                                                          "(default) or 'printed'")
     p.add_argument("--arith", choices=ARITHMETICS, default="float", help="firmware arithmetic (default float)")
     p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    p.add_argument("--dask", metavar="ADDRESS", default=None,
+                   help="run on Dask instead of local processes: a scheduler address (tcp://host:8786) or "
+                        "'local[:N]' for a cluster of N worker processes on this machine (docs/beyond.md)")
     p.add_argument("--out", metavar="DIR", default="out/sweep", help="output folder (default out/sweep)")
     p.add_argument("--no-figure", action="store_true", help="skip the box plot")
     p.set_defaults(func=cmd_sweep)
@@ -42,6 +45,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise ParamError("--test", args.test, "must be 1 or 2")
     if args.jobs is not None and args.jobs < 1:
         raise ParamError("--jobs", args.jobs, "must be >= 1")
+    if args.dask is not None:
+        if args.jobs is not None:
+            raise ParamError("--jobs", args.jobs, "does not apply with --dask (the cluster has its workers)")
+        from ddtrack.hil.studies import dask_sweep
+
+        dask_sweep.parse(args.dask)
     spec = sweep.SweepSpec(runs=args.runs, seed=args.seed,
                            controllers=tuple(c.strip() for c in args.controllers.split(",") if c.strip()),
                            trajectory=args.trajectory, test=int(args.test), spread=args.spread,
@@ -50,7 +59,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     cfg.robot_set(args.param_set)
     print(f"ddtrack sweep: {spec.runs} runs x {len(spec.controllers)} controllers "
           f"({spec.trajectory} / Test {spec.test})", file=sys.stderr)
-    res = sweep.run_sweep(cfg, spec, args.jobs, sweep.progress_bar())
+    res = sweep.run_sweep(cfg, spec, args.jobs, sweep.progress_bar(), dask=args.dask)
     text = sweep.table(res)
     print(text)
     out = Path(args.out)

@@ -3,17 +3,19 @@ uniformly within +-spread of nominal, and a fresh noise seed, per run; the contr
 nominal design.
 
 Run i draws its factors and noise seed from SeedSequence([seed, i]) only, so a run's result does
-not depend on which controllers are swept, on the chunking or on the number of workers. Every
-controller sees the same M plants and noise (paired comparison).
+not depend on which controllers are swept, on the chunking, on the number of workers or on where
+they run (a process pool here, or a Dask cluster). Every controller sees the same M plants and noise
+(paired comparison).
 
-Speed: the runs of one chunk share one `Plant` in batch mode (the one plant model, with array
-state and per-run parameters), and one firmware `Tracker` per run, as an MCU would run it. Chunks
-go to a process pool.
+Cost: each run is `loop.run_case` on its own perturbed plant (the compiled plant where it can be
+had), so a sweep costs its runs; the runs are cut into chunks whose size and count follow the number
+of runs and of workers (`plan`), and a sweep too small to repay starting workers runs in this process.
 """
 from __future__ import annotations
 
 import math
 import os
+import resource
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -22,18 +24,18 @@ from typing import Callable
 
 import numpy as np
 from ddtrack.codegen.config import TRAJECTORIES, Config, RobotConfig
-from ddtrack.codegen.design import Design, design
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS, Measurement
-from ddtrack.hil.sim import metrics, scenarios
-from ddtrack.hil.sim.loop import ControllerSide, fill_measurement, split_controller
-from ddtrack.hil.sim.plant import Plant
-from ddtrack.hil.sim.scenarios import Scenario
+from ddtrack.firmware import ARITHMETICS
+from ddtrack.hil.can.design import NodeDesign, node_design
+from ddtrack.hil.sim import loop, metrics, scenarios
+from ddtrack.hil.sim.loop import split_controller
 from ddtrack.hil.studies.paper import PAPER
 
 SWEPT = ("J", "B", "Ra", "La", "km", "kb")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
-MAX_CHUNK = 250  # runs per batch: large enough that numpy's per-call cost is amortized
+MAX_CHUNK = 50  # runs per task at most: a lost worker loses little, progress stays live
+CHUNKS_PER_WORKER = 4  # tasks per worker: the workers finish together even when one is slowed
+MIN_RUNS_PER_WORKER = 4  # a worker is started only for at least this many runs (a run: ~10-30 ms)
 
 
 @dataclass(frozen=True)
@@ -75,94 +77,34 @@ def draw(spec: SweepSpec, i: int) -> tuple[np.ndarray, int]:
     return factors, int(rng.integers(0, 2**31 - 1))
 
 
-def batch_robot(nominal: RobotConfig, factors: np.ndarray) -> RobotConfig:
-    """A RobotConfig whose swept fields are arrays of shape (M,) (factors: (M, len(SWEPT)))."""
-    return replace(nominal, **{name: getattr(nominal, name) * factors[:, j] for j, name in enumerate(SWEPT)})
+def perturbed(nominal: RobotConfig, factors: np.ndarray) -> RobotConfig:
+    """The nominal robot with the swept fields scaled by `factors` (SWEPT order)."""
+    return replace(nominal, **{name: getattr(nominal, name) * float(factors[j]) for j, name in enumerate(SWEPT)})
 
 
-class BatchPlantSide:
-    """M simulators stepped together: one batch `Plant`, per-run noise, the logs the metrics need."""
-
-    def __init__(self, scs: list[Scenario], robot: RobotConfig) -> None:
-        sc = scs[0]
-        self.m = len(scs)
-        self.scenario = sc
-        self.plant = Plant(robot, sc.ts, sc.substeps, sc.load, batch=True)
-        self.plant.reset(*(np.full(self.m, v) for v in sc.start), *(np.zeros(self.m) for _ in range(4)))
-        self.noise = np.stack([s.noise for s in scs], axis=1)  # (n, M, 4)
-        self.pose_noise = None if sc.pose_noise is None else np.stack([s.pose_noise for s in scs], axis=1)
-        self.meas = [Measurement() for _ in range(self.m)]
-        n = sc.n_steps
-        self.pose = np.zeros((n, self.m, 3))
-        self.torque = np.zeros((n, self.m, 2))
-        self.wheel = np.zeros((n, self.m, 2))  # true w_r, w_l
-        self.wheel_ref = np.zeros((n, self.m, 2))  # the firmware's reference (filled by run_batch)
-        self.k = 0
-
-    def measure(self) -> list[Measurement]:
-        p, k = self.plant, self.k
-        pose = np.stack([p.x, p.y, p.theta], axis=1)
-        self.pose[k] = pose
-        self.torque[k] = np.stack(p.torques(), axis=1)
-        self.wheel[k] = np.stack([p.w_r, p.w_l], axis=1)
-        true_wi = np.stack([p.w_r, p.w_l, p.i_r, p.i_l], axis=1).tolist()
-        noise = self.noise[k].tolist()
-        poses = pose.tolist()
-        pn = None if self.pose_noise is None else self.pose_noise[k].tolist()
-        for j, m in enumerate(self.meas):
-            fill_measurement(m, true_wi[j], noise[j], poses[j], None if pn is None else pn[j])
-        return self.meas
-
-    def apply(self, v_r: np.ndarray, v_l: np.ndarray) -> None:
-        self.plant.step(v_r, v_l)
-        self.k += 1
-
-    def results(self) -> list[tuple[float, float, float, bool]]:
-        """(EM, REM, LEM, diverged) per run, by the same metric code as every other run."""
-        zd = self.scenario.zd[: self.k]
-        out = []
-        for j in range(self.m):
-            pose = self.pose[:, j, :]
-            m = metrics.compute(pose, zd, self.torque[:, j, :], self.scenario.ts)
-            out.append((m.em, m.rem, m.lem, metrics.diverged(pose, self.wheel[:, j, :], self.wheel_ref[:, j, :])))
-        return out
-
-
-def run_batch(d: Design, scs: list[Scenario], robot: RobotConfig, controller: str,
-              arith: str = "float") -> list[tuple[float, float, float, bool]]:
-    """M closed-loop runs of `controller` (nominal design `d`) on M plants `robot` at once."""
-    sides = [ControllerSide(d, sc, controller, arith) for sc in scs]
-    sim = BatchPlantSide(scs, robot)
-    v_r = np.zeros(len(scs))
-    v_l = np.zeros(len(scs))
-    refs = [side.tracker.ref for side in sides]
-    for k in range(scs[0].n_steps):
-        ref_k = sim.wheel_ref[k]
-        for j, (side, m) in enumerate(zip(sides, sim.measure())):
-            out = side.step(k, m)
-            v_r[j] = out.v_r
-            v_l[j] = out.v_l
-            ref_k[j, 0] = refs[j].w_r
-            ref_k[j, 1] = refs[j].w_l
-        sim.apply(v_r, v_l)
-    return sim.results()
-
-
-_DESIGNS: dict[Config, Design] = {}
-
-
-def _chunk(args: tuple[Config, SweepSpec, str, list[int]]) -> tuple[str, list[int], list[tuple]]:
-    cfg, spec, controller, idx = args
-    c = cfg.robot_set(spec.param_set)
-    if c not in _DESIGNS:
-        _DESIGNS[c] = design(c)
-    d = _DESIGNS[c]
-    draws = [draw(spec, i) for i in idx]
-    factors = np.array([f for f, _ in draws])
-    scs = [scenarios.build(c, spec.trajectory, spec.test, seed=s) for _, s in draws]
+def run_one(d: NodeDesign, spec: SweepSpec, controller: str, i: int) -> tuple[float, float, float, bool]:
+    """(EM, REM, LEM, diverged) of run i of `controller`: run_case on run i's plant and noise."""
+    factors, seed = draw(spec, i)
+    c = d.config
+    sc = scenarios.build(c, spec.trajectory, spec.test, seed=seed)
     with np.errstate(all="ignore"):
-        res = run_batch(d, scs, batch_robot(c.robot, factors), controller, spec.arith)
-    return controller, idx, res
+        res = loop.run_case(d, sc, controller, spec.arith, robot=perturbed(c.robot, factors))
+        rec = res.record
+        dv = metrics.diverged(rec.pose, rec.wheel, rec.wheel_ref)
+    m = res.metrics
+    return m.em, m.rem, m.lem, dv
+
+
+Chunk = list[tuple[str, int]]  # (controller, run index) pairs
+
+
+def _chunk(args: tuple[NodeDesign, SweepSpec, Chunk]) -> list[tuple[str, int, float, float, float, bool]]:
+    d, spec, pairs = args
+    return [(c, i, *run_one(d, spec, c, i)) for c, i in pairs]
+
+
+def _chunk_dask(d: NodeDesign, spec: SweepSpec, pairs: Chunk):
+    return _chunk((d, spec, pairs))
 
 
 @dataclass
@@ -176,51 +118,76 @@ class SweepResult:
     diverged: dict[str, np.ndarray]
     wall_time: float
     jobs: int
+    cpu_time: float = float("nan")  # this process and its worker processes (nan where not measurable: Dask)
+    backend: str = "in-process"
 
     def quantiles(self, controller: str) -> np.ndarray:
         return np.quantile(self.em[controller], QUANTILES)
 
 
-def chunks(spec: SweepSpec, jobs: int) -> list[list[int]]:
-    size = max(1, min(MAX_CHUNK, math.ceil(spec.runs / max(1, 2 * jobs))))
-    return [list(range(a, min(spec.runs, a + size))) for a in range(0, spec.runs, size)]
+def plan(spec: SweepSpec, jobs: int) -> tuple[int, list[Chunk]]:
+    """(workers, chunks): no more workers than the runs repay, about CHUNKS_PER_WORKER chunks each
+    (in this process, about 20 chunks: they only pace the progress bar)."""
+    pairs = [(c, i) for c in spec.controllers for i in range(spec.runs)]
+    workers = max(1, min(jobs, len(pairs) // MIN_RUNS_PER_WORKER))
+    per = CHUNKS_PER_WORKER * workers if workers > 1 else 20
+    size = max(1, min(MAX_CHUNK, math.ceil(len(pairs) / per)))
+    return workers, [pairs[a:a + size] for a in range(0, len(pairs), size)]
+
+
+def _cpu_seconds() -> float:
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
-              progress: Callable[[int, int, int, int], None] | None = None) -> SweepResult:
-    """All runs of all controllers; `progress(done_chunks, n_chunks, done_runs, n_runs)`."""
+              progress: Callable[[int, int, int, int], None] | None = None, dask: str | None = None) -> SweepResult:
+    """All runs of all controllers; `progress(done_chunks, n_chunks, done_runs, n_runs)`.
+
+    `dask`: None (a process pool of `jobs` workers here), 'local' / 'local:N' (a Dask LocalCluster of N
+    worker processes on loopback) or a scheduler address ('tcp://host:8786'): see `dask_sweep`."""
     spec.check()
-    cfg.robot_set(spec.param_set)
-    jobs = max(1, jobs or os.cpu_count() or 1)
-    work = [(cfg, spec, c, idx) for c in spec.controllers for idx in chunks(spec, jobs)]
+    c = cfg.robot_set(spec.param_set)
+    d = node_design(c)  # python-control only when the frozen design is not cached
     n_runs = spec.runs * len(spec.controllers)
-    t0 = time.perf_counter()
-    em = {c: np.full(spec.runs, np.nan) for c in spec.controllers}
-    rem = {c: np.full(spec.runs, np.nan) for c in spec.controllers}
-    lem = {c: np.full(spec.runs, np.nan) for c in spec.controllers}
-    div = {c: np.zeros(spec.runs, dtype=bool) for c in spec.controllers}
-    done = 0
+    t0, cpu0 = time.perf_counter(), _cpu_seconds()
+    em = {k: np.full(spec.runs, np.nan) for k in spec.controllers}
+    rem = {k: np.full(spec.runs, np.nan) for k in spec.controllers}
+    lem = {k: np.full(spec.runs, np.nan) for k in spec.controllers}
+    div = {k: np.zeros(spec.runs, dtype=bool) for k in spec.controllers}
+    seen: set[tuple[str, int]] = set()
 
-    def take(i_chunk: int, result) -> None:
-        nonlocal done
-        c, idx, res = result
-        for i, (e, r, l, dv) in zip(idx, res):
-            em[c][i], rem[c][i], lem[c][i], div[c][i] = e, r, l, dv
-        done += len(idx)
+    def take(i_chunk: int, n_chunks: int, rows) -> None:
+        for k, i, e, r, l_, dv in rows:
+            if (k, i) in seen:  # a retried chunk whose first result also arrived: count it once
+                continue
+            seen.add((k, i))
+            em[k][i], rem[k][i], lem[k][i], div[k][i] = e, r, l_, dv
         if progress:
-            progress(i_chunk, len(work), done, n_runs)
+            progress(i_chunk, n_chunks, len(seen), n_runs)
 
-    if jobs == 1:
-        for n, w in enumerate(work, 1):
-            take(n, _chunk(w))
+    if dask is not None:
+        from ddtrack.hil.studies import dask_sweep
+
+        workers, backend = dask_sweep.run(dask, d, spec, take)
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(_chunk, w) for w in work]
-            for n, fut in enumerate(as_completed(futures), 1):
-                take(n, fut.result())
+        workers, work = plan(spec, max(1, jobs or os.cpu_count() or 1))
+        backend = "in-process" if workers == 1 else f"process pool of {workers}"
+        if workers == 1:
+            for n, w in enumerate(work, 1):
+                take(n, len(work), _chunk((d, spec, w)))
+        else:
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                futures = [pool.submit(_chunk, (d, spec, w)) for w in work]
+                for n, fut in enumerate(as_completed(futures), 1):
+                    take(n, len(work), fut.result())
+    if len(seen) != n_runs:
+        raise RuntimeError(f"sweep: {n_runs - len(seen)} of {n_runs} runs have no result")
     draws = [draw(spec, i) for i in range(spec.runs)]
+    cpu = _cpu_seconds() - cpu0 if dask is None else float("nan")
     return SweepResult(spec=spec, factors=np.array([f for f, _ in draws]), noise_seeds=[s for _, s in draws],
-                       em=em, rem=rem, lem=lem, diverged=div, wall_time=time.perf_counter() - t0, jobs=jobs)
+                       em=em, rem=rem, lem=lem, diverged=div, wall_time=time.perf_counter() - t0, jobs=workers,
+                       cpu_time=cpu, backend=backend)
 
 
 def progress_bar(stream=sys.stderr) -> Callable[[int, int, int, int], None]:
@@ -259,7 +226,7 @@ def table(res: SweepResult) -> str:
                    f"{eff:11.4g} | {int(res.diverged[c].sum()):8d}")
     out.append("")
     out.append(f"EM distribution per controller (paired: every controller saw the same {s.runs} plants and noise); "
-               f"wall time {res.wall_time:.1f} s on {res.jobs} worker(s)")
+               f"wall time {res.wall_time:.1f} s, {res.backend}")
     return "\n".join(out)
 
 
@@ -277,7 +244,8 @@ def as_json(res: SweepResult) -> dict:
                   "results": {c: {"EM": float(res.em[c][i]), "REM": float(res.rem[c][i]), "LEM": float(res.lem[c][i]),
                                   "diverged": bool(res.diverged[c][i])} for c in s.controllers}}
                  for i in range(s.runs)],
-        "wall_time_s": res.wall_time, "jobs": res.jobs,
+        "wall_time_s": res.wall_time, "cpu_time_s": None if res.cpu_time != res.cpu_time else res.cpu_time,
+        "jobs": res.jobs, "backend": res.backend,
     }
 
 
