@@ -6,9 +6,15 @@ link, studies, command line).
 """
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("ddtrack")
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
+
+def __getattr__(name: str):
+    # `ddtrack.__version__` on first use: importlib.metadata costs a tenth of a second, paid by every command.
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            return version("ddtrack")
+        except PackageNotFoundError:  # a source tree that was never installed
+            return "0+unknown"
+    raise AttributeError(f"module 'ddtrack' has no attribute {name!r}")

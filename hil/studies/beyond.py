@@ -15,15 +15,18 @@ import os
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
-from ddtrack.codegen.design import Design
 from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.sim.loop import ControllerSide, run_case
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.reproduce import Row, Task, _design, fmt
+
+if TYPE_CHECKING:  # python-control: only where a design is made
+    from ddtrack.codegen.design import Design
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
                       "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")

@@ -11,14 +11,16 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
-from typing import Callable, Iterable
+from typing import TYPE_CHECKING, Callable, Iterable
 
 import numpy as np
 from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
-from ddtrack.codegen.design import Design, design
 from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.sim.loop import CaseResult, run_case
 from ddtrack.hil.studies.paper import PAPER
+
+if TYPE_CHECKING:  # python-control comes with the design tooling: imported only where a design is made
+    from ddtrack.codegen.design import Design
 
 PARAM_SETS = ("calibrated", "printed")
 
@@ -78,8 +80,25 @@ _DESIGNS: dict[Config, Design] = {}
 
 def _design(c: Config) -> Design:
     if c not in _DESIGNS:
+        from ddtrack.codegen.design import design
+
         _DESIGNS[c] = design(c)
     return _DESIGNS[c]
+
+
+_FROZEN: dict[Config, object] = {}
+
+
+def _frozen(c: Config):
+    """What a run needs of the design (config and firmware parameters): this process's design if it made
+    one, else the HIL design cache (hil/can/design.py), which imports python-control only on a miss."""
+    if c in _DESIGNS:
+        return _DESIGNS[c]
+    if c not in _FROZEN:
+        from ddtrack.hil.can.design import node_design
+
+        _FROZEN[c] = node_design(c)
+    return _FROZEN[c]
 
 
 def row_from_result(task: Task, res: CaseResult) -> Row:
@@ -99,7 +118,7 @@ def row_from_result(task: Task, res: CaseResult) -> Row:
 def run_task(args: tuple[Config, Task]) -> Row:
     cfg, task = args
     c = config_for(cfg, task)
-    d = _design(c)
+    d = _frozen(c)
     sc = scenarios.build(d.config, task.trajectory, task.test, start=task.start)
     with np.errstate(all="ignore"):
         res = run_case(d, sc, task.controller, task.arith)
