@@ -19,7 +19,8 @@ def register(sub) -> None:
 def cmd_bench(args) -> int:
     repeat = 1 if args.quick else args.repeat
     t0 = time.perf_counter()
-    sections = [bench.sim_speed(repeat), bench.alloc_per_step(), bench.peak_rss_reproduce()]
+    sections = [bench.sim_speed(repeat), bench.sweep_scaling(args), bench.startup(args), bench.alloc_per_step(),
+                bench.peak_rss_reproduce()]
     for fn in bench.EXTRA_SECTIONS.values():
         sections.append(fn(args))
     cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}")

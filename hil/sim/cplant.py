@@ -53,7 +53,7 @@ class CMeas(Structure):
 class RecordS(Structure):
     _fields_ = [("p", POINTER(Params)), ("s", POINTER(State)), ("n", c_int32)] + \
                [(n, POINTER(c_double)) for n in ("pose", "wheel", "torque", "volt", "wheel_ref", "noise", "pose_noise")] + \
-               [("meas", CMeas)]
+               [("meas", CMeas), ("k", c_int32), ("cmd", c_double * 4)]
 
 
 _LIB: ctypes.CDLL | None = None
@@ -107,6 +107,11 @@ def lib() -> ctypes.CDLL | None:
     dll.ddp_run_fw.argtypes = [POINTER(RecordS), c_void_p, c_void_p, c_void_p, c_void_p, c_int64, c_void_p, c_void_p]
     for f in (dll.ddp_step, dll.ddp_sample, dll.ddp_advance, dll.ddp_quantize_meas, dll.ddp_run_fw):
         f.restype = None
+    # Called once a period with a byref() record: no argtypes, so ctypes passes the pointer as it is
+    # (argtypes conversion costs about as much as the plant's arithmetic).
+    period = ctypes.CDLL(str(path)).ddp_period
+    period.restype = None
+    dll.period = period
     _LIB = dll
     return _LIB
 

@@ -221,14 +221,16 @@ def _run_c_plant(ctl: ControllerSide, sim: PlantSide) -> None:
     cr = _recorder(sim)
     pr, dll = cr.ref, sim.plant.lib
     dll.ddp_sample(pr, 0)
-    adv = dll.ddp_advance
+    period, cmd = dll.period, cr.r.cmd
+    cr.r.k = 0
     m = cr.r.meas
     tracker = ctl.tracker
     step, ref = tracker.step, tracker.ref
     zd = [Pose(*z) for z in ctl._zd]  # N+1 records made once: no per-step copies
     for k in range(sc.n_steps):
         out = step(m, zd[k], zd[k + 1])
-        adv(pr, k, out.v_r, out.v_l, ref.w_r, ref.w_l)
+        cmd[0], cmd[1], cmd[2], cmd[3] = out.v_r, out.v_l, ref.w_r, ref.w_l
+        period(pr)
     sim.k = sc.n_steps
 
 

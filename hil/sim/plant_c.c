@@ -7,6 +7,7 @@
  * ddp_sample        record sample k (pose, wheel speeds, motor torques) and write the noisy
  *                   measurement (w_r, w_l, i_r, i_l and the pose fix x, y, wrap(theta)) of sample k
  * ddp_advance       record volt[k] and wheel_ref[k], step, then ddp_sample(k + 1): one call a period
+ * ddp_period        the same with k and the inputs in the record (one pointer argument)
  * ddp_quantize_meas the measurement as the firmware's integer record, as firmware_py/fixed.py does
  * ddp_run_fw        a whole run with the C fixed-point firmware's top level (a function pointer to
  *                   ddt_tracker_step: this file does not link the firmware), no Python in the loop
@@ -42,6 +43,8 @@ typedef struct {
     const double *noise;      /* (n, 4) */
     const double *pose_noise; /* (n, 3) or NULL */
     ddp_meas meas;            /* the measurement of the current sample */
+    int32_t k;                /* ddp_period: the current sample */
+    double cmd[4];            /* ddp_period: v_r, v_l, wd_r, wd_l of sample k, set by the caller */
 } ddp_record;
 
 static const double PI = 3.141592653589793;      /* math.pi */
@@ -146,6 +149,12 @@ void ddp_advance(ddp_record *r, int32_t k, double v_r, double v_l, double wd_r, 
         r->wheel_ref[2 * k] = wd_r; r->wheel_ref[2 * k + 1] = wd_l;
     }
     ddp_sample(r, k + 1);
+}
+
+/* ddp_advance for sample r->k with r->cmd, then k + 1: one pointer argument, the cheapest ctypes call */
+void ddp_period(ddp_record *r) {
+    ddp_advance(r, r->k, r->cmd[0], r->cmd[1], r->cmd[2], r->cmd[3]);
+    r->k++;
 }
 
 /* firmware_py/fixed.py quantize: floor(x 2^frac + 1/2) saturated to int32, NaN -> 0. */

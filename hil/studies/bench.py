@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import platform
-import resource
 import subprocess
 import sys
 import time
@@ -56,22 +55,210 @@ def _available_ariths() -> list[str]:
     return out
 
 
+def _best_cpu(fn, repeat: int) -> float:
+    """Best CPU time (time.process_time) of `repeat` calls: a single-threaded run's own work, which a busy
+    shared machine inflates far less than wall time."""
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        best = min(best, time.process_time() - t0)
+    return best
+
+
+def _c_firmware(d):
+    """The C firmware library for design `d` (no sanitizer), or the reason it cannot be had."""
+    from ddtrack.codegen.cbuild import build
+
+    try:
+        return build.load(d.firmware, sanitize=""), ""
+    except Exception as exc:  # noqa: BLE001 - no compiler / make: the row says so
+        return None, str(exc).splitlines()[0]
+
+
+SIM_TARGET = 10.0  # issue 16: ddtrack >= 10x the fair python-control peer
+
+
 def sim_speed(repeat: int) -> Section:
+    from ddtrack.codegen.cbuild.bindings import CTopTracker
+    from ddtrack.hil.sim import cplant
+
     sec = Section("Simulation speed (closed loop, calibrated set, circle / Test 2, 3000 steps)")
     cfg = config_mod.load().robot_set("calibrated")
     d = design(cfg)
     sc = scenarios.build(cfg, "circle", 2)
     n = sc.n_steps
-    sec.add("| controller | arithmetic | ddtrack steps/s | python-control steps/s | ratio |")
-    sec.add("|---|---|---|---|---|")
+    lib, why = _c_firmware(d)
+    c_plant = cplant.lib() is not None
+    sec.add("Steps per second of CPU time (`time.process_time`, best of the repeats; each run is one thread). "
+            "Every row is the same loop: desired poses in, reference generator, wheel-speed controller, plant "
+            "(RK4, 10 sub-steps of 1 ms, ZOH), seeded measurement noise, poses out; the peers agree with ddtrack "
+            "to 1e-12 m (python-control) and 1e-9 m (solve_ivp), tests/test_peer.py.")
+    sec.add("")
+    sec.add("- **ddtrack**: `run_case` with the compiled plant (`plant='c'`, hil/sim/plant_c.c, bit-identical to "
+            "the Python plant) and the firmware named in the column: firmware_py (float or fixed point, in Python) "
+            "or the C firmware (c_export, fixed point, via ctypes; bit-identical to firmware_py fixed). "
+            "`python plant`: the same with `plant='python'`, the readable reference." +
+            ("" if c_plant else f" (C plant unavailable here: {cplant.why()}; the Python plant ran)"))
+    sec.add("- **nlsys** (the fair python-control peer; the ratio column is against it): the whole loop as ONE "
+            "discrete `control.nlsys`, its update on plain floats with RK4 written out by hand, run by "
+            "`control.input_output_response` (hil/sim/peer.py `nlsys_loop`).")
+    sec.add("- **solve_ivp** (the fair scipy peer): the same controller code each period, the plant by "
+            "`scipy.integrate.solve_ivp` (RK45, rtol 1e-8, atol 1e-10) over the period (`ivp_loop`).")
+    sec.add("- **blocks** (the peer before issue 16): plant and controller as two `nlsys` joined by `interconnect`, "
+            "the plant's RK4 on numpy 7-vectors, the reference an input (`closed_loop`).")
+    sec.add("")
+    sec.add("| controller | firmware | ddtrack steps/s | python plant | nlsys | **ratio** | solve_ivp | ratio | "
+            "blocks | ratio |")
+    sec.add("|---|---|---|---|---|---|---|---|---|---|")
     for kind in CONTROLLERS:
-        ref = loop.run_case(d, sc, kind).record.wheel_ref
-        t_peer = _best(lambda: peer.closed_loop(d, sc, kind, ref), repeat) if kind != "flc" else None
-        for arith in _available_ariths():
-            t_ours = _best(lambda: loop.run_case(d, sc, kind, arith), repeat)
-            peer_txt = f"{n / t_peer:,.0f}" if t_peer else "- (no fuzzy block)"
-            ratio = f"{t_peer / t_ours:.1f}" if t_peer else "-"
-            sec.add(f"| {kind} | {arith} | {n / t_ours:,.0f} | {peer_txt} | {ratio} |")
+        peers = {}
+        if kind != "flc":
+            ref = loop.run_case(d, sc, kind).record.wheel_ref
+            peers = {"nlsys": _best_cpu(lambda: peer.nlsys_loop(d, sc, kind), repeat),
+                     "ivp": _best_cpu(lambda: peer.ivp_loop(d, sc, kind), 1),
+                     "blocks": _best_cpu(lambda: peer.closed_loop(d, sc, kind, ref), 1)}
+        rows = [(f"firmware_py {a}", a, None) for a in _available_ariths()]
+        rows.append(("C (c_export) fixed", "fixed", "c"))
+        for label, arith, fw in rows:
+            if fw == "c" and lib is None:
+                sec.add(f"| {kind} | {label} | - ({why}) | | | | | | | |")
+                continue
+
+            def ours(plant):
+                tr = CTopTracker(lib, d.firmware, kind) if fw == "c" else None
+                return loop.run_case(d, sc, kind, arith, tracker=tr, plant=plant)
+
+            t_c = _best_cpu(lambda: ours("auto"), repeat)
+            t_py = _best_cpu(lambda: ours("python"), 1)
+            cells = [f"{n / t_c:,.0f}", f"{n / t_py:,.0f}"]
+            for key in ("nlsys", "ivp", "blocks"):
+                if key in peers:
+                    r = peers[key] / t_c
+                    cells += [f"{n / peers[key]:,.0f}", f"**{r:.1f}**" if key == "nlsys" else f"{r:.1f}"]
+                else:
+                    cells += ["- (no fuzzy block)" if key == "nlsys" else "-", "-"]
+            sec.add(f"| {kind} | {label} | " + " | ".join(cells) + " |")
+    sec.add("")
+    sec.add(f"Target (issue 16): ratio >= {SIM_TARGET:g} against the nlsys peer for float and fixed point. The fixed "
+            "point reaches it with the C firmware; firmware_py's fixed point spends its time in Python integer "
+            "arithmetic (the Python firmware mirrors the C op for op; it is the reference, not the fast path).")
+    return sec
+
+
+SWEEP_NS = (10, 100, 1000)
+
+
+def sweep_scaling(args) -> Section:
+    """Runs per second of `ddtrack sweep` over N, on 1 and 2 workers, wall and CPU time."""
+    from ddtrack.hil.studies import sweep
+
+    sec = Section("Sweep: cost against runs and workers (lqr, circle / Test 2, 3000 steps a run)")
+    cfg = config_mod.load()
+    ns = SWEEP_NS[:2] if args.quick else SWEEP_NS
+    c = cfg.robot_set("calibrated")
+    d = design(c)
+    sc = scenarios.build(c, "circle", 2)
+    t0, c0 = time.perf_counter(), time.process_time()
+    for _ in range(10):
+        loop.run_case(d, sc, "lqr")
+    one_wall, one_cpu = (time.perf_counter() - t0) / 10, (time.process_time() - c0) / 10
+    sec.add(f"One scalar run (`run_case`, the reference for N = 10): {one_wall * 1e3:.1f} ms wall, "
+            f"{one_cpu * 1e3:.1f} ms CPU. CPU time of a sweep = this process and its worker processes (getrusage); "
+            "wall time on this shared machine includes waiting for a core, so the CPU column is the cost and the "
+            "wall column what one sees.")
+    sec.add("")
+    sec.add("| runs N | workers | wall s | runs/s (wall) | CPU s | CPU ms / run | speed-up (wall) vs 1 worker |")
+    sec.add("|---|---|---|---|---|---|---|")
+    for n in ns:
+        spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
+        walls = {}
+        for jobs in (1, 2):
+            r = sweep.run_sweep(cfg, spec, jobs)
+            walls[jobs] = r.wall_time
+            up = "" if jobs == 1 else f"{walls[1] / r.wall_time:.2f}"
+            sec.add(f"| {n} | {r.jobs} ({r.backend}) | {r.wall_time:.2f} | {n / r.wall_time:.1f} | {r.cpu_time:.2f} | "
+                    f"{r.cpu_time / n * 1e3:.1f} | {up} |")
+    sec.add("")
+    sec.add(f"N = 10 against 10 scalar runs: {10 * one_wall:.2f} s wall, {10 * one_cpu:.2f} s CPU (the sweep adds the "
+            "scenario builds, the metrics and, with 2 workers, starting them). Targets (issue 16): N = 10 no dearer "
+            "than 10 scalar runs plus start-up; 2 workers >= 1.8x on N >= 100, which needs two idle cores: compare "
+            "the CPU per run, which stays flat when the workers really run in parallel.")
+    return sec
+
+
+# A small interpreter forks the command and waits for it: a child of this (large) process would report
+# this process's resident set as its peak, since Linux keeps the pre-exec peak in the child's maxrss.
+_MEASURE = ("import os, sys, time\nt = time.perf_counter()\npid = os.fork()\nif pid == 0:\n"
+            "    fd = os.open(os.devnull, os.O_WRONLY)\n    os.dup2(fd, 1)\n    os.dup2(fd, 2)\n"
+            "    os.execv(sys.argv[1], sys.argv[1:])\n"
+            "_, st, ru = os.wait4(pid, 0)\n"
+            "print(time.perf_counter() - t, ru.ru_utime + ru.ru_stime, ru.ru_maxrss, os.waitstatus_to_exitcode(st))")
+
+
+def _run_measured(cmd: list[str]) -> tuple[float, float, float, int]:
+    """(wall s, CPU s, peak RSS MiB, exit status) of one command, from exec to exit."""
+    out = subprocess.run([sys.executable, "-S", "-c", _MEASURE, *cmd], capture_output=True, text=True,
+                         check=True).stdout.split()
+    return float(out[0]), float(out[1]), int(out[2]) / 1024, int(out[3])
+
+
+def _imports(args: list[str], module: str) -> bool:
+    """Whether `python -m ddtrack.hil.cli ARGS` imports `module` (python -X importtime lists every import)."""
+    res = subprocess.run([sys.executable, "-X", "importtime", "-m", "ddtrack.hil.cli", *args], capture_output=True,
+                         text=True)
+    return any(line.rstrip().endswith(f"| {module}") for line in res.stderr.splitlines())
+
+
+STARTUP_TARGET_HELP = 0.3  # issue 14: `ddtrack --help` in under 0.3 s
+
+
+def startup(args) -> Section:
+    sec = Section("Start-up: time and peak RSS per command (best of 5 wall times)")
+    # This interpreter's own `ddtrack` script (a `ddtrack` found first on PATH may be another install).
+    exe = Path(sys.executable).with_name("ddtrack")
+    base = [str(exe)] if exe.exists() else [sys.executable, "-m", "ddtrack.hil.cli"]
+    cases = [
+        ("`python -c pass` (this interpreter, the floor)", [sys.executable, "-c", "pass"], None),
+        ("`ddtrack --help`", base + ["--help"], ["--help"]),
+        ("`ddtrack simulate --controller lqr --trajectory circle --test 1`",
+         base + ["simulate", "--controller", "lqr", "--trajectory", "circle", "--test", "1"],
+         ["simulate", "--controller", "lqr", "--trajectory", "circle", "--test", "1"]),
+        ("`ddtrack hil controller --interface virtual` (node start up to the bus)",
+         base + ["hil", "controller", "--interface", "virtual"], ["hil", "controller", "--interface", "virtual"]),
+        ("`ddtrack hil plant --interface virtual` (node start up to the bus)",
+         base + ["hil", "plant", "--interface", "virtual"], ["hil", "plant", "--interface", "virtual"]),
+    ]
+    # Warm the design cache the way a user's first command does (simulate writes it on a miss).
+    subprocess.run(cases[2][1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    sec.add("Wall time from exec to exit; the hil node rows stop where the node opens its bus (a single node "
+            "refuses the in-process virtual bus, exit 2), which is all of its start-up. python-control: whether "
+            "the command imports it (`python -X importtime`), with the frozen design cached (hil/can/design.py).")
+    sec.add("")
+    sec.add("| command | wall s | CPU s | peak RSS MiB | exit | imports python-control | imports matplotlib |")
+    sec.add("|---|---|---|---|---|---|---|")
+    help_wall = help_cpu = floor = None
+    for label, cmd, cli_args in cases:
+        runs = [_run_measured(cmd) for _ in range(5)]
+        wall = min(r[0] for r in runs)
+        cpu = min(r[1] for r in runs)
+        rss = max(r[2] for r in runs)
+        rc = runs[-1][3]
+        ctl = mpl = "-"
+        if cli_args is not None:
+            ctl = "yes" if _imports(cli_args, "control") else "no"
+            mpl = "yes" if _imports(cli_args, "matplotlib") else "no"
+        if cli_args == ["--help"]:
+            help_wall, help_cpu = wall, cpu
+        if cli_args is None:
+            floor = wall
+        sec.add(f"| {label} | {wall:.3f} | {cpu:.3f} | {rss:.1f} | {rc} | {ctl} | {mpl} |")
+    if help_wall is not None:
+        sec.add("")
+        sec.add(f"`ddtrack --help`: {help_wall:.3f} s wall, {help_cpu:.3f} s CPU; the bare interpreter took {floor:.3f} s "
+                f"wall. Target < {STARTUP_TARGET_HELP:g} s (issue 14): "
+                f"{'met' if help_wall < STARTUP_TARGET_HELP else 'NOT met in wall time on this run'}"
+                f"{'' if help_wall < STARTUP_TARGET_HELP else (' (met in CPU time)' if help_cpu < STARTUP_TARGET_HELP else '')}.")
     return sec
 
 
@@ -106,12 +293,12 @@ def peak_rss_reproduce() -> Section:
     import tempfile
 
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "ddtrack.hil.cli", "reproduce", "--no-figures", "--jobs", "1", "--out", tmp],
-                       check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-        wall = time.perf_counter() - t0
-    kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    sec.add(f"peak RSS {kib / 1024:.1f} MiB, wall {wall:.1f} s (one process, all runs including studies)")
+        wall, _, mib, rc = _run_measured([sys.executable, "-m", "ddtrack.hil.cli", "reproduce", "--no-figures",
+                                          "--jobs", "1", "--out", tmp])
+    if rc != 0:
+        sec.add(f"`ddtrack reproduce` failed (exit {rc})")
+        return sec
+    sec.add(f"peak RSS {mib:.1f} MiB, wall {wall:.1f} s (one process, all runs including studies)")
     return sec
 
 
