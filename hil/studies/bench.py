@@ -90,7 +90,8 @@ def sim_speed(repeat: int) -> Section:
     n = sc.n_steps
     lib, why = _c_firmware(d)
     c_plant = cplant.lib() is not None
-    sec.add("Steps per second of CPU time (`time.process_time`, best of the repeats; each run is one thread). "
+    sec.add(f"Steps per second of CPU time (`time.process_time`; ddtrack and the nlsys peer: best of {max(3, repeat)} "
+            "runs timed in turn, the slow peers one run; each run is one thread). "
             "Every row is the same loop: desired poses in, reference generator, wheel-speed controller, plant "
             "(RK4, 10 sub-steps of 1 ms, ZOH), seeded measurement noise, poses out; the peers agree with ddtrack "
             "to 1e-12 m (python-control) and 1e-9 m (solve_ivp), tests/test_peer.py.")
@@ -111,31 +112,40 @@ def sim_speed(repeat: int) -> Section:
     sec.add("| controller | firmware | ddtrack steps/s | python plant | nlsys | **ratio** | solve_ivp | ratio | "
             "blocks | ratio |")
     sec.add("|---|---|---|---|---|---|---|---|---|---|")
+    fast = max(3, repeat)  # the cheap runs, repeated more: a busy machine's noise is in the minimum less
     for kind in CONTROLLERS:
-        peers = {}
-        if kind != "flc":
-            ref = loop.run_case(d, sc, kind).record.wheel_ref
-            peers = {"nlsys": _best_cpu(lambda: peer.nlsys_loop(d, sc, kind), repeat),
-                     "ivp": _best_cpu(lambda: peer.ivp_loop(d, sc, kind), 1),
-                     "blocks": _best_cpu(lambda: peer.closed_loop(d, sc, kind, ref), 1)}
         rows = [(f"firmware_py {a}", a, None) for a in _available_ariths()]
         rows.append(("C (c_export) fixed", "fixed", "c"))
+
+        def ours(arith, fw, plant):
+            tr = CTopTracker(lib, d.firmware, kind) if fw == "c" else None
+            return loop.run_case(d, sc, kind, arith, tracker=tr, plant=plant)
+
+        # Interleaved: ddtrack and the nlsys peer timed in turn, so both see the same load.
+        best: dict = {}
+        for _ in range(fast):
+            for label, arith, fw in rows:
+                if fw != "c" or lib is not None:
+                    t = _best_cpu(lambda: ours(arith, fw, "auto"), 1)
+                    best[label] = min(best.get(label, t), t)
+            if kind != "flc":
+                t = _best_cpu(lambda: peer.nlsys_loop(d, sc, kind), 1)
+                best["nlsys"] = min(best.get("nlsys", t), t)
+        if kind != "flc":
+            ref = loop.run_case(d, sc, kind).record.wheel_ref
+            best["ivp"] = _best_cpu(lambda: peer.ivp_loop(d, sc, kind), 1)
+            best["blocks"] = _best_cpu(lambda: peer.closed_loop(d, sc, kind, ref), 1)
         for label, arith, fw in rows:
-            if fw == "c" and lib is None:
+            if label not in best:
                 sec.add(f"| {kind} | {label} | - ({why}) | | | | | | | |")
                 continue
-
-            def ours(plant):
-                tr = CTopTracker(lib, d.firmware, kind) if fw == "c" else None
-                return loop.run_case(d, sc, kind, arith, tracker=tr, plant=plant)
-
-            t_c = _best_cpu(lambda: ours("auto"), repeat)
-            t_py = _best_cpu(lambda: ours("python"), 1)
+            t_c = best[label]
+            t_py = _best_cpu(lambda: ours(arith, fw, "python"), 1)
             cells = [f"{n / t_c:,.0f}", f"{n / t_py:,.0f}"]
             for key in ("nlsys", "ivp", "blocks"):
-                if key in peers:
-                    r = peers[key] / t_c
-                    cells += [f"{n / peers[key]:,.0f}", f"**{r:.1f}**" if key == "nlsys" else f"{r:.1f}"]
+                if key in best:
+                    r = best[key] / t_c
+                    cells += [f"{n / best[key]:,.0f}", f"**{r:.1f}**" if key == "nlsys" else f"{r:.1f}"]
                 else:
                     cells += ["- (no fuzzy block)" if key == "nlsys" else "-", "-"]
             sec.add(f"| {kind} | {label} | " + " | ".join(cells) + " |")
