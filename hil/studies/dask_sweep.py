@@ -1,6 +1,7 @@
 """The robustness sweep on a Dask cluster (`ddtrack sweep --dask ADDRESS | local[:N]`).
 
-The same chunks and the same per-run seeding as the process pool (`sweep.plan`, `sweep._chunk`), so
+The same chunks and the same per-run seeding as the process pool (sweep.py hands in its plan and chunk
+function), so
 the result equals the local sweep run for run. Each chunk is one Dask task carrying everything it
 needs (the frozen design, the spec, its (controller, run) pairs): a worker needs ddtrack installed
 but no design step and no shared files. Progress follows the futures as they complete. A worker that
@@ -55,24 +56,21 @@ def client_for(address: str):
         raise ParamError("--dask", address, f"no Dask scheduler answers there ({exc})") from None
 
 
-def run(address: str, design, spec, take: Callable[[int, int, list], None]) -> tuple[int, str]:
-    """Submit the sweep's chunks, hand each finished chunk's rows to `take(i, n_chunks, rows)` in the
-    order they finish; returns (worker threads, backend label)."""
+def run(address: str, fn: Callable, plan: Callable[[int], list], take: Callable[[int, int, object], None]) -> tuple[int, str]:
+    """Run `fn(chunk)` for every chunk of `plan(worker_threads)` on the cluster; hand each result to
+    `take(i, n_chunks, result)` in the order they finish; returns (worker threads, backend label)."""
     from distributed import as_completed
-
-    from ddtrack.hil.studies import sweep
 
     client, cluster = client_for(address)
     try:
         threads = max(1, sum(client.nthreads().values()))
-        _, work = sweep.plan(spec, threads)  # chunking by the cluster's size, not by this machine's
+        work = plan(threads)  # chunking by the cluster's size, not by this machine's
         tag = uuid.uuid4().hex[:8]
-        futures = [client.submit(sweep._chunk_dask, design, spec, w, key=f"ddtrack-sweep-{tag}-{n}", pure=False,
-                                 retries=RETRIES) for n, w in enumerate(work)]
+        futures = [client.submit(fn, w, key=f"ddtrack-sweep-{tag}-{n}", pure=False, retries=RETRIES)
+                   for n, w in enumerate(work)]
         for n, fut in enumerate(as_completed(futures), 1):
             take(n, len(work), fut.result())
-        label = f"dask {address} ({threads} worker thread{'s' if threads != 1 else ''})"
-        return threads, label
+        return threads, f"dask {address} ({threads} worker thread{'s' if threads != 1 else ''})"
     finally:
         client.close()
         if cluster is not None:

@@ -103,10 +103,6 @@ def _chunk(args: tuple[NodeDesign, SweepSpec, Chunk]) -> list[tuple[str, int, fl
     return [(c, i, *run_one(d, spec, c, i)) for c, i in pairs]
 
 
-def _chunk_dask(d: NodeDesign, spec: SweepSpec, pairs: Chunk):
-    return _chunk((d, spec, pairs))
-
-
 @dataclass
 class SweepResult:
     spec: SweepSpec
@@ -169,7 +165,8 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
     if dask is not None:
         from ddtrack.hil.studies import dask_sweep
 
-        workers, backend = dask_sweep.run(dask, d, spec, take)
+        workers, backend = dask_sweep.run(dask, _chunk, lambda threads: [(d, spec, w) for w in plan(spec, threads)[1]],
+                                          take)
     else:
         workers, work = plan(spec, max(1, jobs or os.cpu_count() or 1))
         backend = "in-process" if workers == 1 else f"process pool of {workers}"
