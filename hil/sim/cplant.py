@@ -161,16 +161,12 @@ class CPlant:
         s.x, s.y, s.th, s.wr, s.wl, s.ir, s.il, s.t = x, y, theta, w_r, w_l, i_r, i_l, t
         s.v_r = s.v_l = 0.0
 
-    x = property(lambda self: self.s.x)
-    y = property(lambda self: self.s.y)
-    theta = property(lambda self: self.s.th)
-    w_r = property(lambda self: self.s.wr)
-    w_l = property(lambda self: self.s.wl)
-    i_r = property(lambda self: self.s.ir)
-    i_l = property(lambda self: self.s.il)
-    t = property(lambda self: self.s.t)
-    v_r = property(lambda self: self.s.v_r)
-    v_l = property(lambda self: self.s.v_l)
+    def _field(name: str):  # noqa: N805 - a property factory used in the class body
+        return property(lambda self: getattr(self.s, name), lambda self, v: setattr(self.s, name, v))
+
+    x, y, theta, w_r, w_l = _field("x"), _field("y"), _field("th"), _field("wr"), _field("wl")
+    i_r, i_l, t, v_r, v_l = _field("ir"), _field("il"), _field("t"), _field("v_r"), _field("v_l")
+    del _field
 
     def state(self) -> tuple[float, ...]:
         s = self.s
