@@ -7,7 +7,6 @@ link, studies, command line).
 from __future__ import annotations
 
 
-
 def __getattr__(name: str):
     # `ddtrack.__version__` on first use: importlib.metadata costs a tenth of a second, paid by every command.
     if name == "__version__":

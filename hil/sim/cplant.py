@@ -161,7 +161,7 @@ class CPlant:
         s.x, s.y, s.th, s.wr, s.wl, s.ir, s.il, s.t = x, y, theta, w_r, w_l, i_r, i_l, t
         s.v_r = s.v_l = 0.0
 
-    def _field(name: str):  # noqa: N805 - a property factory used in the class body
+    def _field(name: str):  # a property factory, used in the class body only
         return property(lambda self: getattr(self.s, name), lambda self, v: setattr(self.s, name, v))
 
     x, y, theta, w_r, w_l = _field("x"), _field("y"), _field("th"), _field("wr"), _field("wl")

@@ -101,6 +101,11 @@ def sim_speed(repeat: int) -> Section:
             "or the C firmware (c_export, fixed point, via ctypes; bit-identical to firmware_py fixed). "
             "`python plant`: the same with `plant='python'`, the readable reference." +
             ("" if c_plant else f" (C plant unavailable here: {cplant.why()}; the Python plant ran)"))
+    sec.add("  Why a C plant and not numba: the project already builds host C with its toolchain and binds it with "
+            "ctypes (codegen/cbuild), so it adds no dependency and no JIT warm-up to every process (numba's import "
+            "and first compile cost more than a whole run); written in the Python plant's order of operations and "
+            "built with -ffp-contract=off, it is bit-identical to it (tests/test_plant.py), and it can step with the "
+            "C firmware with no Python in between (the `C (c_export)` rows: one C call a run).")
     sec.add("- **nlsys** (the fair python-control peer; the ratio column is against it): the whole loop as ONE "
             "discrete `control.nlsys`, its update on plain floats with RK4 written out by hand, run by "
             "`control.input_output_response` (hil/sim/peer.py `nlsys_loop`).")
@@ -117,7 +122,7 @@ def sim_speed(repeat: int) -> Section:
         rows = [(f"firmware_py {a}", a, None) for a in _available_ariths()]
         rows.append(("C (c_export) fixed", "fixed", "c"))
 
-        def ours(arith, fw, plant):
+        def ours(arith, fw, plant, kind=kind):
             tr = CTopTracker(lib, d.firmware, kind) if fw == "c" else None
             return loop.run_case(d, sc, kind, arith, tracker=tr, plant=plant)
 
@@ -126,21 +131,21 @@ def sim_speed(repeat: int) -> Section:
         for _ in range(fast):
             for label, arith, fw in rows:
                 if fw != "c" or lib is not None:
-                    t = _best_cpu(lambda: ours(arith, fw, "auto"), 1)
+                    t = _best_cpu(lambda a=arith, f=fw: ours(a, f, "auto"), 1)
                     best[label] = min(best.get(label, t), t)
             if kind != "flc":
-                t = _best_cpu(lambda: peer.nlsys_loop(d, sc, kind), 1)
+                t = _best_cpu(lambda k=kind: peer.nlsys_loop(d, sc, k), 1)
                 best["nlsys"] = min(best.get("nlsys", t), t)
         if kind != "flc":
             ref = loop.run_case(d, sc, kind).record.wheel_ref
-            best["ivp"] = _best_cpu(lambda: peer.ivp_loop(d, sc, kind), 1)
-            best["blocks"] = _best_cpu(lambda: peer.closed_loop(d, sc, kind, ref), 1)
+            best["ivp"] = _best_cpu(lambda k=kind: peer.ivp_loop(d, sc, k), 1)
+            best["blocks"] = _best_cpu(lambda k=kind, r=ref: peer.closed_loop(d, sc, k, r), 1)
         for label, arith, fw in rows:
             if label not in best:
                 sec.add(f"| {kind} | {label} | - ({why}) | | | | | | | |")
                 continue
             t_c = best[label]
-            t_py = _best_cpu(lambda: ours(arith, fw, "python"), 1)
+            t_py = _best_cpu(lambda a=arith, f=fw: ours(a, f, "python"), 1)
             cells = [f"{n / t_c:,.0f}", f"{n / t_py:,.0f}"]
             for key in ("nlsys", "ivp", "blocks"):
                 if key in best:
@@ -216,7 +221,7 @@ def _run_measured(cmd: list[str]) -> tuple[float, float, float, int]:
 def _imports(args: list[str], module: str) -> bool:
     """Whether `python -m ddtrack.hil.cli ARGS` imports `module` (python -X importtime lists every import)."""
     res = subprocess.run([sys.executable, "-X", "importtime", "-m", "ddtrack.hil.cli", *args], capture_output=True,
-                         text=True)
+                         text=True, check=False)
     return any(line.rstrip().endswith(f"| {module}") for line in res.stderr.splitlines())
 
 
@@ -240,7 +245,7 @@ def startup(args) -> Section:
          base + ["hil", "plant", "--interface", "virtual"], ["hil", "plant", "--interface", "virtual"]),
     ]
     # Warm the design cache the way a user's first command does (simulate writes it on a miss).
-    subprocess.run(cases[2][1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(cases[2][1], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=False)
     sec.add("Wall time from exec to exit; the hil node rows stop where the node opens its bus (a single node "
             "refuses the in-process virtual bus, exit 2), which is all of its start-up. python-control: whether "
             "the command imports it (`python -X importtime`), with the frozen design cached (hil/can/design.py).")
