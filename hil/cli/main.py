@@ -18,6 +18,24 @@ COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
     "params", "simulate", "reproduce", "hil", "tune_flc", "codegen", "bench", "fixed", "sweep"))
 
 
+def package_version() -> str:
+    """The installed distribution's version (`ddtrack.__version__`)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("ddtrack")
+    except PackageNotFoundError:
+        return "0+unknown"
+
+
+class _Version(argparse.Action):
+    """--version, looked up only when asked for (importlib.metadata would cost every command its import)."""
+
+    def __call__(self, parser, namespace, values, option_string=None) -> None:
+        print(f"ddtrack {package_version()}")
+        parser.exit()
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str) -> None:  # argparse's own errors, same format and status
         self.print_usage(sys.stderr)
@@ -58,6 +76,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The full parser; with `argv`, only the command it names is imported and registered in full (the
     others are listed by name and help), which keeps `ddtrack --help` and every command's start-up light."""
     parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     wanted = None
     if argv is not None:
