@@ -172,8 +172,8 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
     `observer(k, controller_side)` after each firmware step, e.g. to log the outer loop's estimate;
     `tracker`: see ControllerSide; `plant`: see PlantSide). Without links and observer, a C plant is
     stepped by one C call a period that also logs and measures; with the C firmware's top level
-    (`CTopTracker`) the period is two C calls and no float boundary in Python. Every path gives the
-    same numbers to the last bit (tests/test_plant.py)."""
+    (`CTopTracker`, unless its estimator takes the external fix) the whole run is one C call. Every
+    path gives the same numbers to the last bit (tests/test_plant.py)."""
     ctl = ControllerSide(design, scenario, controller, arith, flc_path, tracker)
     sim = PlantSide(design, scenario, robot, plant)
     if isinstance(sim.plant, cplant.CPlant) and meas_link is None and volt_link is None and observer is None:
