@@ -12,6 +12,7 @@ import importlib.util
 import sys
 
 from ddtrack.codegen.errors import DdtrackError
+from ddtrack.hil.cli.common import add_quiet
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
@@ -87,6 +88,7 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
             sub.add_parser(short[0], help=short[1], add_help=False)
         else:
             importlib.import_module(name).register(sub)
+    add_quiet(parser)
     return parser
 
 
