@@ -31,7 +31,13 @@ if TYPE_CHECKING:
     from ddtrack.hil.sim.loop import CaseResult
     from ddtrack.hil.sim.scenarios import Scenario
 
-__version__ = package_version()
+
+def __getattr__(name: str):
+    # `__version__` on first use: importlib.metadata costs a tenth of a second that every command would pay.
+    if name == "__version__":
+        return package_version()
+    raise AttributeError(f"module 'ddtrack' has no attribute {name!r}")
+
 
 PARAM_SETS = ("calibrated", "printed")
 ARITHMETICS = _PY_ARITHMETICS + C_ARITHMETICS  # what `run` takes (ddtrack.hil.sim.loop.SIM_ARITHMETICS)

@@ -7,7 +7,6 @@ from pathlib import Path
 
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.cli.common import note
-from ddtrack.hil.studies import bench
 
 DEFAULT_OUT = "out/benchmarks.md"
 DOCS = "docs/benchmarks.md"  # committed; relative to the repository root, where the command runs
@@ -24,12 +23,15 @@ def register(sub) -> None:
 
 
 def cmd_bench(args) -> int:
+    from ddtrack.hil.studies import bench  # python-control and the peers: only when benchmarking
+
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
     out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
     repeat = 1 if args.quick else args.repeat
     t0 = time.perf_counter()
     steps = [("simulation speed", lambda: bench.sim_speed(repeat)), ("allocations per step", bench.alloc_per_step),
+             ("sweep scaling", lambda: bench.sweep_scaling(args)), ("start-up", lambda: bench.startup(args)),
              ("peak memory of reproduce", bench.peak_rss_reproduce)]
     steps += [(name, lambda fn=fn: fn(args)) for name, fn in bench.EXTRA_SECTIONS.items()]
     sections = []

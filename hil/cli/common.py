@@ -2,13 +2,13 @@
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 import threading
 import time
 from collections.abc import Callable
 
-import numpy as np
 from ddtrack.codegen.cbuild import C_ARITHMETICS
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS
@@ -44,7 +44,7 @@ def parse_start(text: str | None):
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
         vals = ()
-    if len(vals) != 3 or not all(np.isfinite(vals)):
+    if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
         raise ParamError("--start", text, "must be 'path', 'origin' or 'x,y,theta'")
     return vals
 
