@@ -119,18 +119,52 @@ class Config:
 _POS = "pos"
 _NONNEG = "nonneg"
 
+# Physical range of every field, [lo, hi] in the unit of defaults.toml, where each is stated in the
+# field's comment (tests/test_robust_params.py checks the two agree). Outside it the design step's
+# numbers stop meaning anything (a 1e-308 inertia, a 1e308 s period) long before the numerical
+# libraries notice, so a value outside is refused here, naming the field.
+RANGES: dict[str, tuple[float, float]] = {
+    "robot.J": (1e-6, 10.0), "robot.B": (0.0, 10.0), "robot.Ra": (1e-3, 100.0), "robot.La": (1e-6, 1.0),
+    "robot.km": (1e-4, 10.0), "robot.kb": (0.0, 10.0), "robot.r": (1e-3, 1.0), "robot.d": (1e-2, 10.0),
+    "robot.v_sat": (0.1, 1000.0),
+    "control.Ts": (1e-4, 1.0), "control.u_max": (0.1, 1000.0),
+    "lqr.Q": (-1e6, 1e6), "lqr.R": (-1e6, 1e6),
+    "pid.kp": (0.0, 1e4), "pid.ki": (0.0, 1e4), "pid.kd": (0.0, 1e4), "pid.N": (1e-3, 1e5),
+    "flc.e_max": (1e-3, 1e4), "flc.de_max": (1e-3, 1e4), "flc.out_max": (1e-4, 1000.0),
+    "flc.resolution": (2, 1000),
+    "scenario.circle_diameter": (0.01, 100.0), "scenario.circle_period": (0.1, 3600.0),
+    "scenario.s_duration": (0.1, 3600.0), "scenario.figure8_period": (0.1, 3600.0),
+    "scenario.noise_power": (0.0, 1.0), "scenario.noise_seed": (0, 2**63 - 1), "scenario.start": (-1e3, 1e3),
+    "scenario.substeps": (1, 1000),
+    "beyond.lqi_Q": (-1e6, 1e6), "beyond.lqi_R": (-1e6, 1e6),
+    "beyond.kx": (1e-3, 1e3), "beyond.ky": (1e-3, 1e4), "beyond.kth": (1e-3, 1e3), "beyond.dv_max": (1e-3, 100.0),
+    "beyond.domega_max": (1e-3, 1000.0), "beyond.wheel_accel_max": (1e-3, 1e5),
+    "beyond.ext_sigma_xy": (1e-6, 10.0), "beyond.ext_sigma_theta": (1e-6, 10.0),
+}
 
-def _number(section: str, name: str, value: Any, check: str) -> float:
+
+def _in_range(key: str, field: str, value: Any, v: float) -> None:
+    lo, hi = RANGES[key]
+    if not lo <= v <= hi:
+        show = lambda x: str(x) if isinstance(x, int) else f"{x:g}"
+        raise ParamError(field, value, f"must lie in [{show(lo)}, {show(hi)}] (its physical range, see `ddtrack params`)")
+
+
+def _number(section: str, name: str, value: Any, check: str, key: str | None = None) -> float:
     field = f"{section}.{name}"
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ParamError(field, value, "must be a number")
-    v = float(value)
+    try:
+        v = float(value)
+    except OverflowError:  # a TOML integer beyond double range
+        raise ParamError(field, value, "must be finite") from None
     if not math.isfinite(v):
         raise ParamError(field, value, "must be finite")
     if check == _POS and not v > 0.0:
         raise ParamError(field, value, "must be > 0")
     if check == _NONNEG and not v >= 0.0:
         raise ParamError(field, value, "must be >= 0")
+    _in_range(key or field, field, value, v)
     return v
 
 
@@ -140,14 +174,20 @@ def _integer(section: str, name: str, value: Any, minimum: int) -> int:
         raise ParamError(field, value, "must be an integer")
     if value < minimum:
         raise ParamError(field, value, f"must be >= {minimum}")
+    _in_range(field, field, value, value)
+    return value
+
+
+def _string(field: str, value: Any, choices: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ParamError(field, value, f"must be one of {', '.join(choices)}")
     return value
 
 
 def _beyond(t: dict) -> BeyondConfig:
     sec = "beyond"
     _take(sec, t, BeyondConfig)
-    if t["estimator"] not in ESTIMATORS:
-        raise ParamError("beyond.estimator", t["estimator"], f"must be one of {', '.join(ESTIMATORS)}")
+    _string("beyond.estimator", t["estimator"], ESTIMATORS)
     return BeyondConfig(
         lqi_Q=_matrix(sec, "lqi_Q", t["lqi_Q"], 6), lqi_R=_matrix(sec, "lqi_R", t["lqi_R"], 2),
         kx=_number(sec, "kx", t["kx"], _POS), ky=_number(sec, "ky", t["ky"], _POS),
@@ -167,7 +207,7 @@ def _matrix(section: str, name: str, value: Any, n: int) -> tuple[tuple[float, .
     ):
         raise ParamError(field, value, f"must be a {n}x{n} matrix (list of {n} lists of {n} numbers)")
     return tuple(
-        tuple(_number(section, f"{name}[{i}][{j}]", x, "any") for j, x in enumerate(row))
+        tuple(_number(section, f"{name}[{i}][{j}]", x, "any", key=field) for j, x in enumerate(row))
         for i, row in enumerate(value)
     )
 
@@ -208,7 +248,8 @@ def _start(value: Any) -> str | tuple[float, float, float]:
             raise ParamError("scenario.start", value, "must be 'path', 'origin' or [x, y, theta]")
         return value
     if isinstance(value, list) and len(value) == 3:
-        return tuple(_number("scenario", f"start[{i}]", v, "any") for i, v in enumerate(value))  # type: ignore[return-value]
+        return tuple(_number("scenario", f"start[{i}]", v, "any", key="scenario.start")  # type: ignore[return-value]
+                     for i, v in enumerate(value))  # type: ignore[return-value]
     raise ParamError("scenario.start", value, "must be 'path', 'origin' or [x, y, theta]")
 
 
@@ -223,7 +264,7 @@ def parse(data: dict) -> Config:
     for k, v in cal_t.items():
         if k not in _ROBOT_CHECKS:
             raise ParamError(f"calibrated.{k}", v, "unknown field (must be a robot field)")
-        calibrated[k] = _number("calibrated", k, v, _ROBOT_CHECKS[k])
+        calibrated[k] = _number("calibrated", k, v, _ROBOT_CHECKS[k], key=f"robot.{k}")
 
     t = _take("control", _table(data, "control"), ControlConfig)
     control = ControlConfig(Ts=_number("control", "Ts", t["Ts"], _POS),
@@ -237,18 +278,14 @@ def parse(data: dict) -> Config:
                     kd=_number("pid", "kd", t["kd"], _NONNEG), N=_number("pid", "N", t["N"], _POS))
 
     t = _take("flc", _table(data, "flc"), FlcConfig)
-    mode = t["mode"]
-    if mode not in FLC_MODES:
-        raise ParamError("flc.mode", mode, f"must be one of {', '.join(FLC_MODES)}")
+    mode = _string("flc.mode", t["mode"], FLC_MODES)
     flc = FlcConfig(e_max=_number("flc", "e_max", t["e_max"], _POS),
                     de_max=_number("flc", "de_max", t["de_max"], _POS),
                     out_max=_number("flc", "out_max", t["out_max"], _POS),
                     resolution=_integer("flc", "resolution", t["resolution"], 2), mode=mode)
 
     t = _take("scenario", _table(data, "scenario"), ScenarioConfig)
-    if t["noise_convention"] not in NOISE_CONVENTIONS:
-        raise ParamError("scenario.noise_convention", t["noise_convention"],
-                         f"must be one of {', '.join(NOISE_CONVENTIONS)}")
+    _string("scenario.noise_convention", t["noise_convention"], NOISE_CONVENTIONS)
     scenario = ScenarioConfig(
         circle_diameter=_number("scenario", "circle_diameter", t["circle_diameter"], _POS),
         circle_period=_number("scenario", "circle_period", t["circle_period"], _POS),
@@ -277,13 +314,20 @@ def load(path: str | Path | None = None) -> Config:
     """Load and validate a parameter file (the defaults when `path` is None)."""
     p = Path(path) if path is not None else DEFAULTS_PATH
     try:
-        text = p.read_text(encoding="utf-8")
+        raw = p.read_bytes()
     except OSError as exc:
         raise ParamError("params file", str(p), f"cannot be read ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamError("params file", str(p), f"is not UTF-8 text (byte 0x{raw[exc.start]:02X} at offset "
+                                                f"{exc.start})") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ParamError("params file", str(p), f"is not valid TOML ({exc})") from None
+    except RecursionError:
+        raise ParamError("params file", str(p), "nests arrays or tables too deeply to be a parameter file") from None
     return parse(data)
 
 

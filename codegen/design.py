@@ -17,6 +17,7 @@ from ddtrack.codegen.design_beyond import (  # the project's own controllers, SP
     design_beyond,
 )
 from ddtrack.codegen.errors import DesignError
+from ddtrack.codegen.guard import check_derived, guarded
 from ddtrack.codegen.lq import check_weight
 from ddtrack.codegen.scaling import ScalingReport, scale
 from ddtrack.firmware.params import (
@@ -135,7 +136,27 @@ class Design:
         return bool(np.max(np.abs(self.pid_poles)) < 1.0)
 
 
+_DEFAULTS: list[Config] = []
+
+
+def _reference(cfg: Config) -> Config:
+    """The default parameter set (printed or calibrated) nearest `cfg`: what a numerical failure is blamed against."""
+    if not _DEFAULTS:
+        from ddtrack.codegen.config import load
+
+        base = load()
+        _DEFAULTS.extend([base.robot_set("printed"), base.robot_set("calibrated")])
+    return min(_DEFAULTS, key=lambda ref: sum(a != b for a, b in zip(vars(ref.robot).values(), vars(cfg.robot).values())))
+
+
 def design(cfg: Config) -> Design:
+    """The design of `cfg`. Derived quantities are checked first; inside, every numerical warning is an error,
+    reported as one DesignError naming the field(s) responsible."""
+    check_derived(cfg)
+    return guarded(_design, cfg, _reference)
+
+
+def _design(cfg: Config) -> Design:
     robot, ts = cfg.robot, cfg.control.Ts
     ad, bd = discretize(robot, ts)
     q = np.array(cfg.lqr.Q, dtype=float)

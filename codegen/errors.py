@@ -1,6 +1,12 @@
 """Typed errors of the offline tooling; messages name the field and the value."""
 from __future__ import annotations
 
+import reprlib
+
+# Short, one-line, recursion-safe reprs: a value in a message may be a 5000-deep list or a megabyte string.
+_REPR = reprlib.Repr()
+_REPR.maxlevel, _REPR.maxlist, _REPR.maxstring, _REPR.maxother = 3, 8, 60, 60
+
 
 class DdtrackError(Exception):
     """Base of every error ddtrack reports to a user as one line."""
@@ -11,7 +17,7 @@ class ParamError(DdtrackError, ValueError):
         self.field = field
         self.value = value
         self.reason = reason
-        super().__init__(f"{field} = {value!r}: {reason}")
+        super().__init__(f"{field} = {_REPR.repr(value)}: {reason}")
 
 
 class DesignError(DdtrackError, ValueError):

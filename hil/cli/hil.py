@@ -274,20 +274,12 @@ def main(argv: list[str] | None = None) -> int:
     """`python -m ddtrack.hil.cli.hil ...` = `ddtrack hil ...` without loading the other commands (and their imports)."""
     import sys
 
-    from ddtrack.codegen.errors import DdtrackError
-    from ddtrack.hil.cli.main import _Parser
+    from ddtrack.hil.cli.main import _Parser, run_command
 
     parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
     register(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
     args = parser.parse_args(["hil", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return int(args.func(args) or 0)
-    except DdtrackError as exc:
-        print(f"ddtrack: error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("ddtrack: interrupted", file=sys.stderr)
-        return 130
+    return run_command(args)
 
 
 if __name__ == "__main__":

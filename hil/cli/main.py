@@ -6,8 +6,11 @@ line `ddtrack: error: ...` and exit with status 2; never a traceback.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import signal
 import sys
+import threading
 
 from ddtrack.codegen.errors import DdtrackError
 
@@ -17,9 +20,8 @@ COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's own errors, same format and status
-        self.print_usage(sys.stderr)
-        print(f"ddtrack: error: {message}", file=sys.stderr)
+    def error(self, message: str) -> None:  # argparse's own errors: the same one line and status as ours
+        print(f"ddtrack: error: {' '.join(message.split())} (see `{self.prog} --help`)", file=sys.stderr)
         sys.exit(2)
 
 
@@ -31,17 +33,47 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+class Terminated(BaseException):
+    """SIGTERM, raised like KeyboardInterrupt so that every `finally` (staging folders, worker pools) runs."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    raise Terminated
+
+
+@contextlib.contextmanager
+def _sigterm_raises():
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.func(args) or 0)
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def run_command(args) -> int:
+    """`args.func(args)` with the exits every command shares: 2 on a DdtrackError, 130 on SIGINT, 143 on SIGTERM;
+    each with one line on stderr and no traceback."""
+    try:
+        with _sigterm_raises():
+            return int(args.func(args) or 0)
     except DdtrackError as exc:
         print(f"ddtrack: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("ddtrack: interrupted", file=sys.stderr)
+        print("ddtrack: interrupted (SIGINT)", file=sys.stderr)
         return 130
+    except Terminated:
+        print("ddtrack: terminated (SIGTERM)", file=sys.stderr)
+        return 143
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    return run_command(args)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +23,7 @@ from ddtrack.hil.sim.loop import ControllerSide, run_case
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.reproduce import Row, Task, _design, fmt
+from ddtrack.hil.studies.pool import pool_map
 
 BEYOND_CONTROLLERS = ("lqi", "lqr+pose", "pid+pose", "flc+pose", "lqi+pose",
                       "lqr+pose+ext", "pid+pose+ext", "flc+pose+ext", "lqi+pose+ext")
@@ -123,8 +123,7 @@ def odometry_drift(cfg: Config, d: Design, seeds: int = 16, jobs: int | None = N
     if jobs <= 1:
         res = list(map(_drift_run, work))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            res = list(pool.map(_drift_run, work))
+        res = list(pool_map(_drift_run, work, jobs))
     c = d.config
     q_th = d.beyond.odometry.q_th
     out = []

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 from ddtrack.codegen import scaling
@@ -10,6 +9,7 @@ from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
 from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import run_case
 from ddtrack.hil.studies import reproduce
+from ddtrack.hil.studies.pool import pool_map
 
 
 def facts(d, lut: bool = True) -> dict:
@@ -101,8 +101,7 @@ def compare(cfg, param_set: str, jobs: int | None) -> list[dict]:
     if jobs <= 1:
         res = list(map(_em_case, tasks))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            res = list(pool.map(_em_case, tasks, chunksize=1))
+        res = list(pool_map(_em_case, tasks, jobs))
     table: dict = {}
     for tr, te, c, a, em in res:
         table.setdefault((tr, te, c), {})[a] = em

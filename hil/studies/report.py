@@ -4,7 +4,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES
 from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import CONTROLLER_NAMES, PAPER
 from ddtrack.hil.studies.reproduce import Check, Row, fmt
+from ddtrack.hil.studies.pool import pool_map
 
 
 def _ratio(ours: float, paper: float | None) -> str:
@@ -110,8 +110,7 @@ def figures(rows: list[Row], out_dir: Path, param_set: str = "calibrated", jobs:
     jobs = jobs or min(len(work), os.cpu_count() or 1)
     if jobs <= 1:
         return list(map(_figure, work))
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        return list(pool.map(_figure, work))
+    return list(pool_map(_figure, work, jobs))
 
 
 def _figure(job) -> Path:

@@ -9,7 +9,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import Callable, Iterable
 
@@ -19,6 +18,7 @@ from ddtrack.codegen.design import Design, design
 from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.sim.loop import CaseResult, run_case
 from ddtrack.hil.studies.paper import PAPER
+from ddtrack.hil.studies.pool import pool_map
 
 PARAM_SETS = ("calibrated", "printed")
 
@@ -145,11 +145,10 @@ def run_tasks(cfg: Config, tasks: list[Task], jobs: int | None = None,
             if progress:
                 progress(i, len(tasks), row)
         return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for i, row in enumerate(pool.map(run_task, work, chunksize=1), 1):
-            rows.append(row)
-            if progress:
-                progress(i, len(tasks), row)
+    for i, row in enumerate(pool_map(run_task, work, jobs), 1):
+        rows.append(row)
+        if progress:
+            progress(i, len(tasks), row)
     return rows
 
 

@@ -16,7 +16,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields, replace
 from typing import Callable
 
@@ -30,6 +29,7 @@ from ddtrack.hil.sim.loop import ControllerSide, fill_measurement, split_control
 from ddtrack.hil.sim.plant import Plant
 from ddtrack.hil.sim.scenarios import Scenario
 from ddtrack.hil.studies.paper import PAPER
+from ddtrack.hil.studies.pool import pool_map
 
 SWEPT = ("J", "B", "Ra", "La", "km", "kb")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
@@ -214,10 +214,8 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
         for n, w in enumerate(work, 1):
             take(n, _chunk(w))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            futures = [pool.submit(_chunk, w) for w in work]
-            for n, fut in enumerate(as_completed(futures), 1):
-                take(n, fut.result())
+        for n, (_, result) in enumerate(pool_map(_chunk, work, jobs, ordered=False), 1):
+            take(n, result)
     draws = [draw(spec, i) for i in range(spec.runs)]
     return SweepResult(spec=spec, factors=np.array([f for f, _ in draws]), noise_seeds=[s for _, s in draws],
                        em=em, rem=rem, lem=lem, diverged=div, wall_time=time.perf_counter() - t0, jobs=jobs)

@@ -1,0 +1,219 @@
+"""All-or-nothing output: every command's files go to a temporary folder beside the target first.
+
+`check_dir` / `check_file` refuse an `--out` that cannot be written (a file where a folder is
+wanted, a read-only or missing parent that cannot be created) before any work starts.
+`OutputDir` is the staging folder: the command writes into it, and on success it is moved into
+place with a manifest (`MANIFEST.sha256`, `sha256sum -c` format) written last; on an exception,
+SIGINT or SIGTERM it is removed, so no partial set is left looking complete. `verify` is the
+readers' check of a folder against its manifest.
+
+Here (not in hil/) because `codegen --out` needs it too; only the standard library is used.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import os
+import shutil
+import signal
+import tempfile
+import threading
+from pathlib import Path
+from typing import Iterator
+
+from ddtrack.codegen.errors import ParamError
+
+MANIFEST = "MANIFEST.sha256"
+_STAGE = ".ddtrack-partial-"  # staging folders: .ddtrack-partial-<pid>-<name>-<random>
+
+
+def _first_existing(p: Path) -> Path:
+    while not p.exists():
+        if p.parent == p:
+            break
+        p = p.parent
+    return p
+
+
+def _check_parent(option: str, target: Path) -> None:
+    anc = _first_existing(target.parent)
+    if not anc.is_dir():
+        raise ParamError(option, str(target), f"cannot be created: {anc} is not a folder")
+    if not os.access(anc, os.W_OK | os.X_OK):
+        raise ParamError(option, str(target), f"cannot be created: {anc} is not writable")
+
+
+def check_dir(option: str, path: str | os.PathLike) -> Path:
+    """`path` is, or can be made, a writable folder. Creates nothing."""
+    p = Path(path)
+    if str(path) == "":
+        raise ParamError(option, str(path), "must name a folder")
+    if p.exists():
+        if not p.is_dir():
+            raise ParamError(option, str(p), "is a file, not a folder")
+        if not os.access(p, os.W_OK | os.X_OK):
+            raise ParamError(option, str(p), "is not writable")
+    _check_parent(option, p.resolve() if p.exists() else p.absolute())
+    return p
+
+
+def check_file(option: str, path: str | os.PathLike) -> Path:
+    """`path` is, or can be made, a writable regular file. Creates nothing."""
+    p = Path(path)
+    if str(path) == "" or p.is_dir() or str(path).endswith(os.sep):
+        raise ParamError(option, str(path), "is a folder, not a file")
+    if p.exists() and not os.access(p, os.W_OK):
+        raise ParamError(option, str(p), "is not writable")
+    _check_parent(option, p.absolute())
+    return p
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM wait until the block is done (a few renames): a set is moved in whole or not at all."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = {signal.SIGINT, signal.SIGTERM}
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def sha256_file(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _files(root: Path) -> list[Path]:
+    return sorted(p for p in root.rglob("*") if p.is_file() and p.name != MANIFEST)
+
+
+def manifest_text(root: Path) -> str:
+    return "".join(f"{sha256_file(p)}  {p.relative_to(root).as_posix()}\n" for p in _files(root))
+
+
+def verify(root: str | os.PathLike) -> list[str]:
+    """Problems of folder `root` against its manifest ([] = complete and unchanged)."""
+    root = Path(root)
+    man = root / MANIFEST
+    if not man.is_file():
+        return [f"{root}: no {MANIFEST} (an incomplete or interrupted output)"]
+    problems = []
+    for line in man.read_text(encoding="utf-8").splitlines():
+        digest, _, name = line.partition("  ")
+        p = root / name
+        if not p.is_file():
+            problems.append(f"{name}: missing")
+        elif sha256_file(p) != digest:
+            problems.append(f"{name}: changed since it was written")
+    return problems
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale(parent: Path) -> None:
+    """Staging folders left by a process that no longer runs (killed with SIGKILL)."""
+    try:
+        entries = list(parent.iterdir())
+    except OSError:
+        return
+    for e in entries:
+        if e.name.startswith(_STAGE) and e.is_dir():
+            pid = e.name[len(_STAGE):].split("-", 1)[0]
+            if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+                shutil.rmtree(e, ignore_errors=True)
+
+
+class OutputDir:
+    """`with OutputDir(target, "--out") as tmp:` write into `tmp`; it replaces the set at `target` at the end.
+
+    A target that does not exist yet is created by one rename. An existing folder keeps files this
+    command does not write; the ones it writes (and whole sub-folders it writes) are replaced, its
+    manifest is removed first and written last, so an interruption between leaves no manifest.
+    """
+
+    def __init__(self, target: str | os.PathLike, option: str = "--out", manifest: bool = True) -> None:
+        self.target = check_dir(option, target)
+        self.manifest = manifest
+        self.tmp: Path | None = None
+
+    def __enter__(self) -> Path:
+        parent = self.target.absolute().parent
+        try:
+            parent.mkdir(parents=True, exist_ok=True)
+            remove_stale(parent)
+            self.tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGE}{os.getpid()}-{self.target.name}-", dir=parent))
+        except OSError as exc:
+            raise ParamError("--out", str(self.target), f"cannot be written ({exc.strerror or exc})") from None
+        return self.tmp
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        assert self.tmp is not None
+        try:
+            if exc_type is None:
+                self._commit()
+        finally:
+            shutil.rmtree(self.tmp, ignore_errors=True)
+
+    def _commit(self) -> None:
+        tmp, target = self.tmp, self.target
+        text = manifest_text(tmp) if self.manifest else None
+        try:
+            with signals_deferred():
+                if not target.exists():
+                    if text is not None:
+                        (tmp / MANIFEST).write_text(text, encoding="utf-8")
+                    os.rename(tmp, target)
+                    tmp.mkdir()  # for __exit__'s rmtree
+                    return
+                (target / MANIFEST).unlink(missing_ok=True)
+                old = tmp / ".old"
+                old.mkdir()
+                for src in sorted(tmp.iterdir()):
+                    if src.name == ".old":
+                        continue
+                    dst = target / src.name
+                    if dst.is_dir() and not dst.is_symlink():
+                        os.rename(dst, old / src.name)
+                    os.replace(src, dst)
+                if text is not None:
+                    part = target / f".{MANIFEST}.part"
+                    part.write_text(text, encoding="utf-8")
+                    os.replace(part, target / MANIFEST)
+        except OSError as exc:
+            raise ParamError("--out", str(target), f"cannot be written ({exc.strerror or exc})") from None
+
+
+def write_file(path: str | os.PathLike, text: str, option: str = "--out") -> Path:
+    """One file, atomically: a temporary file beside it, then one rename."""
+    p = check_file(option, path)
+    try:
+        p.absolute().parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f"{_STAGE}{os.getpid()}-", dir=p.absolute().parent)
+    except OSError as exc:
+        raise ParamError(option, str(p), f"cannot be written ({exc.strerror or exc})") from None
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
+            f.write(text)
+        with signals_deferred():
+            os.replace(tmp, p)
+    except OSError as exc:
+        raise ParamError(option, str(p), f"cannot be written ({exc.strerror or exc})") from None
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    return p

@@ -1,0 +1,74 @@
+"""The studies' worker pool, with a clean end on SIGINT / SIGTERM.
+
+Workers ignore SIGINT (a terminal's Ctrl-C reaches the whole process group: only the parent
+acts on it) and die quietly on SIGTERM. When the parent is interrupted it cancels what is
+queued, terminates the workers and reaps them, so neither a worker traceback, an orphan, nor
+the executor's atexit join (which waits for a worker blocked in its queue) is left behind.
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Callable, Iterable, Iterator, TypeVar
+
+T = TypeVar("T")
+R = TypeVar("R")
+
+_SIGS = {signal.SIGINT, signal.SIGTERM}
+
+
+def _init_worker() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGS)
+
+
+def _stop(pool: ProcessPoolExecutor) -> None:
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.terminate()
+    for p in procs:
+        with contextlib.suppress(Exception):
+            p.join(1.0)
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+
+
+@contextlib.contextmanager
+def _spawning() -> Iterator[None]:
+    """A worker forked here starts with SIGINT/SIGTERM blocked until its initializer has set them."""
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def pool_map(fn: Callable[[T], R], work: Iterable[T], jobs: int, ordered: bool = True) -> Iterator[R]:
+    """`fn` over `work` on `jobs` processes: results in order (or as they complete, unordered as
+    (index, result)). Interrupting the consumer stops the pool at once."""
+    items = list(work)
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker)
+    try:
+        with _spawning():
+            futures = [pool.submit(fn, w) for w in items]
+        if ordered:
+            for f in futures:
+                yield f.result()
+        else:
+            index = {f: i for i, f in enumerate(futures)}
+            for f in as_completed(futures):
+                yield index[f], f.result()  # type: ignore[misc]
+    except BaseException:
+        _stop(pool)
+        raise
+    else:
+        pool.shutdown(wait=True)
+    finally:
+        # A consumer that stops early (GeneratorExit) still must not leave workers behind.
+        if getattr(pool, "_processes", None):
+            _stop(pool)
