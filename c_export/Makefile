@@ -8,6 +8,7 @@
 #   make check-symbols   no malloc/free/printf, no C library at all, no soft-float helper, no FPU instruction
 #                        (PROBE=float adds one float operation to the size programs: it must then fail)
 #   make host-test       build/host-test/libddtrack_test.so: firmware + test shim, SANITIZE=... (the tests)
+#   make check-gen       the headers in GEN are one set (their DDT_GEN_SET hashes agree); every build checks it
 #   make clean
 #
 # GEN is the folder of the generated headers (`ddtrack codegen --out DIR`), BUILD the output folder.
@@ -51,17 +52,28 @@ SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 # (AEABI single/double: __aeabi_f*, __aeabi_d*, __aeabi_[ui]2[fd], __aeabi_l2f...; GCC's __*sf*/__*df*).
 FORBIDDEN := '^(malloc|calloc|realloc|free|_?printf|puts|putchar|sprintf|snprintf|memset|memcpy|memmove|_sbrk|__aeabi_[fd][a-z0-9]+|__aeabi_[a-z0-9]*2[fd]|__aeabi_[fd]2[a-z0-9]*|__[a-z]+[sd]f[0-9]?|__[a-z]+[sd]f[a-z0-9]*)$$'
 
-.PHONY: all host host-test cm4f cm0 size check-symbols clean
+.PHONY: all host host-test cm4f cm0 size check-symbols check-gen clean
 all: host cm4f cm0
+
+# ---- the generated headers are one set ---------------------------------------------------------
+# `ddtrack codegen` stamps every header with the hash of its whole set (DDT_GEN_SET); a folder that
+# mixes headers of two runs (an interrupted or hand-copied update) is refused before anything builds.
+check-gen:
+	@set -e; hs=$$(for f in $(GEN)/ddtrack_*.h; do \
+	  h=$$(sed -n 's/^#define DDT_GEN_SET \(0x[0-9a-f]*\)$$/\1/p' "$$f"); \
+	  [ -n "$$h" ] || { echo "$$f: no header-set hash; run ddtrack codegen --out $(GEN)" >&2; exit 1; }; \
+	  echo "$$h"; done | sort -u); \
+	[ "$$(echo "$$hs" | wc -l)" -eq 1 ] || { echo "$(GEN): headers from different ddtrack codegen runs" \
+	  "($$(echo $$hs)); run ddtrack codegen --out $(GEN) again" >&2; exit 1; }
 
 # ---- host ----------------------------------------------------------------------------------------
 host: $(BUILD)/host/libddtrack.so
-$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS)
+$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS) | check-gen
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_CFLAGS) -shared -o $@ $(SRCS)
 
 host-test: $(BUILD)/host-test/libddtrack_test.so
-$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c
+$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c | check-gen
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_TEST_CFLAGS) -shared -o $@ $(SRCS) test/ddt_test_shim.c
 
@@ -69,7 +81,7 @@ $(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c
 define arm_target
 # $(1): name, $(2): CPU flags
 $(1): $$(BUILD)/$(1)/libddtrack.a
-$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS)
+$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS) | check-gen
 	@mkdir -p $$(@D)
 	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -c -o $$@ $$<
 $$(BUILD)/$(1)/libddtrack.a: $$(patsubst src/%.c,$$(BUILD)/$(1)/obj/%.o,$$(SRCS))

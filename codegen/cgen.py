@@ -28,6 +28,7 @@ import tempfile
 from pathlib import Path
 
 from ddtrack.codegen.errors import DdtrackError
+from ddtrack.codegen.output import STAGE_PREFIX, remove_stale, signals_deferred
 from ddtrack.firmware.fixed import (
     BAM_PER_RAD,
     INT32_MAX,
@@ -517,8 +518,31 @@ GENERATORS = {
 
 
 def generate(params: FirmwareParams) -> dict[str, str]:
-    """File name -> text, for every generated header."""
-    return {name: gen(params) for name, gen in GENERATORS.items()}
+    """File name -> text, for every generated header, each stamped with the hash of the whole set."""
+    return stamp_set({name: gen(params) for name, gen in GENERATORS.items()})
+
+
+def set_hash(files: dict[str, str]) -> str:
+    """60-bit hash of a header set (names and texts): a C preprocessor number."""
+    h = hashlib.sha256()
+    for name in sorted(files):
+        h.update(name.encode() + b"\0" + files[name].encode() + b"\0")
+    return "0x" + h.hexdigest()[:15]
+
+
+def stamp_set(files: dict[str, str]) -> dict[str, str]:
+    """Put the set's hash into every header, after its banner, with a preprocessor check: a unit that includes
+    headers of two sets fails to compile, and `make` compares the hashes of all headers in GEN first."""
+    h = set_hash(files)
+    out = {}
+    for name, text in files.items():
+        end = text.index(" */\n") + 4
+        check = (f"/* Header set {h}: the same in every header of one `ddtrack codegen` run. */\n"
+                 f"#ifndef DDT_GEN_SET\n#define DDT_GEN_SET {h}\n#elif DDT_GEN_SET != {h}\n"
+                 f'#error "{name} is from another ddtrack codegen run than a header included before it"\n'
+                 f"#endif\n")
+        out[name] = text[:end] + check + text[end:]
+    return out
 
 
 def write_outputs(files: dict[str, str], out_dir: str | Path) -> list[Path]:
@@ -530,7 +554,8 @@ def write_outputs(files: dict[str, str], out_dir: str | Path) -> list[Path]:
     created = not out.exists()
     try:
         out.mkdir(parents=True, exist_ok=True)
-        tmp = Path(tempfile.mkdtemp(prefix=".ddtrack-codegen-", dir=out))
+        remove_stale(out)
+        tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-codegen-", dir=out))
     except OSError as exc:
         raise CodegenError(f"cannot write to {out}: {exc.strerror or exc}") from None
     moved: list[tuple[Path, Path | None]] = []  # (target, backup of what it replaced)
@@ -538,21 +563,25 @@ def write_outputs(files: dict[str, str], out_dir: str | Path) -> list[Path]:
         for name, text in files.items():
             (tmp / name).write_text(text, encoding="utf-8", newline="\n")
         (tmp / ".old").mkdir()
-        for name in files:
-            target = out / name
-            backup = None
-            if target.exists():
-                backup = tmp / ".old" / name
-                shutil.copy2(target, backup)
-            os.replace(tmp / name, target)
-            moved.append((target, backup))
+        with signals_deferred():  # SIGINT/SIGTERM wait for the renames (or their undoing) to finish
+            try:
+                for name in files:
+                    target = out / name
+                    backup = None
+                    if target.exists():
+                        backup = tmp / ".old" / name
+                        shutil.copy2(target, backup)
+                    os.replace(tmp / name, target)
+                    moved.append((target, backup))
+            except OSError:
+                for target, backup in reversed(moved):
+                    if backup is None:
+                        target.unlink(missing_ok=True)
+                    else:
+                        os.replace(backup, target)
+                raise
         return [out / name for name in files]
     except OSError as exc:
-        for target, backup in reversed(moved):
-            if backup is None:
-                target.unlink(missing_ok=True)
-            else:
-                os.replace(backup, target)
         raise CodegenError(f"cannot write the headers to {out} ({exc.strerror or exc}); nothing was changed") from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)

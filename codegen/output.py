@@ -24,7 +24,9 @@ from typing import Iterator
 from ddtrack.codegen.errors import ParamError
 
 MANIFEST = "MANIFEST.sha256"
-_STAGE = ".ddtrack-partial-"  # staging folders: .ddtrack-partial-<pid>-<name>-<random>
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+STAGE_PREFIX = ".ddtrack-partial-"  # staging folders: .ddtrack-partial-<pid>-<name>-<random>
 
 
 def _first_existing(p: Path) -> Path:
@@ -132,21 +134,24 @@ def remove_stale(parent: Path) -> None:
     except OSError:
         return
     for e in entries:
-        if e.name.startswith(_STAGE) and e.is_dir():
-            pid = e.name[len(_STAGE):].split("-", 1)[0]
+        if e.name.startswith(STAGE_PREFIX) and e.is_dir():
+            pid = e.name[len(STAGE_PREFIX):].split("-", 1)[0]
             if pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
                 shutil.rmtree(e, ignore_errors=True)
 
 
 class OutputDir:
-    """`with OutputDir(target, "--out") as tmp:` write into `tmp`; it replaces the set at `target` at the end.
+    """`with OutputDir(target, "--out") as d:` write into folder `d`; it becomes `target` at the end.
 
-    A target that does not exist yet is created by one rename. An existing folder keeps files this
-    command does not write; the ones it writes (and whole sub-folders it writes) are replaced, its
-    manifest is removed first and written last, so an interruption between leaves no manifest.
+    A target that does not exist, is empty, or holds an earlier set (it has a manifest) is replaced
+    whole: two renames with SIGINT/SIGTERM deferred. A folder with other files in it (no manifest)
+    keeps them; the files and sub-folders this command writes replace theirs, and the manifest is
+    written last. On an exception, SIGINT or SIGTERM the staging folder is removed.
+    `manifest=False` for folders that collect several commands' files (`simulate --out`).
     """
 
     def __init__(self, target: str | os.PathLike, option: str = "--out", manifest: bool = True) -> None:
+        self.option = option
         self.target = check_dir(option, target)
         self.manifest = manifest
         self.tmp: Path | None = None
@@ -156,10 +161,11 @@ class OutputDir:
         try:
             parent.mkdir(parents=True, exist_ok=True)
             remove_stale(parent)
-            self.tmp = Path(tempfile.mkdtemp(prefix=f"{_STAGE}{os.getpid()}-{self.target.name}-", dir=parent))
+            self.tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-{self.target.name}-", dir=parent))
+            (self.tmp / "set").mkdir(mode=0o777)  # the umask's mode, not mkdtemp's 0700
         except OSError as exc:
-            raise ParamError("--out", str(self.target), f"cannot be written ({exc.strerror or exc})") from None
-        return self.tmp
+            raise ParamError(self.option, str(self.target), f"cannot be written ({exc.strerror or exc})") from None
+        return self.tmp / "set"
 
     def __exit__(self, exc_type, exc, tb) -> None:
         assert self.tmp is not None
@@ -171,31 +177,31 @@ class OutputDir:
 
     def _commit(self) -> None:
         tmp, target = self.tmp, self.target
-        text = manifest_text(tmp) if self.manifest else None
+        stage = tmp / "set"
+        text = manifest_text(stage) if self.manifest else None
+        if text is not None:
+            (stage / MANIFEST).write_text(text, encoding="utf-8")
         try:
             with signals_deferred():
+                if target.is_dir() and ((self.manifest and (target / MANIFEST).is_file()) or not any(target.iterdir())):
+                    os.rename(target, tmp / "old")
                 if not target.exists():
-                    if text is not None:
-                        (tmp / MANIFEST).write_text(text, encoding="utf-8")
-                    os.rename(tmp, target)
-                    tmp.mkdir()  # for __exit__'s rmtree
+                    os.rename(stage, target)
                     return
                 (target / MANIFEST).unlink(missing_ok=True)
-                old = tmp / ".old"
+                old = tmp / "old"
                 old.mkdir()
-                for src in sorted(tmp.iterdir()):
-                    if src.name == ".old":
+                for src in sorted(stage.iterdir()):
+                    if src.name == MANIFEST:
                         continue
                     dst = target / src.name
                     if dst.is_dir() and not dst.is_symlink():
                         os.rename(dst, old / src.name)
                     os.replace(src, dst)
                 if text is not None:
-                    part = target / f".{MANIFEST}.part"
-                    part.write_text(text, encoding="utf-8")
-                    os.replace(part, target / MANIFEST)
+                    os.replace(stage / MANIFEST, target / MANIFEST)
         except OSError as exc:
-            raise ParamError("--out", str(target), f"cannot be written ({exc.strerror or exc})") from None
+            raise ParamError(self.option, str(target), f"cannot be written ({exc.strerror or exc})") from None
 
 
 def write_file(path: str | os.PathLike, text: str, option: str = "--out") -> Path:
@@ -203,12 +209,13 @@ def write_file(path: str | os.PathLike, text: str, option: str = "--out") -> Pat
     p = check_file(option, path)
     try:
         p.absolute().parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=f"{_STAGE}{os.getpid()}-", dir=p.absolute().parent)
+        fd, tmp = tempfile.mkstemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-", dir=p.absolute().parent)
     except OSError as exc:
         raise ParamError(option, str(p), f"cannot be written ({exc.strerror or exc})") from None
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
+        os.chmod(tmp, 0o666 & ~_UMASK)  # mkstemp's 0600 would stick to the target
         with signals_deferred():
             os.replace(tmp, p)
     except OSError as exc:

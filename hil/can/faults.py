@@ -97,6 +97,12 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
                 if not 0 <= ids <= 0x7FF:
                     raise ValueError("ids must be unused, used or a standard ID 0..0x7FF")
             params["ids"] = ids
+            dlc = params.get("dlc", "random")  # was accepted and ignored
+            if dlc != "random":
+                dlc = int(dlc, 0)
+                if not 0 <= dlc <= 8:
+                    raise ValueError("dlc must be 0..8 (classic CAN) or random")
+            params["dlc"] = dlc
             if not 0 < params["rate"] <= 20000:
                 raise ValueError("rate must be 0..20000 frames/s")
     except ValueError as exc:
@@ -107,8 +113,10 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
 class Babbler:
     """A third bus node that floods the bus with random frames until stopped."""
 
-    def __init__(self, bus_factory: Callable[[], can.BusABC], codec: cc.Codec, ids, rate: float, seed: int) -> None:
+    def __init__(self, bus_factory: Callable[[], can.BusABC], codec: cc.Codec, ids, rate: float, seed: int,
+                 dlc: int | str = "random") -> None:
         self.bus_factory = bus_factory
+        self.dlc = dlc
         self.rate = rate
         self.rng = random.Random(seed)
         used = sorted(codec.by_id)
@@ -134,7 +142,7 @@ class Babbler:
             period = 1.0 / self.rate
             nxt = time.monotonic()
             while not self._stop.is_set():
-                dlc = self.rng.randint(0, 8)
+                dlc = self.rng.randint(0, 8) if self.dlc == "random" else self.dlc
                 msg = can.Message(arbitration_id=self.rng.choice(self.ids), is_extended_id=False,
                                   data=bytes(self.rng.getrandbits(8) for _ in range(dlc)))
                 try:
@@ -240,7 +248,8 @@ class FaultInjector:
         b = self.babblers.get(s.text)
         if active and b is None and self.bus_factory is not None:
             p = s.params
-            b = self.babblers[s.text] = Babbler(self.bus_factory, self.codec, p["ids"], p["rate"], p["seed"])
+            b = self.babblers[s.text] = Babbler(self.bus_factory, self.codec, p["ids"], p["rate"], p["seed"],
+                                                  p.get("dlc", "random"))
             self.applied[s.text] += 1
             b.start()
         elif not active and b is not None and b._thread is not None and not b._stop.is_set():

@@ -4,6 +4,7 @@ from __future__ import annotations
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.cgen import generate, write_outputs
 from ddtrack.codegen.design import design
+from ddtrack.codegen.output import check_dir
 
 DEFAULT_OUT = "c_export/generated"
 
@@ -17,6 +18,7 @@ def register(sub) -> None:
 
 
 def cmd_codegen(args) -> int:
+    check_dir("--out", args.out)  # before the design: a bad folder fails in a millisecond
     cfg = config_mod.load(args.params).robot_set(args.param_set)
     files = generate(design(cfg).firmware)  # all text first: a failure leaves nothing behind
     for path in write_outputs(files, args.out):

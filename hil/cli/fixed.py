@@ -6,6 +6,7 @@ import json
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
+from ddtrack.hil.cli.common import jobs_option
 from ddtrack.hil.studies.fixed import compare, compare_text, facts, text
 from ddtrack.hil.studies.reproduce import PARAM_SETS
 
@@ -19,11 +20,13 @@ def register(sub) -> None:
     p.add_argument("--compare", action="store_true",
                    help="also run the 18 cases, and the LQI and the outer-loop controllers on the 6 rows, in float, "
                         "fixed and fixed with the FLC LUT, and print the EM differences")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes for --compare (default: one per core)")
+    jobs_option(p, "worker processes for --compare")
     p.set_defaults(func=cmd_fixed)
 
 
 def cmd_fixed(args) -> int:
+    if args.jobs is not None and not args.compare:
+        raise ParamError("--jobs", args.jobs, "applies only with --compare (nothing else runs in workers)")
     cfg = config_mod.load(args.params)
     if args.param_set not in PARAM_SETS:
         raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")

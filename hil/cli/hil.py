@@ -7,12 +7,14 @@ from pathlib import Path
 
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
+from ddtrack.codegen.output import check_dir
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
 from ddtrack.hil.can import vm
 from ddtrack.hil.can.bus import LinkError, bus_config
 from ddtrack.hil.can.nodes import LOCKSTEP, MODES, REALTIME
 from ddtrack.hil.can.run import RunSpec
+from ddtrack.hil.cli.common import MAX_STEPS, bounded_int, finite_float
 
 
 def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
@@ -27,7 +29,8 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g.add_argument("--trajectory", default=d("circle"), help=f"one of {', '.join(TRAJECTORIES)} (default circle)")
     g.add_argument("--test", default=d("1"), help="1 (no load torque, default) or 2 (the paper's load torques)")
     g.add_argument("--start", help="'path', 'origin' or 'x,y,theta' (default: the parameter file's)")
-    g.add_argument("--steps", type=int, help="run only the first N samples of the scenario")
+    g.add_argument("--steps", type=bounded_int("--steps", 1, MAX_STEPS), metavar="N",
+                   help=f"run only the first N samples of the scenario, 1..{MAX_STEPS}")
 
 
 def _bus_args(p: argparse.ArgumentParser) -> None:
@@ -42,13 +45,14 @@ def _timing_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g = p.add_argument_group("timing")
     g.add_argument("--mode", choices=MODES, default=REALTIME if defaults else None,
                    help="realtime: 10 ms wall clock (default); lockstep: the plant waits for every command")
-    g.add_argument("--cmd-timeout", type=float, metavar="S", help="plant: zero voltage after S s without a command "
+    g.add_argument("--cmd-timeout", type=finite_float("--cmd-timeout", 0.0, 3600.0), metavar="S", help="plant: zero voltage after S s without a command "
                                                                    "(default 0.05)")
-    g.add_argument("--lockstep-wait", type=float, metavar="S",
+    g.add_argument("--lockstep-wait", type=finite_float("--lockstep-wait", 0.0, 3600.0), metavar="S",
                    help="lockstep: longest wait for one frame before it counts as missing (default 0.25)")
-    g.add_argument("--peer-timeout", type=float, metavar="S",
+    g.add_argument("--peer-timeout", type=finite_float("--peer-timeout", 0.0, 3600.0), metavar="S",
                    help="abort after S s without a valid frame from the peer (default 2, lockstep max(2, 8 x wait))")
-    g.add_argument("--start-timeout", type=float, metavar="S", help="wait S s for the peer to start (default 60)")
+    g.add_argument("--start-timeout", type=finite_float("--start-timeout", 0.0, 3600.0), metavar="S",
+                   help="wait S s for the peer to start (default 60)")
     g.add_argument("--rt-priority", type=int, metavar="N", help="run the node threads under SCHED_FIFO priority N "
                                                                  "(1..99; needs root or CAP_SYS_NICE)")
 
@@ -107,12 +111,34 @@ def _spec(args) -> RunSpec:
                    param_set=args.param_set, params=args.params, start=args.start, steps=args.steps)
 
 
+def _check_options(args) -> None:
+    """Options that do not apply to the chosen mode are errors, not silently ignored."""
+    mode = getattr(args, "mode", None)
+    if getattr(args, "lockstep_wait", None) is not None and mode is not None and mode != LOCKSTEP:
+        raise ParamError("--lockstep-wait", args.lockstep_wait, f"applies only with --mode {LOCKSTEP}")
+    cfg_file = getattr(args, "can_config", None)
+    if cfg_file is not None and not Path(cfg_file).is_file():
+        raise ParamError("--can-config", cfg_file, "no such file")
+    if getattr(args, "can_context", None) is not None and cfg_file is None:
+        raise ParamError("--can-context", args.can_context, "applies only with --can-config FILE")
+
+
+def _faults(option: str, texts: list[str], codec, own) -> None:
+    """Parse every fault now, reporting it under the option the user typed."""
+    for f in texts:
+        try:
+            can_run.parse_fault(f, codec, own)
+        except ParamError as exc:
+            raise ParamError(option, exc.value, exc.reason) from None
+
+
 def _timing_kw(args) -> dict:
     return {"cmd_timeout": args.cmd_timeout, "lockstep_wait": args.lockstep_wait,
             "peer_timeout": args.peer_timeout, "start_timeout": args.start_timeout}
 
 
 def _context(args):
+    _check_options(args)
     return can_run.build_context(_spec(args), args.mode, rt_priority=args.rt_priority, **_timing_kw(args))
 
 
@@ -121,7 +147,7 @@ def _bus(args) -> dict:
 
 
 def _out(args) -> Path:
-    out = Path(args.out)
+    out = check_dir("--out", args.out)
     out.mkdir(parents=True, exist_ok=True)
     return out
 
@@ -151,7 +177,9 @@ def _node_line(role: str, s: dict) -> str:
 
 def _one_node(args, role: str, process) -> int:
     """Run one node (`plant` or `controller`) in this process and report it."""
+    check_dir("--out", args.out)
     ctx = _context(args)
+    _faults("--fault", args.fault, ctx.codec, cc.PLANT_TX if role == "plant" else cc.CTRL_TX)
     cfg = _bus(args)
     _single_process_bus(cfg, role)
     with can_run.frozen_gc():
@@ -173,13 +201,12 @@ def cmd_controller(args) -> int:
 
 
 def cmd_run(args) -> int:
+    check_dir("--out", args.out)  # before the run, not after it
     ctx = _context(args)
+    _faults("--plant-fault", args.plant_fault, ctx.codec, cc.PLANT_TX)
+    _faults("--controller-fault", args.controller_fault, ctx.codec, cc.CTRL_TX)
     cfg = _bus(args)
     out = _out(args)
-    for f in args.plant_fault:
-        can_run.parse_fault(f, ctx.codec, cc.PLANT_TX)
-    for f in args.controller_fault:
-        can_run.parse_fault(f, ctx.codec, cc.CTRL_TX)
     sc, spec = ctx.scenario, ctx.spec
     if cfg.get("interface") == "virtual":
         res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
@@ -246,6 +273,8 @@ def cmd_replay(args) -> int:
                    param_set=pick("param_set", "calibrated"), params=pick("params"), start=pick("start"),
                    steps=pick("steps"))
     mode = args.mode or link.get("mode", REALTIME)
+    if args.lockstep_wait is not None and mode != LOCKSTEP:
+        raise ParamError("--lockstep-wait", args.lockstep_wait, f"applies only with --mode {LOCKSTEP}")
     kw = {k: (v if v is not None else link.get(k)) for k, v in _timing_kw(args).items()}
     ctx = can_run.build_context(spec, mode, **kw)
     r = can_run.replay(ctx, log)

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
-from ddtrack.hil.cli.common import common_options
+from ddtrack.codegen.output import OutputDir, check_dir
+from ddtrack.hil.cli.common import common_options, jobs_option
 from ddtrack.hil.studies import beyond, report, reproduce
 
 
@@ -16,7 +17,7 @@ def register(sub) -> None:
     p = sub.add_parser("reproduce", help="the paper's section VI: 18 cases per parameter set, tables, checks, figures")
     common_options(p)
     p.add_argument("--out", metavar="DIR", default="out/reproduce", help="output folder (default out/reproduce)")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    jobs_option(p)
     p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
     p.add_argument("--no-studies", action="store_true", help="skip the sensitivity studies")
     p.add_argument("--beyond", action="store_true",
@@ -26,6 +27,7 @@ def register(sub) -> None:
 
 
 def cmd_reproduce(args) -> int:
+    check_dir("--out", args.out)  # before the runs, not after them
     cfg = config_mod.load(args.params)
     t0 = time.perf_counter()
     # Design facts first: they fail fast on a bad parameter file.
@@ -42,7 +44,6 @@ def cmd_reproduce(args) -> int:
     # The paper's tables and checks only ever see the paper's controllers.
     rows = [r for r in all_rows if not beyond.is_beyond(r.task)]
     brows = [r for r in all_rows if beyond.is_beyond(r.task)]
-    out = Path(args.out)
     text = [report.design_text(designs)]
     text.append(report.main_table(rows, "calibrated",
                                   f"Calibrated set (La = {cfg.robot_set('calibrated').robot.La * 1e3:g} mH), "
@@ -65,17 +66,20 @@ def cmd_reproduce(args) -> int:
     body = "\n\n".join(text)
     print(body)
     extra = {"arith": args.arith, "design": {ps: report.design_facts(d) for ps, d in designs.items()}}
-    report.write_results(rows, checks, extra, out)
-    (out / "report.txt").write_text(body + "\n", encoding="utf-8")
-    written = [out / "results.json", out / "results.csv", out / "report.txt"]
-    if args.beyond:
-        (out / "beyond.json").write_text(json.dumps(beyond.as_dict(brows, drift), indent=2,
-                                                    default=report._json_default) + "\n", encoding="utf-8")
-        written.append(out / "beyond.json")
-    if not args.no_figures:
-        written += report.figures(rows, out / "figures")
+    # The whole set goes to a staging folder beside --out and replaces it at the end (codegen.output).
+    with OutputDir(args.out) as out:
+        report.write_results(rows, checks, extra, out)
+        (out / "report.txt").write_text(body + "\n", encoding="utf-8")
+        written = [out / "results.json", out / "results.csv", out / "report.txt"]
         if args.beyond:
-            written += report.figures(beyond.main_rows(brows), out / "figures")
-            written += beyond.comparison_figures(rows, brows, out / "figures")
+            (out / "beyond.json").write_text(json.dumps(beyond.as_dict(brows, drift), indent=2,
+                                                        default=report._json_default) + "\n", encoding="utf-8")
+            written.append(out / "beyond.json")
+        if not args.no_figures:
+            written += report.figures(rows, out / "figures")
+            if args.beyond:
+                written += report.figures(beyond.main_rows(brows), out / "figures")
+                written += beyond.comparison_figures(rows, brows, out / "figures")
+    out = Path(args.out)
     print(f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return 0

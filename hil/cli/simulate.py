@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
+from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.hil.cli.common import check_choice, common_options, parse_start
 from ddtrack.hil.studies import beyond, reproduce
 
@@ -26,6 +27,8 @@ def register(sub) -> None:
 
 
 def cmd_simulate(args) -> int:
+    if args.out:
+        check_dir("--out", args.out)
     cfg = config_mod.load(args.params)
     check_choice("--controller", args.controller, CONTROLLERS + beyond.BEYOND_CONTROLLERS)
     check_choice("--trajectory", args.trajectory, TRAJECTORIES)
@@ -46,14 +49,18 @@ def cmd_simulate(args) -> int:
         em_t, eff_t, _ = beyond.targets(args.trajectory, int(args.test))
         print(f"target (docs/beyond.md): EM <= {em_t:.4g}, REM + LEM <= {eff_t:.3g}")
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        rec = row.record
-        cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
-                                rec["torque"]])
-        header = "t,x_d,y_d,theta_d,x,y,theta,w_rd,w_ld,w_r,w_l,v_r,v_l,tau_r,tau_l"
+        with OutputDir(args.out, manifest=False) as out:  # a folder that collects cases: no manifest
+            _write_case(args, row, d, out)
         name = f"{args.controller}_{args.trajectory}_test{args.test}_{args.param_set}"
-        np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
-        (out / f"{name}.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
-        print(f"wrote {out / (name + '.csv')} and {out / (name + '.json')}")
+        print(f"wrote {Path(args.out) / (name + '.csv')} and {Path(args.out) / (name + '.json')}")
     return 0
+
+
+def _write_case(args, row, d: dict, out: Path) -> None:
+    rec = row.record
+    cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
+                            rec["torque"]])
+    header = "t,x_d,y_d,theta_d,x,y,theta,w_rd,w_ld,w_r,w_l,v_r,v_l,tau_r,tau_l"
+    name = f"{args.controller}_{args.trajectory}_test{args.test}_{args.param_set}"
+    np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
+    (out / f"{name}.json").write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 
 from ddtrack.codegen import config as config_mod
+from ddtrack.hil.cli.common import jobs_option
 from ddtrack.hil.studies.reproduce import progress_printer
 from ddtrack.hil.studies.tune import ROBUST_TOL, fixed_deviation, tune
 
@@ -12,7 +13,7 @@ def register(sub) -> None:
     p = sub.add_parser("tune-flc", help="grid search of the FLC universes on the calibrated set")
     p.add_argument("--params", metavar="FILE")
     p.add_argument("--mode", default="incremental", choices=("incremental", "absolute"))
-    p.add_argument("--jobs", type=int, default=None)
+    jobs_option(p)
     p.set_defaults(func=cmd_tune)
 
 

@@ -48,10 +48,10 @@ class SweepSpec:
     arith: str = "float"  # the firmware's arithmetic: how the fixed-point loops hold up off-nominal
 
     def check(self) -> None:
-        if self.runs < 1:
-            raise ParamError("--runs", self.runs, "must be >= 1")
-        if self.seed < 0:
-            raise ParamError("--seed", self.seed, "must be >= 0")
+        if not 1 <= self.runs <= MAX_RUNS:
+            raise ParamError("--runs", self.runs, f"must be in [1, {MAX_RUNS}]")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ParamError("--seed", self.seed, f"must be in [0, {MAX_SEED}]")
         if not 0.0 <= self.spread < 1.0:
             raise ParamError("--spread", self.spread, "must be in [0, 1)")
         if self.trajectory not in TRAJECTORIES:
@@ -66,6 +66,10 @@ class SweepSpec:
             raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
+
+
+MAX_RUNS = 100_000  # per controller: the result arrays stay small, a run of them takes hours, not forever
+MAX_SEED = 2**63 - 1
 
 
 def draw(spec: SweepSpec, i: int) -> tuple[np.ndarray, int]:
