@@ -6,9 +6,17 @@ link, studies, command line).
 """
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
 
-try:
-    __version__ = version("ddtrack")
-except PackageNotFoundError:  # a source tree that was never installed
-    __version__ = "0+unknown"
+
+def __getattr__(name: str):
+    # Looked up on first use: importing `ddtrack` (the first thing every command does) stays cheap.
+    if name == "__version__":
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            v = version("ddtrack")
+        except PackageNotFoundError:  # a source tree that was never installed
+            v = "0+unknown"
+        globals()["__version__"] = v
+        return v
+    raise AttributeError(f"module 'ddtrack' has no attribute {name!r}")

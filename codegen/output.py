@@ -70,13 +70,75 @@ def check_file(option: str, path: str | os.PathLike) -> Path:
     return p
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised like KeyboardInterrupt so that every `finally` (staging folders, worker pools) runs."""
+
+
+# Interruption that cannot be swallowed: some libraries import optional parts under a bare `except:`,
+# which would eat the KeyboardInterrupt of a Ctrl-C. The signal is remembered and raised again every
+# REPEAT_S until the command's top level has caught it (`clear_pending`).
+REPEAT_S = 0.25
+_PENDING: list[int] = []
+
+
+def _raise_for(signum: int) -> None:
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    raise Terminated
+
+
+def _on_signal(signum, frame) -> None:
+    if not _PENDING:
+        _PENDING.append(signum)
+        signal.setitimer(signal.ITIMER_REAL, REPEAT_S, REPEAT_S)
+    _raise_for(_PENDING[0])
+
+
+def _on_alarm(signum, frame) -> None:
+    if _PENDING:
+        _raise_for(_PENDING[0])
+
+
+def raise_pending() -> None:
+    if _PENDING:
+        _raise_for(_PENDING[0])
+
+
+def clear_pending() -> None:
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
+    _PENDING.clear()
+
+
 @contextlib.contextmanager
-def signals_deferred() -> Iterator[None]:
-    """SIGINT and SIGTERM wait until the block is done (a few renames): a set is moved in whole or not at all."""
+def interruptible() -> Iterator[None]:
+    """SIGINT -> KeyboardInterrupt, SIGTERM -> Terminated, raised again until handled (main thread only)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    sigs = {signal.SIGINT, signal.SIGTERM}
+    sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)
+    old = {s: signal.getsignal(s) for s in sigs}
+    signal.signal(signal.SIGALRM, _on_alarm)
+    signal.signal(signal.SIGINT, _on_signal)
+    signal.signal(signal.SIGTERM, _on_signal)
+    try:
+        yield
+    finally:
+        clear_pending()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+DEFERRED = {signal.SIGINT, signal.SIGTERM, signal.SIGALRM}
+
+
+@contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """SIGINT and SIGTERM wait until the block is done (a few renames, a cleanup): a set is moved in whole or
+    not at all, and a staging folder is removed whole."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    sigs = DEFERRED
     old = signal.pthread_sigmask(signal.SIG_BLOCK, sigs)
     try:
         yield
@@ -171,9 +233,12 @@ class OutputDir:
         assert self.tmp is not None
         try:
             if exc_type is None:
+                if _PENDING:  # an interruption some library swallowed: nothing is committed
+                    _raise_for(_PENDING[0])
                 self._commit()
         finally:
-            shutil.rmtree(self.tmp, ignore_errors=True)
+            with signals_deferred():
+                shutil.rmtree(self.tmp, ignore_errors=True)
 
     def _commit(self) -> None:
         tmp, target = self.tmp, self.target

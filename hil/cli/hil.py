@@ -305,10 +305,12 @@ def main(argv: list[str] | None = None) -> int:
 
     from ddtrack.hil.cli.main import _Parser, run_command
 
-    parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
-    register(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
-    args = parser.parse_args(["hil", *(sys.argv[1:] if argv is None else argv)])
-    return run_command(args)
+    def parse(a):
+        parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
+        register(parser.add_subparsers(dest="command", required=True, parser_class=_Parser))
+        return parser.parse_args(["hil", *(sys.argv[1:] if a is None else a)])
+
+    return run_command(argv, parse=parse, final=argv is None)
 
 
 if __name__ == "__main__":

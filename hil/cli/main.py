@@ -6,13 +6,14 @@ line `ddtrack: error: ...` and exit with status 2; never a traceback.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
+import os
 import signal
 import sys
 import threading
 
 from ddtrack.codegen.errors import DdtrackError
+from ddtrack.codegen.output import Terminated, clear_pending, interruptible, raise_pending
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
@@ -33,47 +34,50 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class Terminated(BaseException):
-    """SIGTERM, raised like KeyboardInterrupt so that every `finally` (staging folders, worker pools) runs."""
-
-
-def _on_sigterm(signum, frame) -> None:
-    raise Terminated
-
-
-@contextlib.contextmanager
-def _sigterm_raises():
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    old = signal.signal(signal.SIGTERM, _on_sigterm)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-def run_command(args) -> int:
+def run_command(args, parse=None, final: bool = False) -> int:
     """`args.func(args)` with the exits every command shares: 2 on a DdtrackError, 130 on SIGINT, 143 on SIGTERM;
-    each with one line on stderr and no traceback."""
+    each with one line on stderr and no traceback. With `parse`, `args` are first parsed by it (inside the same
+    handling: a Ctrl-C while the commands' modules are imported ends the same way). `final` (the real command
+    line, not a test calling main(argv)): once the result is known, later signals are ignored, so one arriving
+    while the interpreter exits cannot turn a finished command into a silent death by signal."""
+    rc = None
     try:
-        with _sigterm_raises():
-            return int(args.func(args) or 0)
-    except DdtrackError as exc:
-        print(f"ddtrack: error: {exc}", file=sys.stderr)
-        return 2
+        with interruptible():
+            try:
+                if parse is not None:
+                    args = parse(args)
+                rc = int(args.func(args) or 0)
+                raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
+                return rc
+            except DdtrackError as exc:
+                print(f"ddtrack: error: {exc}", file=sys.stderr)
+                rc = 2
+                return rc
     except KeyboardInterrupt:
+        clear_pending()
         print("ddtrack: interrupted (SIGINT)", file=sys.stderr)
-        return 130
+        rc = 130
+        return rc
     except Terminated:
+        clear_pending()
         print("ddtrack: terminated (SIGTERM)", file=sys.stderr)
-        return 143
+        rc = 143
+        return rc
+    finally:
+        if final and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            if rc in (130, 143):
+                # Not through the interpreter's exit: a KeyboardInterrupt that a library swallowed during an
+                # import leaves CPython set to kill itself with SIGINT at exit, and the executors' atexit joins
+                # have nothing left to join. The outputs are cleaned up by now.
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(rc)
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    return run_command(args)
+    return run_command(argv, parse=lambda a: build_parser().parse_args(a), final=argv is None)
 
 
 if __name__ == "__main__":

@@ -32,7 +32,9 @@ def path_xy(cfg: Config, trajectory: str, t: np.ndarray) -> tuple[np.ndarray, ..
     if trajectory == "s":
         # SPEC: the logistic S; the printed 1/e^(-3X) diverges.
         xx = t - sc.s_duration / 2.0
-        yy = 1.0 / (1.0 + np.exp(-3.0 * xx))
+        from scipy.special import expit  # 1 / (1 + e^(-3X)) without overflow far from the middle
+
+        yy = expit(3.0 * xx)
         return xx, yy, np.ones_like(t), 3.0 * yy * (1.0 - yy)
     if trajectory == "eight":
         # SPEC: X = 1.4 + 0.7 sin(pi t/15), Y = 0.6 + 0.7 sin(2 pi t/15); figure8_period is X's period.

@@ -12,16 +12,19 @@ import signal
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Callable, Iterable, Iterator, TypeVar
 
+from ddtrack.codegen.output import DEFERRED, signals_deferred
+
 T = TypeVar("T")
 R = TypeVar("R")
 
-_SIGS = {signal.SIGINT, signal.SIGTERM}
 
 
 def _init_worker() -> None:
+    signal.setitimer(signal.ITIMER_REAL, 0.0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    signal.pthread_sigmask(signal.SIG_UNBLOCK, _SIGS)
+    signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, DEFERRED)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -41,7 +44,7 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 @contextlib.contextmanager
 def _spawning() -> Iterator[None]:
     """A worker forked here starts with SIGINT/SIGTERM blocked until its initializer has set them."""
-    old = signal.pthread_sigmask(signal.SIG_BLOCK, _SIGS)
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, DEFERRED)
     try:
         yield
     finally:
@@ -64,11 +67,13 @@ def pool_map(fn: Callable[[T], R], work: Iterable[T], jobs: int, ordered: bool =
             for f in as_completed(futures):
                 yield index[f], f.result()  # type: ignore[misc]
     except BaseException:
-        _stop(pool)
+        with signals_deferred():  # the repeated interruption must not cut the cleanup short
+            _stop(pool)
         raise
     else:
         pool.shutdown(wait=True)
     finally:
         # A consumer that stops early (GeneratorExit) still must not leave workers behind.
         if getattr(pool, "_processes", None):
-            _stop(pool)
+            with signals_deferred():
+                _stop(pool)
