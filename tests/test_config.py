@@ -26,7 +26,7 @@ BAD = [
     ("Ts = 0.01", "Ts = -0.01", "control.Ts = -0.01: must be > 0"),
     ("kp = 0.07425", "kp = nan", "pid.kp = nan: must be finite"),
     ("La = 0.036", "La = \"big\"", "robot.La = 'big': must be a number"),
-    ("km = 0.075\n", "", "robot.km = None: field is missing"),
+    ("km = 0.075              # [0.0001, 10] N m/A, torque constant\n", "", "robot.km = None: field is missing"),
     ("mode = \"incremental\"", "mode = \"sideways\"", "flc.mode = 'sideways'"),
     ("resolution = 100", "resolution = 1", "flc.resolution = 1: must be >= 2"),
     ("[pid]", "[pid]\nki2 = 1.0", "pid.ki2 = 1.0: unknown field"),

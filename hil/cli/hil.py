@@ -119,8 +119,6 @@ def _check_options(args) -> None:
     cfg_file = getattr(args, "can_config", None)
     if cfg_file is not None and not Path(cfg_file).is_file():
         raise ParamError("--can-config", cfg_file, "no such file")
-    if getattr(args, "can_context", None) is not None and cfg_file is None:
-        raise ParamError("--can-context", args.can_context, "applies only with --can-config FILE")
 
 
 def _faults(option: str, texts: list[str], codec, own) -> None:
