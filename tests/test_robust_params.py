@@ -7,6 +7,7 @@ runs `codegen` and `simulate` on them in process.
 from __future__ import annotations
 
 import math
+import os
 import re
 import tomllib
 import warnings
@@ -18,7 +19,7 @@ import pytest
 from ddtrack.codegen import config, guard
 from ddtrack.codegen.errors import DesignError, ParamError
 from ddtrack.hil.cli.main import main
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 BASE = config.defaults_text()
@@ -220,7 +221,7 @@ def parameter_files(draw) -> bytes:
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                 HealthCheck.too_slow], derandomize=True)
+                                                                 HealthCheck.too_slow], derandomize=os.environ.get("DDTRACK_HYPOTHESIS_RANDOM") is None)
 @given(data=parameter_files())
 def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_factory, capfd, data):
     d = tmp_path_factory.mktemp("p")
@@ -228,6 +229,7 @@ def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_facto
     p.write_bytes(data)
     gen = d / "gen"
     rc, _, err = run_cli(capfd, ["codegen", "--params", str(p), "--out", str(gen)])
+    event(f"codegen exit {rc}")
     if rc == 0:
         assert err == "", err
         assert sorted(x.name for x in gen.iterdir()) == ["ddtrack_fixed_params.h", "ddtrack_flc_tables.h",
@@ -245,6 +247,7 @@ def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_facto
     sim = d / "sim"
     rc, stdout, err = run_cli(capfd, ["simulate", "--params", str(p), "--controller", "lqi+pose", "--trajectory", "s",
                                       "--test", "2", "--out", str(sim)])
+    event(f"simulate exit {rc}")
     if rc == 0:
         assert err == "", err
         assert "EM " in stdout and len(list(sim.glob("*.csv"))) == 1
