@@ -111,7 +111,7 @@ class Config:
     scenario: ScenarioConfig
     beyond: BeyondConfig
 
-    def robot_set(self, name: str) -> "Config":
+    def robot_set(self, name: str) -> Config:
         """'printed' (Table II as printed) or 'calibrated' (with the overrides)."""
         if name == "printed":
             return self

@@ -10,8 +10,8 @@ from __future__ import annotations
 import cmath
 import contextlib
 import warnings
+from collections.abc import Callable, Iterator
 from dataclasses import fields, is_dataclass, replace
-from typing import Callable, Iterator
 
 import numpy as np
 from ddtrack.codegen.config import Config

@@ -103,6 +103,6 @@ def test_sweep_command_end_to_end(tmp_path, capsys):
 
 def test_sweep_command_bad_input_is_one_line(capsys):
     assert main(["sweep", "--runs", "0", "--out", "/tmp/never"]) == 2
-    assert "ddtrack: error: --runs = 0: must be >= 1" in capsys.readouterr().err
+    assert "ddtrack: error: argument --runs: must be an integer in [1, 100000], got '0'" in capsys.readouterr().err
     assert main(["sweep", "--controllers", "lqr,foo"]) == 2
     assert "ddtrack: error: controller = 'foo'" in capsys.readouterr().err

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 from ddtrack.codegen import config
-from ddtrack.codegen.output import MANIFEST, STAGE_PREFIX, verify
+from ddtrack.codegen.output import STAGE_PREFIX, verify
 
 MOMENTS = 20  # per command
 CONCURRENT = 4
@@ -32,7 +32,7 @@ LINE = {130: "ddtrack: interrupted (SIGINT)", 143: "ddtrack: terminated (SIGTERM
 def _short_params(path: Path) -> str:
     text = config.defaults_text()
     for name in ("circle_period", "s_duration", "figure8_period"):
-        text, n = re.subn(rf"^{name} = [0-9.]+", f"{name} = 0.3", text, flags=re.M)
+        text, n = re.subn(rf"^{name} = [0-9.]+", f"{name} = 0.3", text, flags=re.MULTILINE)
         assert n == 1
     path.write_text(text)
     return str(path)
@@ -56,7 +56,7 @@ def _session_pids(sid: int) -> list[int]:
 def _complete(cmd: str, out: Path) -> list[str]:
     if cmd == "codegen":
         heads = sorted(out.glob("ddtrack_*.h"))
-        sets = {re.search(r"^#define DDT_GEN_SET (0x[0-9a-f]+)$", h.read_text(), re.M).group(1) for h in heads}
+        sets = {re.search(r"^#define DDT_GEN_SET (0x[0-9a-f]+)$", h.read_text(), re.MULTILINE).group(1) for h in heads}
         return [] if len(heads) == 4 and len(sets) == 1 else [f"{len(heads)} headers, sets {sets}"]
     return verify(out)
 

@@ -10,8 +10,15 @@ import time
 import pytest
 from ddtrack.c_export import ROOT as C_ROOT
 from ddtrack.codegen import config
-from ddtrack.codegen.output import MANIFEST, STAGE_PREFIX, OutputDir, check_dir, verify, write_file
 from ddtrack.codegen.errors import ParamError
+from ddtrack.codegen.output import (
+    MANIFEST,
+    STAGE_PREFIX,
+    OutputDir,
+    check_dir,
+    verify,
+    write_file,
+)
 from ddtrack.hil.cli.main import main
 
 
@@ -143,15 +150,13 @@ def test_babble_dlc_is_used(tmp_path):
 
 def test_output_dir_is_whole_or_absent(tmp_path):
     target = tmp_path / "res"
-    with pytest.raises(RuntimeError):
-        with OutputDir(target) as d:
-            (d / "a.txt").write_text("1")
-            raise RuntimeError("interrupted half way")
+    with pytest.raises(RuntimeError), OutputDir(target) as d:
+        (d / "a.txt").write_text("1")
+        raise RuntimeError("interrupted half way")
     assert not target.exists() and not list(tmp_path.glob(f"{STAGE_PREFIX}*"))
-    with pytest.raises(KeyboardInterrupt):
-        with OutputDir(target) as d:
-            (d / "a.txt").write_text("1")
-            raise KeyboardInterrupt
+    with pytest.raises(KeyboardInterrupt), OutputDir(target) as d:
+        (d / "a.txt").write_text("1")
+        raise KeyboardInterrupt
     assert not target.exists() and not list(tmp_path.glob(f"{STAGE_PREFIX}*"))
     with OutputDir(target) as d:
         (d / "a.txt").write_text("1")
@@ -232,6 +237,6 @@ def test_committed_headers_are_one_set():
     import re
 
     gen = C_ROOT / "generated"
-    sets = {re.search(r"^#define DDT_GEN_SET (0x[0-9a-f]+)$", h.read_text(), re.M).group(1)
+    sets = {re.search(r"^#define DDT_GEN_SET (0x[0-9a-f]+)$", h.read_text(), re.MULTILINE).group(1)
             for h in gen.glob("ddtrack_*.h")}
     assert len(sets) == 1

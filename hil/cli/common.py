@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 import numpy as np
 from ddtrack.codegen.errors import ParamError
@@ -61,7 +62,7 @@ def finite_float(option: str, lo: float = 0.0, hi: float = float("inf"), lo_open
             v = float(text)
         except ValueError:
             v = float("nan")
-        ok = v == v and abs(v) != float("inf") and (v > lo if lo_open else v >= lo) and v <= hi
+        ok = math.isfinite(v) and (v > lo if lo_open else v >= lo) and v <= hi
         if not ok:
             raise argparse.ArgumentTypeError(f"must be a finite number in {rng}, got {text!r}")
         return v

@@ -13,7 +13,12 @@ import sys
 import threading
 
 from ddtrack.codegen.errors import DdtrackError
-from ddtrack.codegen.output import Terminated, clear_pending, interruptible, raise_pending
+from ddtrack.codegen.output import (
+    Terminated,
+    clear_pending,
+    interruptible,
+    raise_pending,
+)
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
@@ -56,7 +61,11 @@ def run_command(args, parse=None, final: bool = False) -> int:
         with interruptible():
             try:
                 if parse is not None:
-                    args = parse(args)
+                    try:
+                        args = parse(args)
+                    except SystemExit as exc:  # argparse: --help, --version, or its own one-line error
+                        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+                        return rc
                 rc = int(args.func(args) or 0)
                 raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
                 return rc

@@ -10,8 +10,8 @@ from pathlib import Path
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS
 from ddtrack.codegen.output import OutputDir, check_dir
+from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.cli.common import bounded_int, finite_float, jobs_option
 from ddtrack.hil.studies import sweep
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import contextlib
 import signal
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from typing import Callable, Iterable, Iterator, TypeVar
+from typing import TypeVar
 
 from ddtrack.codegen.output import DEFERRED, signals_deferred
 
