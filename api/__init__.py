@@ -16,14 +16,33 @@ scipy) and matplotlib load when a function that needs them is first called.
 """
 from __future__ import annotations
 
-from pathlib import Path
-from typing import TYPE_CHECKING
+import os as _os
+import signal as _signal
+import sys as _sys
 
-from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
-from ddtrack.codegen.errors import DdtrackError, DesignError, ParamError
-from ddtrack.firmware import ARITHMETICS
-from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef
-from ddtrack.hil.cli.main import package_version
+
+def _early_exit(signum, frame) -> None:  # pragma: no cover - exercised by tests/test_interrupt.py
+    name = "interrupted (SIGINT)" if signum == _signal.SIGINT else "terminated (SIGTERM)"
+    _os.write(2, f"ddtrack: {name}\n".encode())
+    _os._exit(128 + signum)
+
+
+# Run as the `ddtrack` command (not imported by a script): a Ctrl-C or SIGTERM while the modules load,
+# before the command line's own handling starts (hil/cli/main.py), ends with the same one line and no
+# traceback; nothing has been written yet.
+if "ddtrack.hil.cli" in _sys.orig_argv[1:3] or _os.path.basename(_sys.orig_argv[1] if len(_sys.orig_argv) > 1
+                                                                   else "") == "ddtrack":
+    _signal.signal(_signal.SIGINT, _early_exit)
+    _signal.signal(_signal.SIGTERM, _early_exit)
+
+from pathlib import Path  # noqa: E402
+from typing import TYPE_CHECKING  # noqa: E402
+
+from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config  # noqa: E402
+from ddtrack.codegen.errors import DdtrackError, DesignError, ParamError  # noqa: E402
+from ddtrack.firmware import ARITHMETICS  # noqa: E402
+from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef  # noqa: E402
+from ddtrack.hil.cli.main import package_version  # noqa: E402
 
 if TYPE_CHECKING:
     from ddtrack.codegen.design import Design
