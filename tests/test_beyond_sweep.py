@@ -102,7 +102,9 @@ def test_sweep_command_end_to_end(tmp_path, capsys):
 
 
 def test_sweep_command_bad_input_is_one_line(capsys):
-    assert main(["sweep", "--runs", "0", "--out", "/tmp/never"]) == 2
+    with pytest.raises(SystemExit) as exc:  # argparse's check of the option's bound
+        main(["sweep", "--runs", "0", "--out", "/tmp/never"])
+    assert exc.value.code == 2
     assert "ddtrack: error: argument --runs: must be an integer in [1, 100000], got '0'" in capsys.readouterr().err
     assert main(["sweep", "--controllers", "lqr,foo"]) == 2
     assert "ddtrack: error: controller = 'foo'" in capsys.readouterr().err

@@ -61,11 +61,7 @@ def run_command(args, parse=None, final: bool = False) -> int:
         with interruptible():
             try:
                 if parse is not None:
-                    try:
-                        args = parse(args)
-                    except SystemExit as exc:  # argparse: --help, --version, or its own one-line error
-                        rc = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
-                        return rc
+                    args = parse(args)  # argparse's --help, --version and errors exit (SystemExit) from here
                 rc = int(args.func(args) or 0)
                 raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
                 return rc
