@@ -1,7 +1,8 @@
 """SIGINT / SIGTERM at random moments: every command ends within 2 s with exit 130 / 143, one line, no
 traceback from any process, no process left behind, and no partial output left looking complete.
 
-Each command runs in its own session (start_new_session), so every process it starts, workers
+Moments are drawn from the first line of ddtrack's code on (the interpreter's own start-up, importing
+`site`, is beyond any Python program's reach). Each command runs in its own session (start_new_session), so every process it starts, workers
 included, can be found afterwards in /proc by its session id. A Ctrl-C reaches a terminal's whole
 foreground process group: half of the SIGINTs go to the group, half to the parent alone.
 """
@@ -53,6 +54,21 @@ def _session_pids(sid: int) -> list[int]:
     return out
 
 
+def _wait_until_ddtrack_runs(proc, timeout: float = 120.0) -> None:
+    """Moments count from the first line of ddtrack's own code (`import ddtrack` catches SIGTERM from there on):
+    before it the interpreter is still importing `site`, where no Python program can handle a signal."""
+    end = time.monotonic() + timeout
+    status = Path(f"/proc/{proc.pid}/status")
+    while proc.poll() is None and time.monotonic() < end:
+        try:
+            caught = int(re.search(r"^SigCgt:\s*([0-9a-f]+)$", status.read_text(), re.M).group(1), 16)
+        except (OSError, AttributeError):
+            return
+        if caught & (1 << (signal.SIGTERM - 1)):
+            return
+        time.sleep(0.005)
+
+
 def _complete(cmd: str, out: Path) -> list[str]:
     if cmd == "codegen":
         heads = sorted(out.glob("ddtrack_*.h"))
@@ -66,11 +82,12 @@ def _trial(argv_for, cmd: str, root: Path, k: int, delay: float, sig: int, group
     work = root / f"t{k}"
     work.mkdir()
     out = work / "out"
-    proc = subprocess.Popen([sys.executable, "-m", "ddtrack.hil.cli", *argv_for(out)], cwd=work,
+    proc = subprocess.Popen([sys.executable, "-m", "ddtrack.hil.cli", *argv_for(out, k)], cwd=work,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True)
     sent = threading.Event()
 
     def fire():
+        _wait_until_ddtrack_runs(proc)
         time.sleep(delay)
         if proc.poll() is None:
             (os.killpg if group else os.kill)(proc.pid, sig)
@@ -121,21 +138,23 @@ def _trial(argv_for, cmd: str, root: Path, k: int, delay: float, sig: int, group
     return None
 
 
-def _reference_time(argv_for, root: Path) -> float:
-    out = root / "ref"
+def _reference_time(argv_for, root: Path, k: int) -> float:
+    out = root / f"ref{k}"
     t0 = time.monotonic()
-    proc = subprocess.run([sys.executable, "-m", "ddtrack.hil.cli", *argv_for(out)], cwd=root, capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "ddtrack.hil.cli", *argv_for(out, k)], cwd=root, capture_output=True,
                           text=True, timeout=900)
     assert proc.returncode == 0, proc.stderr[-2000:]
     return time.monotonic() - t0
 
 
+# Small options keep each run short. The figures (18 PNGs in two workers) cost most of a reproduce run:
+# one trial in four writes them.
 COMMANDS = {
-    "codegen": lambda params: (lambda out: ["codegen", "--params", params, "--out", str(out)]),
-    "reproduce": lambda params: (lambda out: ["reproduce", "--params", params, "--no-studies", "--jobs", "2",
-                                              "--out", str(out)]),
-    "sweep": lambda params: (lambda out: ["sweep", "--params", params, "--runs", "4", "--controllers", "lqr,pid",
-                                          "--jobs", "2", "--out", str(out)]),
+    "codegen": lambda params: (lambda out, k: ["codegen", "--params", params, "--out", str(out)]),
+    "reproduce": lambda params: (lambda out, k: ["reproduce", "--params", params, "--no-studies", "--jobs", "2",
+                                                 "--out", str(out)] + ([] if k % 4 == 0 else ["--no-figures"])),
+    "sweep": lambda params: (lambda out, k: ["sweep", "--params", params, "--runs", "4", "--controllers", "lqr,pid",
+                                             "--jobs", "2", "--out", str(out)]),
 }
 
 
@@ -143,12 +162,14 @@ COMMANDS = {
 def test_signal_at_random_moments(tmp_path, cmd):
     params = _short_params(tmp_path / "short.toml")
     argv_for = COMMANDS[cmd](params)
-    ref = _reference_time(argv_for, tmp_path)
+    # the runs' lengths (uninterrupted, whole output): trial k's moment is drawn over its own variant's length
+    ref = {k: _reference_time(argv_for, tmp_path, k) for k in ((0, 1) if cmd == "reproduce" else (0,))}
     rng = random.Random(f"{cmd}-14")
     trials = []
     for k in range(MOMENTS):
         sig = signal.SIGTERM if k % 5 == 4 else signal.SIGINT
-        trials.append((k, rng.uniform(0.0, 1.5 * ref), sig, sig == signal.SIGINT and k % 2 == 0))
+        length = ref[0] if cmd != "reproduce" or k % 4 == 0 else ref[1]
+        trials.append((k, rng.uniform(0.0, 1.2 * length), sig, sig == signal.SIGINT and k % 2 == 0))
     with ThreadPoolExecutor(CONCURRENT) as ex:
         problems = [p for p in ex.map(lambda t: _trial(argv_for, cmd, tmp_path, *t), trials) if p]
     assert not problems, "\n".join(problems)
