@@ -105,7 +105,10 @@ def test_replay_of_a_cut_log_reports_the_broken_line(lockstep_run, tmp_path):
 
 
 def _cli(capsys, *argv):
-    code = cli.main(list(argv))
+    try:
+        code = cli.main(list(argv))
+    except SystemExit as exc:  # argparse's own checks (an option's type and bound)
+        code = exc.code
     cap = capsys.readouterr()
     return code, cap.out, cap.err
 
@@ -131,7 +134,7 @@ def test_cli_run_virtual(tmp_path, capsys):
     (["hil", "run", "--interface", "virtual", "--controller", "mpc"], "--controller = 'mpc'"),
     (["hil", "run", "--interface", "virtual", "--controller", "lqr+pose+gps"], "--controller = 'lqr+pose+gps'"),
     (["hil", "run", "--interface", "virtual", "--test", "3"], "--test = 3"),
-    (["hil", "run", "--interface", "virtual", "--steps", "0"], "--steps = 0"),
+    (["hil", "run", "--interface", "virtual", "--steps", "0"], "argument --steps"),
     (["hil", "run", "--interface", "virtual", "--lockstep-wait", "-1"], "--lockstep-wait"),
     (["hil", "run", "--interface", "nonesuch"], "python-can configuration"),
     (["hil", "replay", "/nonexistent.log"], "no such file"),

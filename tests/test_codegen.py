@@ -138,8 +138,8 @@ def _snapshot(d):
      "lqr.Q is not positive semidefinite"),
     # 5000 rad/s does not fit the speed format (Q10.21 holds 1024)
     ("e_max=", "5000.0", "flc.e_max = 5000.0 does not fit its Q format Q10.21"),
-    # a universe so narrow that 3/e_max needs a left shift into the membership format
-    ("de_max=", "1e-9", "3/flc.de_max = 3e+09 is too large for its formats"),
+    # a universe far narrower than a speed sensor resolves: outside the physical range of flc.de_max
+    ("de_max=", "1e-9", "flc.de_max = 1e-09: must lie in [0.001, 10000]"),
     ("kp=", "1e12", "pid.kp = 1000000000000.0"),
 ])
 @pytest.mark.parametrize("existing", [False, True])
