@@ -19,6 +19,7 @@ from ddtrack.codegen.output import (
     interruptible,
     raise_pending,
 )
+from ddtrack.hil.cli.common import add_quiet
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
 COMMAND_MODULES = tuple(f"ddtrack.hil.cli.{m}" for m in (
@@ -47,6 +48,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         importlib.import_module(name).register(sub)
+    add_quiet(parser)
     return parser
 
 
