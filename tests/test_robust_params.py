@@ -227,7 +227,7 @@ def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_facto
     p = d / "p.toml"
     p.write_bytes(data)
     gen = d / "gen"
-    rc, _, err = run_cli(capfd, ["codegen", "--params", str(p), "--out", str(gen)])
+    rc, _, err = run_cli(capfd, ["codegen", "-q", "--params", str(p), "--out", str(gen)])  # -q: no status line
     event(f"codegen exit {rc}")
     if rc == 0:
         assert err == "", err
@@ -244,7 +244,7 @@ def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_facto
     if n > 50_000:  # a legal but long run (up to guard.MAX_RUN_SUBSTEPS): its bound is tested apart
         return
     sim = d / "sim"
-    rc, stdout, err = run_cli(capfd, ["simulate", "--params", str(p), "--controller", "lqi+pose", "--trajectory", "s",
+    rc, stdout, err = run_cli(capfd, ["simulate", "-q", "--params", str(p), "--controller", "lqi+pose", "--trajectory", "s",
                                       "--test", "2", "--out", str(sim)])
     event(f"simulate exit {rc}")
     if rc == 0:
