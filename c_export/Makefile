@@ -10,6 +10,7 @@
 #   make host-test       build/host-test/libddtrack_test.so: firmware + test shim, SANITIZE=... (the tests)
 #   make pil             build/cm4f/pil.elf, build/cm0/pil.elf: the cm4f/cm0 library objects, whole, plus the
 #                        test shim, linked at fixed addresses for the emulator (ddtrack.codegen.cbuild.pil)
+#   make check-gen       the headers in GEN are one set (their DDT_GEN_SET hashes agree); every build checks it
 #   make clean
 #
 # GEN is the folder of the generated headers (`ddtrack codegen --out DIR`), BUILD the output folder.
@@ -58,7 +59,7 @@ SIZE_DEFS := $(if $(filter float,$(PROBE)),-DDDT_SIZE_FLOAT_PROBE)
 # (AEABI single/double: __aeabi_f*, __aeabi_d*, __aeabi_[ui]2[fd], __aeabi_l2f...; GCC's __*sf*/__*df*).
 FORBIDDEN := '^(malloc|calloc|realloc|free|_?printf|puts|putchar|sprintf|snprintf|memset|memcpy|memmove|_sbrk|__aeabi_[fd][a-z0-9]+|__aeabi_[a-z0-9]*2[fd]|__aeabi_[fd]2[a-z0-9]*|__[a-z]+[sd]f[0-9]?|__[a-z]+[sd]f[a-z0-9]*)$$'
 
-.PHONY: all host host-test cm4f cm0 pil size check-symbols clean FORCE
+.PHONY: all host host-test cm4f cm0 pil size check-symbols check-gen clean FORCE
 all: host cm4f cm0
 
 # $(1): stamp file, $(2): the flags it records. Rewritten only when they change.
@@ -67,16 +68,28 @@ $(1): FORCE
 	@mkdir -p $$(@D); echo '$(2)' | cmp -s - $$@ || echo '$(2)' > $$@
 endef
 
+# ---- the generated headers are one set ---------------------------------------------------------
+# `ddtrack codegen` stamps every header with the hash of its whole set (DDT_GEN_SET); a folder that
+# mixes headers of two runs (an interrupted or hand-copied update) is refused before anything builds.
+check-gen:
+	@set -e; hs=$$(for f in $(GEN)/ddtrack_*.h; do \
+	  h=$$(sed -n 's/^#define DDT_GEN_SET \(0x[0-9a-f]*\)$$/\1/p' "$$f"); \
+	  [ -n "$$h" ] || { echo "$$f: no header-set hash; run ddtrack codegen --out $(GEN)" >&2; exit 1; }; \
+	  echo "$$h"; done | sort -u); \
+	[ "$$(echo "$$hs" | wc -l)" -eq 1 ] || { echo "$(GEN): headers from different ddtrack codegen runs" \
+	  "($$(echo $$hs)); run ddtrack codegen --out $(GEN) again" >&2; exit 1; }
+
+
 # ---- host ----------------------------------------------------------------------------------------
 host: $(BUILD)/host/libddtrack.so
 $(eval $(call flags_stamp,$(BUILD)/host/.flags,$(HOST_CC) $(HOST_CFLAGS)))
-$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS) $(BUILD)/host/.flags
+$(BUILD)/host/libddtrack.so: $(SRCS) $(HDRS) $(BUILD)/host/.flags | check-gen
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_CFLAGS) -shared -o $@ $(SRCS)
 
 host-test: $(BUILD)/host-test/libddtrack_test.so
 $(eval $(call flags_stamp,$(BUILD)/host-test/.flags,$(HOST_CC) $(HOST_TEST_CFLAGS)))
-$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c $(BUILD)/host-test/.flags
+$(BUILD)/host-test/libddtrack_test.so: $(SRCS) $(HDRS) test/ddt_test_shim.c $(BUILD)/host-test/.flags | check-gen
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_TEST_CFLAGS) -shared -o $@ $(SRCS) test/ddt_test_shim.c
 
@@ -86,7 +99,7 @@ define arm_target
 $(1): $$(BUILD)/$(1)/libddtrack.a
 $$(eval $$(call flags_stamp,$$(BUILD)/$(1)/.flags,$$(ARM_CC) $(2) $$(ARM_CFLAGS)))
 $$(eval $$(call flags_stamp,$$(BUILD)/$(1)/.size_flags,$$(SIZE_DEFS) $$(ARM_LDFLAGS)))
-$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS) $$(BUILD)/$(1)/.flags
+$$(BUILD)/$(1)/obj/%.o: src/%.c $$(HDRS) $$(BUILD)/$(1)/.flags | check-gen
 	@mkdir -p $$(@D)
 	$$(ARM_CC) $(2) $$(ARM_CFLAGS) -c -o $$@ $$<
 $$(BUILD)/$(1)/can/%.o: can/%.c $$(wildcard can/*.h) $$(BUILD)/$(1)/.flags

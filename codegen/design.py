@@ -15,6 +15,7 @@ from ddtrack.codegen.design_beyond import (  # the project's own controllers, SP
     BeyondDesign,
     design_beyond,
 )
+from ddtrack.codegen.guard import check_derived, guarded
 from ddtrack.codegen.lq import check_controllable, check_weight, design_lqr  # noqa: F401 (re-exported)
 from ddtrack.codegen.scaling import ScalingReport, scale
 from ddtrack.firmware.params import (
@@ -129,8 +130,28 @@ class Design:
         return control.ss(loop, inputs=["w_d"], outputs=["w"], name="pid_loop")
 
 
+_DEFAULTS: list[Config] = []
+
+
+def _reference(cfg: Config) -> Config:
+    """The default parameter set (printed or calibrated) nearest `cfg`: what a numerical failure is blamed against."""
+    if not _DEFAULTS:
+        from ddtrack.codegen.config import load
+
+        base = load()
+        _DEFAULTS.extend([base.robot_set("printed"), base.robot_set("calibrated")])
+    return min(_DEFAULTS, key=lambda ref: sum(a != b for a, b in zip(vars(ref.robot).values(), vars(cfg.robot).values())))
+
+
 def design(cfg: Config, options=None) -> Design:
-    """`options`: scaling.FixedOptions, the generator's table choices (None: the defaults)."""
+    """The design of `cfg`. Derived quantities are checked first; inside, every numerical warning is an error,
+    reported as one DesignError naming the field(s) responsible. `options`: scaling.FixedOptions, the
+    generator's table choices (None: the defaults)."""
+    check_derived(cfg)
+    return guarded(lambda c: _design(c, options), cfg, _reference)
+
+
+def _design(cfg: Config, options=None) -> Design:
     robot, ts = cfg.robot, cfg.control.Ts
     ad, bd = discretize(robot, ts)
     q = np.array(cfg.lqr.Q, dtype=float)

@@ -6,7 +6,8 @@ import time
 from pathlib import Path
 
 from ddtrack.codegen.errors import ParamError
-from ddtrack.hil.cli.common import note
+from ddtrack.codegen.output import check_file, write_file
+from ddtrack.hil.cli.common import bounded_int, note
 
 DEFAULT_OUT = "out/benchmarks.md"
 DOCS = "docs/benchmarks.md"  # committed; relative to the repository root, where the command runs
@@ -14,7 +15,8 @@ DOCS = "docs/benchmarks.md"  # committed; relative to the repository root, where
 
 def register(sub) -> None:
     p = sub.add_parser("bench", help=f"measure speed, cost and footprint; write {DEFAULT_OUT}")
-    p.add_argument("--repeat", type=int, default=3, help="timing repeats, best kept (default 3)")
+    p.add_argument("--repeat", type=bounded_int("--repeat", 1, 100), default=3, metavar="N",
+                   help="timing repeats, best kept, 1..100 (default 3)")
     p.add_argument("--out", metavar="FILE", help=f"markdown report (default {DEFAULT_OUT})")
     p.add_argument("--update-docs", action="store_true",
                    help=f"write the committed {DOCS} instead (run from the repository root; commit the result)")
@@ -28,6 +30,9 @@ def cmd_bench(args) -> int:
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
     out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
+    check_file("--out", out)  # before minutes of measuring
+    if args.quick and args.repeat != 3:
+        raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
     repeat = 1 if args.quick else args.repeat
     t0 = time.perf_counter()
     steps = [("simulation speed", lambda: bench.sim_speed(repeat)), ("allocations per step", bench.alloc_per_step),
@@ -40,11 +45,10 @@ def cmd_bench(args) -> int:
         sections.append(fn())
     cmd = "ddtrack bench" + (" --quick" if args.quick else f" --repeat {repeat}") + (
         " --update-docs" if args.update_docs else "")
-    body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); bench.machine: {bench.machine()}.",
+    body = ["# Benchmarks", "", f"Written by `{cmd}` ({time.perf_counter() - t0:.0f} s); machine: {bench.machine()}.",
             "Timings are the best of the repeats; every ratio is between numbers of this one run.", ""]
     for s in sections:
         body += [f"## {s.title}", ""] + s.lines + [""]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text("\n".join(body), encoding="utf-8")
+    write_file(out, "\n".join(body))  # a temporary file beside it, then one rename
     note(args, f"wrote {out}")
     return 0

@@ -9,6 +9,7 @@ from ddtrack.codegen.cgen import generate, write_outputs
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.scaling import LUT_SUB, LUT_WORD, FixedOptions
+from ddtrack.codegen.output import check_dir
 from ddtrack.hil.cli.common import note
 
 DEFAULT_OUT = "out/codegen"
@@ -38,6 +39,7 @@ def cmd_codegen(args) -> int:
         raise ParamError("--out", args.out, "cannot be combined with --update-committed (which writes "
                                             "c_export/generated/)")
     out = COMMITTED if args.update_committed else (args.out or DEFAULT_OUT)
+    check_dir("--out", out)  # before the design: a bad folder fails in a millisecond
     cfg = config_mod.load(args.params).robot_set(args.param_set)
     if args.trig_bits is not None and not 2 <= args.trig_bits <= 16:
         raise ParamError("--trig-bits", args.trig_bits, "must lie in 2..16")

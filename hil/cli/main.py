@@ -9,9 +9,18 @@ import argparse
 import ast
 import importlib
 import importlib.util
+import os
+import signal
 import sys
+import threading
 
 from ddtrack.codegen.errors import DdtrackError
+from ddtrack.codegen.output import (
+    Terminated,
+    clear_pending,
+    interruptible,
+    raise_pending,
+)
 from ddtrack.hil.cli.common import add_quiet
 
 # Modules with `register(subparsers)`; each sets `func(args) -> int` on its parser.
@@ -38,9 +47,8 @@ class _Version(argparse.Action):
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message: str) -> None:  # argparse's own errors, same format and status
-        self.print_usage(sys.stderr)
-        print(f"ddtrack: error: {message}", file=sys.stderr)
+    def error(self, message: str) -> None:  # argparse's own errors: the same one line and status as ours
+        print(f"ddtrack: error: {' '.join(message.split())} (see `{self.prog} --help`)", file=sys.stderr)
         sys.exit(2)
 
 
@@ -92,17 +100,51 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    parser = build_parser(sys.argv[1:] if argv is None else argv)
-    args = parser.parse_args(argv)
+def run_command(args, parse=None, final: bool = False) -> int:
+    """`args.func(args)` with the exits every command shares: 2 on a DdtrackError, 130 on SIGINT, 143 on SIGTERM;
+    each with one line on stderr and no traceback. With `parse`, `args` are first parsed by it (inside the same
+    handling: a Ctrl-C while the commands' modules are imported ends the same way). `final` (the real command
+    line, not a test calling main(argv)): once the result is known, later signals are ignored, so one arriving
+    while the interpreter exits cannot turn a finished command into a silent death by signal."""
+    rc = None
     try:
-        return int(args.func(args) or 0)
-    except DdtrackError as exc:
-        print(f"ddtrack: error: {exc}", file=sys.stderr)
-        return 2
+        with interruptible():
+            try:
+                if parse is not None:
+                    args = parse(args)  # argparse's --help, --version and errors exit (SystemExit) from here
+                rc = int(args.func(args) or 0)
+                raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
+                return rc
+            except DdtrackError as exc:
+                print(f"ddtrack: error: {exc}", file=sys.stderr)
+                rc = 2
+                return rc
     except KeyboardInterrupt:
-        print("ddtrack: interrupted", file=sys.stderr)
-        return 130
+        clear_pending()
+        print("ddtrack: interrupted (SIGINT)", file=sys.stderr)
+        rc = 130
+        return rc
+    except Terminated:
+        clear_pending()
+        print("ddtrack: terminated (SIGTERM)", file=sys.stderr)
+        rc = 143
+        return rc
+    finally:
+        if final and threading.current_thread() is threading.main_thread():
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+            signal.signal(signal.SIGTERM, signal.SIG_IGN)
+            if rc in (130, 143):
+                # Not through the interpreter's exit: a KeyboardInterrupt that a library swallowed during an
+                # import leaves CPython set to kill itself with SIGINT at exit, and the executors' atexit joins
+                # have nothing left to join. The outputs are cleaned up by now.
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(rc)
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run_command(argv, parse=lambda a: build_parser(sys.argv[1:] if a is None else a).parse_args(a),
+                       final=argv is None)
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
+from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.hil.cli.common import CONTROLLER_HELP, check_choice, check_controller, common_options, parse_start
 from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.studies import beyond, report, reproduce
@@ -43,6 +44,8 @@ def register(sub) -> None:
 
 
 def cmd_simulate(args) -> int:
+    if args.out:
+        check_dir("--out", args.out)
     cfg = config_mod.load(args.params)
     if args.no_noise:
         cfg = no_noise(cfg)
@@ -71,21 +74,22 @@ def cmd_simulate(args) -> int:
         em_t, eff_t, _ = beyond.targets(traj, int(args.test))
         print(f"target (docs/beyond.md): EM <= {em_t:.4g} m s, REM + LEM <= {eff_t:.3g} N^2 m^2 s")
     if args.out:
+        with OutputDir(args.out, manifest=False) as out:  # a folder that collects cases: no manifest
+            rec = row.record
+            cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
+                                    rec["torque"]])
+            header = ("t [s],x_d [m],y_d [m],theta_d [rad],x [m],y [m],theta [rad],w_rd [rad/s],w_ld [rad/s],"
+                      "w_r [rad/s],w_l [rad/s],v_r [V],v_l [V],tau_r [N m],tau_l [N m]")
+            tname = traj if scenarios.is_builtin(traj) else Path(traj).stem
+            name = f"{args.controller}_{tname}_test{args.test}_{args.param_set}"
+            np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
+            (out / f"{name}.json").write_text(json.dumps({**d, "units": {k: report.UNITS[k] for k in d if k in report.UNITS}},
+                                                         indent=2) + "\n", encoding="utf-8")
+            by_test = [row if te == task.test else None for te in (1, 2)]
+            report.case_figure(by_test, f"{' '.join(task.label.split())} ({args.arith} firmware)", out / f"{name}.png")
         out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        rec = row.record
-        cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],
-                                rec["torque"]])
-        header = ("t [s],x_d [m],y_d [m],theta_d [rad],x [m],y [m],theta [rad],w_rd [rad/s],w_ld [rad/s],"
-                  "w_r [rad/s],w_l [rad/s],v_r [V],v_l [V],tau_r [N m],tau_l [N m]")
-        tname = traj if scenarios.is_builtin(traj) else Path(traj).stem
-        name = f"{args.controller}_{tname}_test{args.test}_{args.param_set}"
-        np.savetxt(out / f"{name}.csv", cols, delimiter=",", header=header, comments="", fmt="%.9g")
-        (out / f"{name}.json").write_text(json.dumps({**d, "units": {k: report.UNITS[k] for k in d if k in report.UNITS}},
-                                                     indent=2) + "\n", encoding="utf-8")
-        by_test = [row if te == task.test else None for te in (1, 2)]
-        report.case_figure(by_test, f"{' '.join(task.label.split())} ({args.arith} firmware)", out / f"{name}.png")
         print(f"wrote {out / (name + '.csv')}, {out / (name + '.json')} and {out / (name + '.png')}")
     if args.strict and row.verdict.verdict != metrics.OK:
         return STRICT_EXIT
     return 0
+

@@ -4,6 +4,7 @@ from __future__ import annotations
 import sys
 
 from ddtrack.codegen import config as config_mod
+from ddtrack.hil.cli.common import jobs_option
 from ddtrack.hil.studies.reproduce import progress_printer
 from ddtrack.hil.studies.tune import ROBUST_TOL, fixed_deviation, tune
 
@@ -13,7 +14,7 @@ def register(sub) -> None:
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
     p.add_argument("--mode", default="incremental", choices=("incremental", "absolute"),
                    help="FLC output form: incremental (fuzzy-PI, V(k) = V(k-1) + out; default) or absolute")
-    p.add_argument("--jobs", type=int, default=None, help="worker processes (default: one per core)")
+    jobs_option(p)
     p.set_defaults(func=cmd_tune)
 
 

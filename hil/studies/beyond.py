@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -25,6 +24,7 @@ from ddtrack.hil.sim.scenarios import TRAJECTORY_NAMES
 from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.report import DPI, EM_LABEL, UNITS, UNITS_NOTE, num, text_table
 from ddtrack.hil.studies.reproduce import Row, Task, _design
+from ddtrack.hil.studies.pool import pool_map
 
 if TYPE_CHECKING:  # python-control: only where a design is made
     from ddtrack.codegen.design import Design
@@ -136,8 +136,7 @@ def odometry_drift(cfg: Config, d: Design, seeds: int = 16, jobs: int | None = N
     if jobs <= 1:
         res = list(map(_drift_run, work))
     else:
-        with ProcessPoolExecutor(max_workers=jobs) as pool:
-            res = list(pool.map(_drift_run, work))
+        res = list(pool_map(_drift_run, work, jobs))
     c = d.config
     q_th = d.beyond.odometry.q_th
     out = []
@@ -173,7 +172,7 @@ def design_text(d: Design, cfg: Config) -> str:
                   f"{c.kf_sigma_w:g} rad/s, {c.kf_sigma_i:g} A; process std {c.kf_q_w:g} rad/s, {c.kf_q_i:g} A, "
                   f"{c.kf_q_tau:g} N m per period): M = "
                   + np.array2string(e.m, precision=4, suppress_small=True).replace("\n", ""),
-                  f"    estimator poles |z| = " + ", ".join(f"{abs(z):.4f}" for z in e.poles)
+                  "    estimator poles |z| = " + ", ".join(f"{abs(z):.4f}" for z in e.poles)
                   + f"; a-posteriori std of the speed estimate {np.sqrt(e.p_post[0, 0]):.4f} rad/s (measurement "
                   f"{c.kf_sigma_w:g}), of the torque {np.sqrt(e.p_post[2, 2]):.4f} N m",
                   "    at low frequency the estimate cannot beat the sensors: the speed estimate's error takes "

@@ -9,7 +9,6 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Callable, Iterable
 
@@ -18,6 +17,7 @@ from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
 from ddtrack.hil.sim import metrics, scenarios
 from ddtrack.hil.sim.loop import CaseResult, run_case
 from ddtrack.hil.studies.paper import PAPER
+from ddtrack.hil.studies.pool import pool_map
 
 if TYPE_CHECKING:  # python-control comes with the design tooling: imported only where a design is made
     from ddtrack.codegen.design import Design
@@ -168,11 +168,10 @@ def run_tasks(cfg: Config, tasks: list[Task], jobs: int | None = None,
             if progress:
                 progress(i, len(tasks), row)
         return rows
-    with ProcessPoolExecutor(max_workers=jobs) as pool:
-        for i, row in enumerate(pool.map(run_task, work, chunksize=1), 1):
-            rows.append(row)
-            if progress:
-                progress(i, len(tasks), row)
+    for i, row in enumerate(pool_map(run_task, work, jobs), 1):
+        rows.append(row)
+        if progress:
+            progress(i, len(tasks), row)
     return rows
 
 

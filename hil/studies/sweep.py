@@ -18,7 +18,6 @@ import os
 import resource
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Callable
@@ -31,6 +30,7 @@ from ddtrack.hil.can.design import NodeDesign, node_design
 from ddtrack.hil.sim import loop, metrics, scenarios
 from ddtrack.hil.sim.loop import split_controller
 from ddtrack.hil.studies.paper import PAPER
+from ddtrack.hil.studies.pool import pool_map
 
 SWEPT = ("J", "B", "Ra", "La", "km", "kb")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
@@ -51,10 +51,10 @@ class SweepSpec:
     arith: str = "float"  # the firmware's arithmetic: how the fixed-point loops hold up off-nominal
 
     def check(self) -> None:
-        if self.runs < 1:
-            raise ParamError("--runs", self.runs, "must be >= 1")
-        if self.seed < 0:
-            raise ParamError("--seed", self.seed, "must be >= 0")
+        if not 1 <= self.runs <= MAX_RUNS:
+            raise ParamError("--runs", self.runs, f"must be in [1, {MAX_RUNS}]")
+        if not 0 <= self.seed <= MAX_SEED:
+            raise ParamError("--seed", self.seed, f"must be in [0, {MAX_SEED}]")
         if not 0.0 <= self.spread < 1.0:
             raise ParamError("--spread", self.spread, "must be in [0, 1)")
         if not scenarios.is_builtin(self.trajectory) and not Path(self.trajectory).is_file():
@@ -70,6 +70,10 @@ class SweepSpec:
             raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
+
+
+MAX_RUNS = 100_000  # per controller: the result arrays stay small, a run of them takes hours, not forever
+MAX_SEED = 2**63 - 1
 
 
 def draw(spec: SweepSpec, i: int) -> tuple[np.ndarray, int]:
@@ -177,10 +181,10 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
             for n, w in enumerate(work, 1):
                 take(n, len(work), _chunk((d, spec, w)))
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                futures = [pool.submit(_chunk, (d, spec, w)) for w in work]
-                for n, fut in enumerate(as_completed(futures), 1):
-                    take(n, len(work), fut.result())
+            # workers ignore SIGINT; an interrupted sweep stops the pool at once (studies/pool.py)
+            for n, (_, result) in enumerate(pool_map(_chunk, [(d, spec, w) for w in work], workers,
+                                                     ordered=False), 1):
+                take(n, len(work), result)
     if len(seen) != n_runs:
         raise RuntimeError(f"sweep: {n_runs - len(seen)} of {n_runs} runs have no result")
     draws = [draw(spec, i) for i in range(spec.runs)]
