@@ -163,6 +163,9 @@ RANGES: dict[str, tuple[float, float]] = {
     "beyond.kx": (1e-3, 1e3), "beyond.ky": (1e-3, 1e4), "beyond.kth": (1e-3, 1e3), "beyond.dv_max": (1e-3, 100.0),
     "beyond.domega_max": (1e-3, 1000.0), "beyond.wheel_accel_max": (1e-3, 1e5),
     "beyond.ext_sigma_xy": (1e-6, 10.0), "beyond.ext_sigma_theta": (1e-6, 10.0),
+    "beyond.kf_sigma_w": (1e-6, 100.0), "beyond.kf_sigma_i": (1e-6, 100.0), "beyond.kf_q_w": (1e-9, 100.0),
+    "beyond.kf_q_i": (1e-9, 100.0), "beyond.kf_q_tau": (1e-9, 10.0),
+    "beyond.lqg_Q": (-1e6, 1e6), "beyond.lqg_R": (-1e6, 1e6), "beyond.lqgi_Q": (-1e6, 1e6), "beyond.lqgi_R": (-1e6, 1e6),
 }
 
 
