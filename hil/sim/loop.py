@@ -230,7 +230,7 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
     ctl = ControllerSide(design, scenario, controller, arith, flc_path, tracker)
     sim = PlantSide(design, scenario, robot, plant)
     if isinstance(sim.plant, cplant.CPlant) and meas_link is None and volt_link is None and observer is None:
-        if _is_c_top(ctl.tracker) and not _uses_fix(ctl.tracker):
+        if arith == "c" and _is_c_top(ctl.tracker) and not _uses_fix(ctl.tracker):  # PIL steps run on the emulator
             _run_c_both(ctl, sim)
         else:
             _run_c_plant(ctl, sim)
