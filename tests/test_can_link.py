@@ -45,10 +45,11 @@ def test_realtime_run_over_the_virtual_bus(tmp_path):
     p, c = res["plant"]["node"], res["controller"]["node"]
     assert p["result"] == "DONE" and c["result"] == "DONE" and res["plant"]["plant_in_thread"]
     t = p["timing"]
-    assert t["tick_lateness"]["n"] == 151 and t["round_trip"]["n"] >= 140
+    # one lateness sample per wake-up of the plant's clock (as cyclictest counts); a stall skips samples
+    assert t["tick_lateness"]["n"] + t["skipped_samples"] == 151 and t["round_trip"]["n"] >= 140 - t["missed_deadlines"]
     assert {m["message"] for m in c["timing"]["messages"]} == {cc.SPEED, cc.CURRENT, cc.PLANT_STATUS}
     spd = next(m for m in c["timing"]["messages"] if m["message"] == cc.SPEED)
-    assert spd["period_ms"] == 10.0 and spd["jitter"]["n"] >= 140
+    assert spd["period_ms"] == 10.0 and spd["jitter"]["n"] >= 140 - t["skipped_samples"]
     if t["command_deadline_misses"] == 0 and t["overruns"] == 0:
         # Every command arrived within its period: real time gives the lockstep numbers.
         ref = can_run.inprocess_reference(build_context(spec, "realtime")).metrics.as_dict()

@@ -10,7 +10,7 @@ def test_regular_frames_have_no_jitter_and_no_miss():
     for k in range(101):
         m.on_rx(1.0 + k * 0.01)
     r = m.report()
-    assert r["frames"] == 101 and r["missed_deadlines"] == 0 and r["max_consecutive_misses"] == 0
+    assert r["frames"] == 101 and r["missing_frames"] == 0 and r["max_consecutive_missing"] == 0
     assert r["jitter"]["max_ms"] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -22,8 +22,8 @@ def test_jitter_and_misses_exact():
         t = t if dt is None else t + dt
         m.on_rx(t)
     r = m.report()
-    assert r["missed_deadlines"] == 0 + 0 + 1 + 2 + 0 + 3
-    assert r["max_consecutive_misses"] == 3
+    assert r["missing_frames"] == 0 + 0 + 1 + 2 + 0 + 3
+    assert r["max_consecutive_missing"] == 3
     assert r["jitter"]["n"] == 6
     assert r["jitter"]["max_ms"] == pytest.approx(33.0)
     assert r["jitter"]["p50_ms"] == pytest.approx(5.0)  # |dt - P| = 0, 4, 6, 20, 0, 33
@@ -34,7 +34,7 @@ def test_on_change_frames_do_not_move_the_schedule():
     for t in (0.0, 0.1, 0.12, 0.2, 0.3, 0.301, 0.302, 0.4):
         m.on_rx(t)
     r = m.report()
-    assert r["extra_frames"] == 3 and r["missed_deadlines"] == 0
+    assert r["extra_frames"] == 3 and r["missing_frames"] == 0
     assert r["jitter"]["max_ms"] == pytest.approx(0.0, abs=1e-9)
 
 
@@ -43,7 +43,7 @@ def test_lockstep_monitor_reports_intervals_only():
     for t in (0.0, 0.001, 0.003):
         m.on_rx(t)
     r = m.report()
-    assert "missed_deadlines" not in r and r["interval"]["max_ms"] == pytest.approx(2.0)
+    assert "missing_frames" not in r and r["interval"]["max_ms"] == pytest.approx(2.0)
 
 
 def test_samples_and_text():

@@ -6,9 +6,9 @@ then `CAN_INTERFACE` / `CAN_CHANNEL` / `CAN_CONFIG`, then the config files
 socketcan on vcan0.
 
 A `Port` sends and receives through one bus and writes every frame it puts on
-or takes off the bus to a candump-format log (python-can's
-`CanutilsLogWriter`, the writer `can.Logger` picks for `.log`; `T` marks
-frames sent, `R` frames received). Lines are collected in memory and written
+or takes off the bus to a log in the format of its extension (python-can's
+writers, as `can.Logger` picks them: `.log` candump -L, `.asc`, `.blf`; in a
+candump log `T` marks frames sent, `R` frames received). Candump lines are collected in memory and written
 with one `write()` of whole lines each time the node is about to wait for the
 bus (and at close): a node killed at any moment leaves a log without a torn
 line, complete up to its last wait, i.e. missing at most the frames of the
@@ -21,6 +21,7 @@ import errno
 import os
 import socket
 import time
+from collections import deque
 from pathlib import Path
 from typing import Callable
 
@@ -132,37 +133,95 @@ class _LineSink:
                 self.fd = -1
 
 
+LOG_FORMATS = (".log", ".asc", ".blf")  # candump -L, Vector ASC, Vector BLF: python-can's writers
+
+
+def log_writer(path: str | Path, channel: str):
+    """The python-can writer `can.Logger` picks for the file's extension. For `.log` (candump) the lines go
+    through a `_LineSink`, so a killed node leaves no torn line; ASC and BLF are python-can's own files
+    (a BLF is complete only after a clean stop: its header is written last)."""
+    path = Path(path)
+    if path.suffix not in LOG_FORMATS:
+        raise DdtrackError(f"log {path}: the format must be one of {', '.join(LOG_FORMATS)} (by extension)")
+    if path.suffix == ".log":
+        return CanutilsLogWriter(_LineSink(path), channel=channel)
+    return can.Logger(str(path))
+
+
+def quantize(t: float) -> float:
+    """A time stamp as the log stores it (microseconds, the candump and ASC resolution): the value the node
+    decides with is the value a reader of its log gets back."""
+    return float(f"{t:.6f}")
+
+
+ECHO_WINDOW = 1.0  # [s] a frame of ours that comes back within this long is our own echo
+
+
 class Port:
-    """One node's access to the bus: send / recv, candump log, optional fault injector on the tx side."""
+    """One node's access to the bus: send / recv, the log, optional fault injector on the tx side.
+
+    Every frame is stamped with this node's own clock (monotonic, microseconds): frames sent with the time
+    they were sent, frames received with the time this node took them off its receive queue (the time it
+    saw them), never the sender's. So each log is monotonic and holds what its node decided on. The log
+    names the channel as the user did (`channel_name`), whatever the bus calls it internally.
+
+    A frame of our own that the bus hands back (python-can marks it `is_rx=False`; udp_multicast and some
+    drivers echo with `is_rx=True`, recognised by our own ID and data) is counted in `echoes`, not
+    delivered and not logged again: the log has it once, as sent."""
 
     def __init__(self, bus: can.BusABC, log_path: str | Path, channel_name: str, injector=None,
-                 clock: Callable[[], float] = time.time) -> None:
+                 clock: Callable[[], float] = time.monotonic, own_ids=()) -> None:
         self.bus = bus
         self.channel = channel_name
-        self._sink = _LineSink(log_path)
-        self.log = CanutilsLogWriter(self._sink, channel=channel_name)
+        self.log = log_writer(log_path, channel_name)
+        self._sink = getattr(self.log, "file", None)
         self.injector = injector
         self.clock = clock
+        self.own_ids = frozenset(own_ids)
+        self._sent: deque = deque()  # (time, id, data) of our frames, for recognising echoes
+        self.last = 0.0
         self.tx = 0
         self.rx = 0
+        self.echoes = 0
         self.tx_errors = 0
         self.tx_error_reasons: dict[str, int] = {}
         self.closed = False
 
-    def send(self, frame_id: int, data: bytes) -> float:
-        """Send a classic data frame; returns its time stamp. Bus errors are counted, never raised."""
+    def now(self) -> float:
+        """This node's clock, as it logs it: quantized and never going back."""
+        t = quantize(self.clock())
+        if t < self.last:
+            t = self.last
+        self.last = t
+        return t
+
+    def after(self, t: float) -> float:
+        """A time stamp strictly after `t` and not before now (a node step that must be told apart in the log)."""
+        u = self.now()
+        if u <= t:
+            u = quantize(t + 1e-6)
+            self.last = u
+        return u
+
+    def send(self, frame_id: int, data: bytes, at: float | None = None) -> float:
+        """Send a classic data frame; returns its time stamp (`at`: the node's step time). Bus errors are
+        counted, never raised."""
         msg = can.Message(arbitration_id=frame_id, data=data, is_extended_id=False, is_rx=False,
                           channel=self.channel)
         if self.injector is None:
-            self.put(msg)
+            self.put(msg, at)
         else:
             for m in self.injector.on_tx(msg):
-                self.put(m)
-        return msg.timestamp or self.clock()
+                self.put(m, at)
+            stall = self.injector.take_stall()
+            if stall > 0.0:  # the `stall` fault: this node stops running (its receive queue fills meanwhile)
+                self._wait_flush()
+                time.sleep(stall)
+        return msg.timestamp or self.now()
 
-    def put(self, msg: can.Message) -> None:
-        """Put a frame on the bus as it is (the injector uses this too) and log it, stamped now."""
-        msg.timestamp = self.clock()
+    def put(self, msg: can.Message, at: float | None = None) -> None:
+        """Put a frame on the bus as it is (the injector uses this too) and log it, stamped now (or `at`)."""
+        msg.timestamp = self.now() if at is None else max(at, self.last)
         try:
             self.bus.send(msg)
         except (can.CanError, OSError) as exc:
@@ -175,28 +234,81 @@ class Port:
         msg.channel = self.channel
         self.log(msg)
         self.tx += 1
+        if self.own_ids:
+            self._sent.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
 
-    def recv(self, timeout: float) -> can.Message | None:
+    def _is_echo(self, msg: can.Message) -> bool:
+        if not msg.is_rx:
+            return True
+        if msg.arbitration_id not in self.own_ids or msg.is_extended_id or msg.is_error_frame:
+            return False
+        sent = self._sent
+        old = self.last - ECHO_WINDOW
+        while sent and sent[0][0] < old:
+            sent.popleft()
+        key = (msg.arbitration_id, bytes(msg.data))
+        for i, (_, fid, data) in enumerate(sent):
+            if (fid, data) == key:
+                del sent[i]
+                return True
+        return False
+
+    def _wait_flush(self) -> None:
+        if self._sink is not None:
+            self._sink.flush()  # about to wait: the log is complete up to now
+
+    def release_due(self, at: float | None = None) -> None:
+        """Frames the fault injector delayed whose time has come go out now (stamped `at`)."""
         if self.injector is not None:
             for m in self.injector.due(self.clock()):
-                self.put(m)
+                self.put(m, at)
+
+    def recv(self, timeout: float, at: float | None = None, after: float | None = None,
+             release: bool = True) -> can.Message | None:
+        """One frame, stamped with the time it was taken off the queue (or `at`; or strictly after `after`),
+        or None after `timeout`. `release`: delayed frames of the injector go out first."""
+        if self.injector is not None:
+            if release:
+                self.release_due()
             nxt = self.injector.next_due()
             if nxt is not None:
                 timeout = min(timeout, nxt - self.clock())
         if timeout > 0.0:
-            self._sink.flush()  # about to wait: the log is complete up to now
-        try:
-            msg = self.bus.recv(timeout=max(0.0, timeout))
-        except (can.CanError, OSError):
-            return None
-        if msg is None:
-            return None
+            self._wait_flush()
+        end = self.clock() + max(0.0, timeout)
+        while True:
+            try:
+                msg = self.bus.recv(timeout=max(0.0, end - self.clock()))
+            except (can.CanError, OSError):
+                return None
+            if msg is None:
+                return None
+            if self._is_echo(msg):
+                self.echoes += 1
+                continue  # the rest of the wait (or, with none left, what is already queued)
+            break
+        msg.timestamp = at if at is not None else self.after(after) if after is not None else self.now()
         msg.is_rx = True
-        if msg.channel is None:
-            msg.channel = self.channel
+        msg.channel = self.channel
         self.log(msg)
         self.rx += 1
         return msg
+
+    def recv_batch(self, timeout: float, limit: int, after: float | None = None,
+                   release: bool = True) -> tuple[float, list[can.Message]]:
+        """Wait up to `timeout` for a frame, then take everything already queued (at most `limit`): one
+        time stamp for all of them (the time the node saw the batch, strictly after `after`), returned first."""
+        first = self.recv(timeout, after=after, release=release)
+        if first is None:
+            return (self.now() if after is None else self.after(after)), []
+        t = first.timestamp
+        batch = [first]
+        while len(batch) < limit:
+            m = self.recv(0.0, at=t, release=False)
+            if m is None:
+                break
+            batch.append(m)
+        return t, batch
 
     def close(self) -> None:
         if self.closed:

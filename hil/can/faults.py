@@ -10,6 +10,9 @@ A fault is written `KIND[:MESSAGE]@START[+COUNT][,key=value...]`:
     freeze:PlantWheelSpeed@60+4       the alive counter stays at frame 60's value (CRC recomputed)
     burst@200+20                      every frame this node sends during samples 200..219 is lost
     babble@300+50,ids=unused,rate=2000   a third node floods the bus during samples 300..349
+                                      (dlc=N: every frame N bytes long; default random 0..8)
+    stall@100,ms=500                  the node stops running for 500 ms right after sending frame 100
+                                      (as SIGSTOP / SIGCONT would; works where both nodes share a process)
 
 START and COUNT count frames of MESSAGE; without a MESSAGE they count the
 node's cyclic message (PlantWheelSpeed for the plant, CtrlMotorVoltage for
@@ -34,8 +37,8 @@ from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import e2e as can_e2e
 
-FAULT_KINDS = ("drop", "delay", "duplicate", "reorder", "corrupt", "freeze", "burst", "babble")
-_PARAMS = {"delay": {"ms"}, "corrupt": {"byte", "mask"}, "babble": {"ids", "rate", "seed", "dlc"}}
+FAULT_KINDS = ("drop", "delay", "duplicate", "reorder", "corrupt", "freeze", "burst", "babble", "stall")
+_PARAMS = {"delay": {"ms"}, "stall": {"ms"}, "corrupt": {"byte", "mask"}, "babble": {"ids", "rate", "seed", "dlc"}}
 
 
 @dataclass(frozen=True)
@@ -79,8 +82,8 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
             raise ParamError("--fault", text, f"unknown parameter {item!r} for {kind} (allowed: {allowed})")
         params[key] = val
     try:
-        if kind == "delay":
-            params["ms"] = float(params.get("ms", 15.0))
+        if kind in ("delay", "stall"):
+            params["ms"] = float(params.get("ms", 15.0 if kind == "delay" else 500.0))
             if not params["ms"] > 0:
                 raise ValueError("ms must be positive")
         if kind == "corrupt":
@@ -91,6 +94,10 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
         if kind == "babble":
             params["rate"] = float(params.get("rate", 1000.0))
             params["seed"] = int(params.get("seed", "1"), 0)
+            if "dlc" in params:
+                params["dlc"] = int(params["dlc"], 0)
+                if not 0 <= params["dlc"] <= 8:
+                    raise ValueError("dlc must be 0..8")
             ids = params.get("ids", "unused")
             if ids not in ("unused", "used"):
                 ids = int(ids, 0)
@@ -107,8 +114,10 @@ def parse_fault(text: str, codec: cc.Codec, own_messages: tuple[str, ...]) -> Fa
 class Babbler:
     """A third bus node that floods the bus with random frames until stopped."""
 
-    def __init__(self, bus_factory: Callable[[], can.BusABC], codec: cc.Codec, ids, rate: float, seed: int) -> None:
+    def __init__(self, bus_factory: Callable[[], can.BusABC], codec: cc.Codec, ids, rate: float, seed: int,
+                 dlc: int | None = None) -> None:
         self.bus_factory = bus_factory
+        self.dlc = dlc  # every frame this long (None: random 0..8)
         self.rate = rate
         self.rng = random.Random(seed)
         used = sorted(codec.by_id)
@@ -134,7 +143,7 @@ class Babbler:
             period = 1.0 / self.rate
             nxt = time.monotonic()
             while not self._stop.is_set():
-                dlc = self.rng.randint(0, 8)
+                dlc = self.rng.randint(0, 8) if self.dlc is None else self.dlc
                 msg = can.Message(arbitration_id=self.rng.choice(self.ids), is_extended_id=False,
                                   data=bytes(self.rng.getrandbits(8) for _ in range(dlc)))
                 try:
@@ -161,7 +170,7 @@ class FaultInjector:
     """Applies a fault script to the frames one node sends (see the module doc)."""
 
     def __init__(self, specs: list[FaultSpec], codec: cc.Codec, cyclic_message: str,
-                 bus_factory: Callable[[], can.BusABC] | None = None, clock: Callable[[], float] = time.time) -> None:
+                 bus_factory: Callable[[], can.BusABC] | None = None, clock: Callable[[], float] = time.monotonic) -> None:
         self.specs = specs
         self.codec = codec
         self.cyclic = cyclic_message
@@ -175,6 +184,11 @@ class FaultInjector:
         self.held: dict[str | None, can.Message] = {}  # reorder: frame waiting for the next one
         self.frozen: dict[str, int] = {}
         self.babblers: dict[str, Babbler] = {}
+        self.stall = 0.0  # [s] the node is to stop for this long once it has sent the current frame
+
+    def take_stall(self) -> float:
+        s, self.stall = self.stall, 0.0
+        return s
 
     def _name(self, msg: can.Message) -> str:
         spec = self.codec.by_id.get(msg.arbitration_id)
@@ -221,6 +235,9 @@ class FaultInjector:
             return []
         if s.kind == "duplicate":
             return [msg, copy.deepcopy(msg)]
+        if s.kind == "stall":
+            self.stall += s.params["ms"] / 1000.0
+            return [msg]
         if s.kind == "reorder":
             self.held[s.message] = msg
             return []
@@ -240,7 +257,8 @@ class FaultInjector:
         b = self.babblers.get(s.text)
         if active and b is None and self.bus_factory is not None:
             p = s.params
-            b = self.babblers[s.text] = Babbler(self.bus_factory, self.codec, p["ids"], p["rate"], p["seed"])
+            b = self.babblers[s.text] = Babbler(self.bus_factory, self.codec, p["ids"], p["rate"], p["seed"],
+                                                p.get("dlc"))
             self.applied[s.text] += 1
             b.start()
         elif not active and b is not None and b._thread is not None and not b._stop.is_set():

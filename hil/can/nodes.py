@@ -138,8 +138,21 @@ def _sat16(n: int) -> int:
     return n if n < 65535 else 65535
 
 
+def _us(t: float) -> int:
+    """A node time [s] in whole microseconds (the log's resolution): the controller decides on integers, so its
+    decisions are the same whatever offset or format its log is read back with."""
+    return round(t * 1e6)
+
+
 class ControllerNode:
-    """The firmware as an MCU runs it, behind the CAN receive state machine."""
+    """The firmware as an MCU runs it, behind the CAN receive state machine.
+
+    Time: `now` is the node's own clock when it saw the frames (the time stamp its log gives them); inside,
+    times are whole microseconds. The node is driven by steps: `step(frames, now)` takes every frame that was
+    queued (the backlog after a stall included: all are classified, the watchdog sees that they came) and
+    then runs the timers. Every decision a timer takes sends a frame (a watchdog miss changes RxErrors, so the
+    status goes out at once), so the log holds every step that changed anything: replaying it gives the same
+    commands, faults and recoveries bit for bit."""
 
     def __init__(self, design, scenario, controller: str, arith: str, codec: cc.Codec, timing: LinkTiming,
                  tracker=None) -> None:
@@ -148,6 +161,10 @@ class ControllerNode:
         self.side.reset()
         self.codec = codec
         self.t = timing
+        wd = timing.watchdog_period
+        self._wd, self._wd_first = _us(wd), _us(1.5 * wd)
+        self._hb, self._peer = _us(timing.heartbeat), _us(timing.peer_timeout)
+        self._grace, self._start_to = _us(timing.done_grace), _us(timing.start_timeout)
         self.controller, self.arith = controller, arith
         self.n = scenario.n_steps
         self.sid = cc.scenario_id(scenario)
@@ -168,20 +185,22 @@ class ControllerNode:
         self.steps = 0
         self.counter = {cc.VOLTAGE: 0, cc.CTRL_STATUS: 0}
         self.streak = {cc.SPEED: 0, cc.CURRENT: 0}
-        self.deadline: dict[str, float | None] = {cc.SPEED: None, cc.CURRENT: None}
+        # All in whole microseconds of the node's clock:
+        self.deadline: dict[str, int | None] = {cc.SPEED: None, cc.CURRENT: None}
         self.wd_misses = {cc.SPEED: 0, cc.CURRENT: 0}
-        self.last_feedback: float | None = None
-        self.last_usable: dict[str, float | None] = {cc.SPEED: None, cc.CURRENT: None}
+        self.last_feedback: int | None = None
+        self.last_usable: dict[str, int | None] = {cc.SPEED: None, cc.CURRENT: None}
         self.good_cycles = 0
-        self.last_plant: float | None = None
-        self.next_hb: float | None = None
-        self.started_at: float | None = None
+        self.last_plant: int | None = None
+        self.next_hb: int | None = None
+        self.started_at: int | None = None
         self.plant_state: int | None = None
         self.events: list[dict] = []
+        self.episodes: list[dict] = []  # FAULT episodes: start, end, trigger, what kept recovery back
         self.stale_cycles = 0
         self.zero_commands = 0
         self.commands = 0
-        self.done_since: float | None = None
+        self.done_since: int | None = None
         self.finished = False
         self.result = ""
         self.error: str | None = None
@@ -204,18 +223,31 @@ class ControllerNode:
         self.zero_commands += 1
         return self._voltage(0.0, 0.0, cc.CMD_FAULT, tick & TICK_MASK)
 
+    def rx_errors(self) -> int:
+        """Invalid frames and watchdog misses so far (the heartbeat's RxErrors, saturating at 255)."""
+        return self.rx.invalid_total() + self.wd_misses[cc.SPEED] + self.wd_misses[cc.CURRENT]
+
     def _status(self) -> tuple[int, bytes]:
         c = self.counter[cc.CTRL_STATUS]
         self.counter[cc.CTRL_STATUS] = (c + 1) % 15
         vals = {"CtrlState": self.state, "Step": _sat16(max(self.last_k, 0)), "ScenarioId": self.sid,
-                "RxErrors": _sat8(self.rx.invalid_total()), "SatCount": _sat8(self.codec.total_saturations())}
+                "RxErrors": _sat8(self.rx_errors()), "SatCount": _sat8(self.codec.total_saturations())}
         return self.codec.specs[cc.CTRL_STATUS].frame_id, self.codec.encode(cc.CTRL_STATUS, vals, c)
 
     # -- events in ------------------------------------------------------------------------------------------
 
     def start(self, now: float) -> list[tuple[int, bytes]]:
-        self.started_at = now
+        self.started_at = _us(now)
         return self.poll(now)
+
+    def step(self, msgs, now: float) -> list[tuple[int, bytes]]:
+        """One step of the node at `now`: the frames it found queued (possibly none), then its timers."""
+        out = self.on_frames(msgs, now) if msgs else []
+        if not self.finished:
+            answered = self.answered_cycle
+            out += self.poll(now)
+            self.answered_cycle = answered
+        return out
 
     def on_frame(self, msg, now: float) -> list[tuple[int, bytes]]:
         return self.on_frames((msg,), now)
@@ -226,20 +258,21 @@ class ControllerNode:
         older complete cycles in the batch are counted as skipped (the controller was late)."""
         out: list[tuple[int, bytes]] = []
         self.answered_cycle = False
+        u = _us(now)
         pending = None
         for msg in msgs:
             if self.finished:
                 break
-            cyc = self._ingest(msg, now, out)
+            cyc = self._ingest(msg, now, u, out)
             if cyc is not None:
                 if pending is not None:
                     self.skipped_cycles += 1
                 pending = cyc
         if pending is not None and not self.finished:
-            tick, t, (self.meas.w_r, self.meas.w_l, self.meas.i_r, self.meas.i_l) = pending
+            tick, (self.meas.w_r, self.meas.w_l, self.meas.i_r, self.meas.i_l) = pending
             if self.expect_pose:
                 self._take_pose(tick)
-            self._cycle(tick, t, now, out)
+            self._cycle(tick, now, u, out)
         return out
 
     def _take_pose(self, tick: int) -> None:
@@ -252,25 +285,24 @@ class ControllerNode:
             self.meas.has_pose = False
             self.pose_missing += 1
 
-    def _ingest(self, msg, now: float, out: list):
-        """Classify one frame; returns (tick, time, measurement) when it completes a feedback cycle."""
+    def _ingest(self, msg, now: float, u: int, out: list):
+        """Classify one frame; returns (tick, measurement) when it completes a feedback cycle."""
         cls, spec = self.rx.classify(msg)
         if spec is None:
             return None
         name = spec.name
-        t = msg.timestamp or now
         if cls.invalid:
             if name in FEEDBACK:
                 self._bad(name, now, f"{cls.name} {name}", out)
                 # The frame came, but bad: it counts once, as invalid, not again as missing.
                 d = self.deadline[name]
                 if d is not None:
-                    self.deadline[name] = max(d, t + 1.5 * self.t.watchdog_period)
+                    self.deadline[name] = max(d, u + self._wd_first)
             return None
         if cls is RxClass.REPEATED:
             return None
-        self.last_plant = t
-        self.mon[name].on_rx(t)
+        self.last_plant = u
+        self.mon[name].on_rx(now)
         vals = self.codec.decode(name, bytes(msg.data))
         if name == cc.PLANT_STATUS:
             self._plant_status(vals, now, out)
@@ -280,9 +312,9 @@ class ControllerNode:
             self._pose_vals[name] = vals
             return None
         self.streak[name] = 0
-        self.last_feedback = self.last_usable[name] = t
+        self.last_feedback = self.last_usable[name] = u
         if self.done_since is None:
-            self.deadline[name] = t + 1.5 * self.t.watchdog_period
+            self.deadline[name] = u + self._wd_first
         tick = int(vals["SampleTick"])
         if tick != self.cycle_tick:
             self.cycle_tick = tick
@@ -294,7 +326,7 @@ class ControllerNode:
         self.have[name] = True
         if self.have[cc.SPEED] and self.have[cc.CURRENT]:
             self.have[cc.SPEED] = self.have[cc.CURRENT] = False
-            return tick, t, tuple(self._fb)
+            return tick, tuple(self._fb)
         return None
 
     def _unwrap(self, tick: int) -> int | None:
@@ -305,7 +337,7 @@ class ControllerNode:
             return None
         return self.last_k + d
 
-    def _cycle(self, tick: int, t: float, now: float, out: list) -> None:
+    def _cycle(self, tick: int, now: float, u: int, out: list) -> None:
         k = self._unwrap(tick)
         if k is None or k >= self.n or self.state in (cc.CTRL_DONE, cc.CTRL_ABORT):
             self.stale_cycles += 1
@@ -314,10 +346,10 @@ class ControllerNode:
             self.state = cc.CTRL_RUN
             self.events.append({"t": now, "event": "RUN", "k": k})
         self.last_k = k
-        self.cycle_rx_time = t
+        self.cycle_rx_time = now
         self.answered_cycle = True
         if k == self.n - 1:
-            self.done_since = now  # last sample: stop watching, wait for the plant's DONE
+            self.done_since = u  # last sample: stop watching, wait for the plant's DONE
             self.deadline[cc.SPEED] = self.deadline[cc.CURRENT] = None
         if self.state == cc.CTRL_FAULT:
             self.good_cycles += 1
@@ -327,6 +359,8 @@ class ControllerNode:
             self.state = cc.CTRL_RUN
             self.side.reset()  # no integrator or filter state carried across the fault
             self.events.append({"t": now, "event": "RECOVER", "k": k, "good_cycles": self.good_cycles})
+            ep = self.episodes[-1]
+            ep.update(end_k=k, end_t=now, duration_ms=(now - ep["start_t"]) * 1e3)
             out.append(self._status())
         v = self.side.step(k, self.meas)
         st = v.status
@@ -337,13 +371,19 @@ class ControllerNode:
     def _bad(self, name: str, now: float, reason: str, out: list) -> bool:
         self.streak[name] += 1
         self.good_cycles = 0
+        if self.state == cc.CTRL_FAULT and self.episodes:
+            kept = self.episodes[-1]["kept_by"]  # what kept the recovery back (a latched FAULT names it)
+            kept[reason] = kept.get(reason, 0) + 1
         if self.state == cc.CTRL_RUN and self.streak[name] >= self.t.fault_after:
             self.state = cc.CTRL_FAULT
-            since = None if self.last_feedback is None else now - self.last_feedback
+            u = _us(now)
+            since = None if self.last_feedback is None else (u - self.last_feedback) / 1e3
             last = self.last_usable[name]
             self.events.append({"t": now, "event": "FAULT", "reason": reason, "k": self.last_k, "message": name,
-                                "since_last_feedback_ms": None if since is None else since * 1e3,
-                                "since_last_good_frame_ms": None if last is None else (now - last) * 1e3})
+                                "since_last_feedback_ms": since,
+                                "since_last_good_frame_ms": None if last is None else (u - last) / 1e3})
+            self.episodes.append({"start_k": self.last_k, "start_t": now, "trigger": reason, "end_k": None,
+                                  "end_t": None, "duration_ms": None, "kept_by": {}})
             out.append(self._zero(self.last_k + 1))
             out.append(self._status())
             return True
@@ -361,6 +401,9 @@ class ControllerNode:
             self.finish(now, cc.CTRL_ABORT, "the plant aborted the run", out)
 
     def finish(self, now: float, state: int, why: str, out: list) -> None:
+        if self.state == cc.CTRL_FAULT and self.episodes and self.episodes[-1]["end_t"] is None:
+            self.episodes[-1]["latched_until_end"] = True
+            self.episodes[-1]["duration_ms"] = (now - self.episodes[-1]["start_t"]) * 1e3
         self.state = state
         self.finished = True
         self.result = cc.CTRL_STATES[state]
@@ -375,46 +418,55 @@ class ControllerNode:
         self.answered_cycle = False
         if self.finished:
             return out
-        wd = self.t.watchdog_period
+        u = _us(now)
         missed = False
         for name in FEEDBACK:
             d = self.deadline[name]
-            while d is not None and now >= d:
+            while d is not None and u >= d:
                 self.wd_misses[name] += 1
                 missed = True
                 self._bad(name, now, f"missing {name}", out)
-                d += wd
+                d += self._wd
             self.deadline[name] = d
-        if missed and self.state == cc.CTRL_FAULT and not out:
+        vid, sid = self.codec.specs[cc.VOLTAGE].frame_id, self.codec.specs[cc.CTRL_STATUS].frame_id
+        if missed and self.state == cc.CTRL_FAULT and not any(f == vid for f, _ in out):
             out.append(self._zero(self.last_k + 1))
-        if self.next_hb is None or now >= self.next_hb:
+        if self.next_hb is None or u >= self.next_hb or (missed and not any(f == sid for f, _ in out)):
+            # the heartbeat, or at once: a miss changed RxErrors
             out.append(self._status())
-            hb = self.t.heartbeat
-            self.next_hb = now + hb if self.next_hb is None or now - self.next_hb >= hb else self.next_hb + hb
+            hb = self._hb
+            if self.next_hb is None or u - self.next_hb >= hb:
+                self.next_hb = u + hb
+            elif u >= self.next_hb:
+                self.next_hb += hb
         if self.state in (cc.CTRL_RUN, cc.CTRL_FAULT) and self.last_plant is not None \
-                and now - self.last_plant > self.t.peer_timeout:
+                and u - self.last_plant > self._peer:
             self.finish(now, cc.CTRL_ABORT, f"no valid frame from the plant for {self.t.peer_timeout:g} s "
                                              f"(last step {self.last_k})", out)
-        elif self.done_since is not None and now - self.done_since > self.t.done_grace:
+        elif self.done_since is not None and u - self.done_since > self._grace:
             self.finish(now, cc.CTRL_DONE, "last step done; the plant's DONE status was not received", out)
         elif self.state == cc.CTRL_READY and self.started_at is not None \
-                and now - self.started_at > self.t.start_timeout:
+                and u - self.started_at > self._start_to:
             self.finish(now, cc.CTRL_ABORT, f"no plant feedback within {self.t.start_timeout:g} s", out)
         return out
 
     def next_wakeup(self) -> float:
+        """When the timers next need a step [s]."""
         cands = [d for d in self.deadline.values() if d is not None]
         if self.next_hb is not None:
             cands.append(self.next_hb)
         if self.last_plant is not None and self.state in (cc.CTRL_RUN, cc.CTRL_FAULT):
-            cands.append(self.last_plant + self.t.peer_timeout + 1e-3)
+            cands.append(self.last_plant + self._peer + 1000)
         if self.done_since is not None:
-            cands.append(self.done_since + self.t.done_grace + 1e-3)
+            cands.append(self.done_since + self._grace + 1000)
         if self.state == cc.CTRL_READY and self.started_at is not None:
-            cands.append(self.started_at + self.t.start_timeout + 1e-3)
-        return min(cands) if cands else float("inf")
+            cands.append(self.started_at + self._start_to + 1000)
+        return min(cands) / 1e6 if cands else float("inf")
 
     def summary(self) -> dict:
+        latched = next((e for e in self.episodes if e.get("latched_until_end")), None)
+        if latched is None and self.state == cc.CTRL_FAULT and self.episodes:
+            latched = self.episodes[-1]  # still in FAULT (the node was stopped before finishing)
         return {
             "role": "controller", "controller": self.controller, "arith": self.arith, "result": self.result,
             "error": self.error, "steps": self.steps, "last_k": self.last_k, "n_steps": self.n,
@@ -422,6 +474,7 @@ class ControllerNode:
             "skipped_cycles": self.skipped_cycles,
             "pose_fix": {"expected": self.expect_pose, "used": self.pose_used, "missing": self.pose_missing},
             "faults": sum(1 for e in self.events if e["event"] == "FAULT"),
+            "fault_episodes": self.episodes, "latched_fault": latched,
             "watchdog_misses": dict(self.wd_misses), "events": self.events,
             "rx_classes": self.rx.counts(), "rx_totals": self.rx.totals(), "saturations": dict(self.codec.saturations),
             "timing": {"controller_latency": self.latency.stats_ms(),
@@ -463,6 +516,9 @@ class PlantNode:
         self.fault_commands = 0
         self.stale_commands = 0
         self.overruns = 0
+        self.skipped_samples = 0
+        self.longest_stall = 0.0
+        self.first_miss_k: int | None = None
         self.result = ""
         self.error: str | None = None
         rt = timing.mode == REALTIME
@@ -513,7 +569,7 @@ class PlantNode:
         cls, spec = self.rx.classify(msg)
         if spec is None or not cls.usable:
             return
-        t = msg.timestamp or time.time()
+        t = now  # the time this node took it off its queue
         self.mon[spec.name].on_rx(t)
         vals = self.codec.decode(spec.name, bytes(msg.data))
         self.last_peer = now
@@ -550,9 +606,11 @@ class PlantNode:
         self.side.apply(v[0], v[1])
         self.applied = True
 
-    def _missed(self) -> None:
-        """The period ends without its command: hold the last voltage (zero when SAFE)."""
+    def _missed(self, k: int) -> None:
+        """Period k ends without its command: a missed deadline; hold the last voltage (zero when SAFE)."""
         self.cmd_misses += 1
+        if self.first_miss_k is None:
+            self.first_miss_k = k
         self.consec_misses += 1
         self.max_consec_misses = max(self.max_consec_misses, self.consec_misses)
         self.recover = 0
@@ -634,20 +692,46 @@ class PlantNode:
         for _ in range(3):
             self._status(port)
 
+    def _drain(self, port: Port) -> None:
+        """Everything already queued, before acting (the backlog after a stall is read, classified by E2E and,
+        being late, counted stale; its FAULT commands zero the held voltage)."""
+        for _ in range(MAX_DRAIN):
+            msg = port.recv(0.0)
+            if msg is None:
+                return
+            self.handle(msg, msg.timestamp)
+
     def _run_realtime(self, port: Port) -> None:
+        """Period k has the absolute deadline t0 + (k+1) P: its sample goes out at t0 + k P, its command must be
+        applied before t0 + (k+1) P, else the period is a missed deadline (voltage held). The clock is never
+        re-anchored: a wake-up a whole period or more late (an overrun, i.e. a stall) skips the samples whose
+        periods have ended, each a missed deadline integrated with the held voltage, so the simulated world
+        keeps wall time."""
         p = self.t.period
-        next_tick = self.clock()
         clock = self.clock
+        next_tick = clock()
         while True:
             now = clock()
             late = now - next_tick
-            if late >= p:
-                self.overruns += 1
-                self.events.append({"t": now, "event": "OVERRUN", "k": self.k, "late_ms": late * 1e3})
-                next_tick = now
-            self.lateness.add(late if late > 0.0 else 0.0)
             if not self.applied:
-                self._missed()
+                self._missed(self.k)  # the period that just ended had no command in time
+            self._drain(port)
+            if late > self.longest_stall:
+                self.longest_stall = late
+            if late >= p:
+                skipped = 0
+                while late >= p and self.k < self.n:
+                    self._safety(next_tick)
+                    self.side.measure()  # the record keeps the true state; the sample is never sent
+                    self._missed(self.k)  # sample never sent: its period ended while the plant was stalled
+                    skipped += 1
+                    next_tick += p
+                    late -= p
+                self.overruns += 1
+                self.skipped_samples += skipped
+                self.events.append({"t": now, "event": "OVERRUN", "k": self.k - skipped,
+                                    "late_ms": (late + skipped * p) * 1e3, "skipped_samples": skipped})
+            self.lateness.add(late if late > 0.0 else 0.0)  # one per wake-up, as cyclictest counts
             if self.k >= self.n:
                 self._done(port, now)
                 return
@@ -662,18 +746,14 @@ class PlantNode:
                 # Late already: give the CPU away once (under SCHED_FIFO a plant that never blocks would
                 # starve everything else, its controller included).
                 time.sleep(MIN_YIELD)
-            # Receive until the next tick, and always drain what is queued (bounded): a plant running late
-            # must still read its commands, or it would never see the controller again.
-            drained = 0
+            # Receive until the next tick; a command taken off the queue after it is late (the tick handles it).
             while True:
-                msg = port.recv(next_tick - clock())
-                if msg is not None:
-                    self.handle(msg, clock())
-                    drained += 1
-                    if drained < MAX_DRAIN or clock() < next_tick:
-                        continue
-                if clock() >= next_tick:
+                wait = next_tick - clock()
+                if wait <= 0.0:
                     break
+                msg = port.recv(wait)
+                if msg is not None:
+                    self.handle(msg, msg.timestamp)
 
     def _run_lockstep(self, port: Port) -> None:
         clock = self.clock
@@ -698,7 +778,7 @@ class PlantNode:
                 if msg is not None:
                     self.handle(msg, clock())
             if not self.applied:
-                self._missed()
+                self._missed(self.k)
             now = clock()
             self._heartbeat(port, now)
             self.cycle.add(now - start)
@@ -707,10 +787,14 @@ class PlantNode:
         m = self.side.metrics() if self.k > 0 else None
         dur = (self.t_end or time.perf_counter()) - self.t_start if self.t_start else None
         timing = {"messages": [mon.report() for mon in self.mon.values()], "round_trip": self.round_trip.stats_ms(),
-                  "command_deadline_misses": self.cmd_misses, "max_consecutive_command_misses": self.max_consec_misses}
+                  "missed_deadlines": self.cmd_misses, "command_deadline_misses": self.cmd_misses,
+                  "max_consecutive_command_misses": self.max_consec_misses, "first_missed_k": self.first_miss_k,
+                  "periods": self.k}
         if self.t.mode == REALTIME:
             timing["tick_lateness"] = self.lateness.stats_ms()
             timing["overruns"] = self.overruns
+            timing["skipped_samples"] = self.skipped_samples
+            timing["longest_stall_ms"] = self.longest_stall * 1e3
         else:
             timing["cycle"] = self.cycle.stats_ms()
         return {

@@ -4,9 +4,11 @@ A `PeriodMonitor` watches one received message whose expected period comes
 from the DBC (`GenMsgCycleTime`). For each interval dt between two arrivals:
 
 - jitter = |dt - P| (reported p50 / p99 / max);
-- missed deadlines = floor((dt - P/2) / P), i.e. the number of expected
+- missing frames = floor((dt - P/2) / P), i.e. the number of expected
   frames whose window (expected time +- P/2) passed without one; a run of
-  them is a run of consecutive misses.
+  them is a run of consecutive missing frames. (A *missed deadline* is a
+  period of the control loop that ended without its command applied; only
+  the plant counts those, see `nodes.PlantNode`.)
 
 A frame less than P/2 after the previous cyclic one is an extra, on-change
 frame (a status sent at once on a state change): it is counted as `extra`
@@ -40,14 +42,14 @@ class Samples:
     def stats_ms(self) -> dict[str, float | int | None]:
         n = len(self.values)
         if n == 0:
-            return {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
+            return {"n": 0, "p50_ms": None, "p99_ms": None, "p999_ms": None, "max_ms": None}
         a = np.frombuffer(self.values, dtype=np.float64) * 1e3
-        return {"n": n, "p50_ms": float(np.percentile(a, 50)), "p99_ms": float(np.percentile(a, 99)),
-                "max_ms": float(a.max())}
+        p50, p99, p999 = np.percentile(a, (50, 99, 99.9))
+        return {"n": n, "p50_ms": float(p50), "p99_ms": float(p99), "p999_ms": float(p999), "max_ms": float(a.max())}
 
 
 class PeriodMonitor:
-    __slots__ = ("name", "period", "last", "frames", "extra", "intervals", "jitter", "misses", "max_consecutive")
+    __slots__ = ("name", "period", "last", "frames", "extra", "intervals", "jitter", "missing", "max_consecutive")
 
     def __init__(self, name: str, period: float | None) -> None:
         self.name = name
@@ -57,7 +59,7 @@ class PeriodMonitor:
         self.extra = 0
         self.intervals = Samples()
         self.jitter = Samples()
-        self.misses = 0
+        self.missing = 0
         self.max_consecutive = 0
 
     def on_rx(self, t: float) -> None:
@@ -78,7 +80,7 @@ class PeriodMonitor:
         self.jitter.add(abs(dt - p))
         missed = max(0, math.floor((dt - 0.5 * p) / p))
         if missed:
-            self.misses += missed
+            self.missing += missed
             if missed > self.max_consecutive:
                 self.max_consecutive = missed
 
@@ -86,15 +88,17 @@ class PeriodMonitor:
         d = {"message": self.name, "period_ms": None if self.period is None else self.period * 1e3,
              "frames": self.frames, "interval": self.intervals.stats_ms()}
         if self.period is not None:
-            d.update({"jitter": self.jitter.stats_ms(), "extra_frames": self.extra, "missed_deadlines": self.misses,
-                      "max_consecutive_misses": self.max_consecutive})
+            d.update({"jitter": self.jitter.stats_ms(), "extra_frames": self.extra, "missing_frames": self.missing,
+                      "max_consecutive_missing": self.max_consecutive})
         return d
 
 
 def fmt_stats(name: str, s: dict) -> str:
     if not s.get("n"):
         return f"  {name:34s} (no samples)"
-    return f"  {name:34s} p50 {s['p50_ms']:8.3f}  p99 {s['p99_ms']:8.3f}  max {s['max_ms']:8.3f} ms  (n={s['n']})"
+    p999 = s.get("p999_ms")
+    mid = "" if p999 is None else f"  p99.9 {p999:8.3f}"
+    return f"  {name:34s} p50 {s['p50_ms']:8.3f}  p99 {s['p99_ms']:8.3f}{mid}  max {s['max_ms']:8.3f} ms  (n={s['n']})"
 
 
 def report_text(title: str, timing: dict) -> str:
@@ -106,16 +110,28 @@ def report_text(title: str, timing: dict) -> str:
                        ("cycle", "cycle time (lockstep)")):
         if key in timing:
             lines.append(fmt_stats(label, timing[key]))
-    for key in ("command_deadline_misses", "max_consecutive_command_misses", "overruns"):
-        if key in timing:
-            lines.append(f"  {key.replace('_', ' '):34s} {timing[key]}")
+    fl = timing.get("floor")
+    if fl:
+        lines.append(fmt_stats(f"floor: {fl.get('tool', '?')} (same seconds)", fl))
+        rel = timing.get("lateness_above_floor")
+        if rel:
+            lines.append(f"  {'tick lateness minus floor':34s} p50 {rel['p50_ms']:+8.3f}  p99 {rel['p99_ms']:+8.3f}"
+                         f"  p99.9 {rel['p999_ms']:+8.3f}  max {rel['max_ms']:+8.3f} ms")
+    if "missed_deadlines" in timing:
+        first = timing.get("first_missed_k")
+        lines.append(f"  {'missed deadlines':34s} {timing['missed_deadlines']} of {timing.get('periods', '?')} periods"
+                     f" (longest run {timing.get('max_consecutive_command_misses', 0)}"
+                     + ("" if first is None else f", first at step {first}") + ")")
+    if "overruns" in timing:
+        lines.append(f"  {'overruns (stalls >= 1 period)':34s} {timing['overruns']}, samples skipped "
+                     f"{timing.get('skipped_samples', 0)}, longest stall {timing.get('longest_stall_ms', 0.0):.3f} ms")
     for mon in timing.get("messages", []):
         head = f"  rx {mon['message']}"
         if mon.get("period_ms") is None:
             lines.append(fmt_stats(head + " interval", mon["interval"]))
         else:
             lines.append(fmt_stats(head + f" jitter (P={mon['period_ms']:g} ms)", mon["jitter"]))
-            lines.append(f"  {'':34s} missed deadlines {mon['missed_deadlines']}, "
-                         f"max consecutive {mon['max_consecutive_misses']}, frames {mon['frames']} "
+            lines.append(f"  {'':34s} missing frames {mon['missing_frames']}, "
+                         f"max consecutive {mon['max_consecutive_missing']}, frames {mon['frames']} "
                          f"({mon['extra_frames']} on-change)")
     return "\n".join(lines)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 
 from ddtrack.codegen.config import CONTROLLERS, TRAJECTORIES
@@ -81,10 +82,14 @@ def register(sub) -> None:
     p.add_argument("--controller-fault", action="append", default=[], metavar="SPEC",
                    help="fault on the controller's frames")
     p.add_argument("--out", default="out/hil", metavar="DIR", help="logs and summaries (default out/hil)")
+    p.add_argument("--log-format", choices=("log", "asc", "blf"), default="log",
+                   help="the nodes' logs: log (candump -L, default), asc or blf (python-can's writers)")
+    p.add_argument("--allow-degraded", action="store_true",
+                   help="exit 0 after a run with FAULT, SAFE or missed deadlines (default: exit status 3)")
     p.set_defaults(func=cmd_run)
 
-    p = hs.add_parser("replay", help="feed a recorded log's plant frames to the controller again")
-    p.add_argument("log", metavar="LOG", help="candump log of a run (plant.log or controller.log)")
+    p = hs.add_parser("replay", help="run the controller again on a recorded log, compare its commands")
+    p.add_argument("log", metavar="LOG", help="log of a run (controller.log: exact; plant.log; .log, .asc or .blf)")
     p.add_argument("--summary", metavar="JSON", help="the run's summary (default: controller.json or plant.json "
                                                      "beside LOG); gives the scenario and timing")
     _scenario_args(p, defaults=False)
@@ -172,32 +177,67 @@ def cmd_controller(args) -> int:
     return _one_node(args, "controller", can_run.controller_process)
 
 
+EXIT_DEGRADED = 3
+
+
 def cmd_run(args) -> int:
+    import os
+    import signal
+
     ctx = _context(args)
-    cfg = _bus(args)
+    cfg = {**_bus(args), "log_ext": "." + args.log_format}
     out = _out(args)
     for f in args.plant_fault:
         can_run.parse_fault(f, ctx.codec, cc.PLANT_TX)
     for f in args.controller_fault:
         can_run.parse_fault(f, ctx.codec, cc.CTRL_TX)
     sc, spec = ctx.scenario, ctx.spec
-    if cfg.get("interface") == "virtual":
-        res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
+    # Written first, replaced at the end: after a SIGKILL of this process it says the run never finished.
+    can_run.write_json(out / "summary.json", {"status": "running", "interrupted": None, "pid": os.getpid(),
+                                              "plant": None, "controller": None})
+    res: dict = {}
+    interrupted = None
+    floor = fl = None
+    virtual = cfg.get("interface") == "virtual"
+    with can_run._Signals():  # SIGTERM / SIGINT: stop the nodes, still write summary.json and timing.txt
+        try:
+            if ctx.timing.mode == REALTIME:
+                from ddtrack.hil.studies import bench_hil  # the floor: cyclictest over the same seconds
+
+                floor = bench_hil.start_floor(sc.n_steps * ctx.timing.period + 10.0, args.rt_priority)
+            if virtual:
+                res = can_run.run_virtual(ctx, cfg, out, args.plant_fault, args.controller_fault)
+            else:
+                res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
+                                            args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
+        except can_run.Terminated as exc:
+            interrupted = str(exc)
+        finally:
+            if floor is not None:
+                fl = floor.stop()
+    interrupted = interrupted or res.get("interrupted")
+    if virtual:
         where = "virtual bus; the plant runs in a thread of this process" + (
             "" if res.get("cpu") is None else f", both threads on CPU {res['cpu']}")
     else:
         where = "two processes"
-        res = can_run.run_processes(ctx, cfg, {**_timing_kw(args), "rt_priority": args.rt_priority}, out,
-                                    args.plant_fault, args.controller_fault, can_run.run_timeout(ctx))
     p, c = res.get("plant"), res.get("controller")
     chan = f"{cfg.get('interface')} {(p or c or {}).get('channel', cfg.get('channel'))}"
     print(f"ddtrack hil run: {spec.controller} ({spec.arith}) on {sc.name}, {spec.param_set} set, "
           f"{sc.n_steps} samples, {ctx.timing.mode} over {chan} ({where})")
-    summary = {"plant": p, "controller": c, "where": where}
+    summary = {"status": "interrupted" if interrupted else "finished", "interrupted": interrupted,
+               "plant": p, "controller": c, "where": where}
+    if p and fl is not None:
+        from ddtrack.hil.studies import bench_hil
+
+        t = p["node"]["timing"]
+        t["floor"] = fl
+        t["lateness_above_floor"] = bench_hil.above_floor(t["tick_lateness"], fl)
+        summary["floor"] = fl
     if p and (p["node"].get("metrics")):
         m = p["node"]["metrics"]
         line = f"  EM {m['EM']:.6g}  REM {m['REM']:.6g}  LEM {m['LEM']:.6g}"
-        if ctx.timing.mode == LOCKSTEP and p["node"]["result"] == "DONE":
+        if ctx.timing.mode == LOCKSTEP and p["node"]["result"] == "DONE" and not interrupted:
             ref = can_run.inprocess_reference(ctx).metrics.as_dict()
             same = ref == m
             summary["inprocess_same_quantization"] = ref
@@ -211,35 +251,54 @@ def cmd_run(args) -> int:
     for role, s in (("plant", p), ("controller", c)):
         if s:
             print("  " + _node_line(role, s))
-    text = "\n\n".join(can_run.timing_text(r, s) for r, s in (("plant", p), ("controller", c)) if s)
-    (out / "timing.txt").write_text(text + "\n", encoding="utf-8")
+    deg = can_run.degradation(p, c)
+    summary["degradation"] = deg
+    head = f"INTERRUPTED ({interrupted}): the run did not finish\n\n" if interrupted else ""
+    text = head + "\n\n".join(can_run.timing_text(r, s) for r, s in (("plant", p), ("controller", c)) if s)
+    (out / "timing.txt").write_text(text + "\n\n" + deg["line"] + "\n", encoding="utf-8")
     can_run.write_json(out / "summary.json", summary)
     print(text)
-    print(f"wrote {out}/: plant.log, controller.log (candump), plant.json, controller.json, summary.json, timing.txt")
+    ext = cfg["log_ext"]
+    print(f"wrote {out}/: plant{ext}, controller{ext}, plant.json, controller.json, summary.json, timing.txt")
+    print(deg["line"])
+    if interrupted:
+        print(f"ddtrack: error: interrupted ({interrupted}); summary.json and timing.txt say so", file=sys.stderr)
+        sig = next((x for x in (signal.SIGINT, signal.SIGTERM) if interrupted.startswith(x.name)), signal.SIGTERM)
+        return 128 + int(sig)
     errors = [e for e in (can_run.exit_error(p, "plant"), can_run.exit_error(c, "controller")) if e]
     if errors:
         for role in ("plant", "controller"):
             if res.get(f"{role}_console"):
                 print(f"--- {role} output ---\n{res[f'{role}_console']}")
         raise LinkError("; ".join(errors))
+    if deg["degraded"] and not args.allow_degraded:
+        return EXIT_DEGRADED
     return 0
+
+
+def _read_summary(path: Path, what: str) -> dict:
+    try:
+        s = json.loads(path.read_text(encoding="utf-8"))
+        s["scenario"], s["node"]["link"]  # noqa: B018 (the keys a replay needs)
+        return s
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise ParamError(what, str(path), f"not a ddtrack hil node summary ({exc})") from None
 
 
 def cmd_replay(args) -> int:
     log = Path(args.log)
     if not log.is_file():
         raise ParamError("LOG", str(log), "no such file")
-    summ_path = Path(args.summary) if args.summary else next(
-        (log.parent / n for n in ("controller.json", "plant.json") if (log.parent / n).is_file()), None)
+    role = "plant" if log.stem.startswith("plant") else "controller"
+    near = [log.parent / f"{n}.json" for n in (role, "controller", "plant")]
+    summ_path = Path(args.summary) if args.summary else next((n for n in near if n.is_file()), None)
     base: dict = {}
     link: dict = {}
     if summ_path is not None:
-        try:
-            s = json.loads(summ_path.read_text(encoding="utf-8"))
-            base = s["scenario"]
-            link = s["node"]["link"]
-        except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ParamError("--summary", str(summ_path), f"not a ddtrack hil summary ({exc})") from None
+        s = _read_summary(summ_path, "--summary")
+        base, link = s["scenario"], s["node"]["link"]
+    ctrl_path = log.parent / "controller.json"
+    ctrl = _read_summary(ctrl_path, "controller.json") if ctrl_path.is_file() else None
     pick = lambda name, default=None: getattr(args, name) if getattr(args, name) is not None else base.get(name, default)
     spec = RunSpec(trajectory=pick("trajectory", "circle"), test=int(pick("test", 1)),
                    controller=pick("controller", "lqr"), arith=pick("arith", "float"),
@@ -248,12 +307,16 @@ def cmd_replay(args) -> int:
     mode = args.mode or link.get("mode", REALTIME)
     kw = {k: (v if v is not None else link.get(k)) for k, v in _timing_kw(args).items()}
     ctx = can_run.build_context(spec, mode, **kw)
-    r = can_run.replay(ctx, log)
+    faults = [f["fault"] for f in ((ctrl or {}).get("faults") or {}).get("faults", [])]
+    r = can_run.replay(ctx, log, faults)
     c = r["controller"]
-    print(f"ddtrack hil replay: {log} ({r['frames']} frames, {r['plant_frames_fed']} from the plant fed to a fresh "
-          f"{spec.controller} controller, {mode})")
+    how = ("the controller's own receive times and steps: exact" if r["exact"] else
+           "the plant's time stamps (the controller's receive times are in controller.log): exact only if no "
+           "timer of the controller decided anything")
+    print(f"ddtrack hil replay: {log} ({r['frames']} frames, a {r['log_role']} log; {r['frames_fed']} frames fed to a "
+          f"fresh {spec.controller} controller, {mode}, at {how})")
     if r["broken_lines"]:
-        print(f"  {len(r['broken_lines'])} line(s) do not parse and were skipped: {r['broken_lines'][:5]}")
+        print(f"  {len(r['broken_lines'])} part(s) could not be read and were skipped: {r['broken_lines'][:5]}")
     print(f"  controller {c['result'] or 'still running at the end of the log'}: {c['steps']} steps, "
           f"{c['faults']} faults, {c['zero_commands']} zero commands")
     for e in c["events"]:
@@ -261,11 +324,15 @@ def cmd_replay(args) -> int:
             print(f"    {e['event']} at step {e['k']}: {e.get('reason', '')}")
     tot = {k: v for k, v in c["rx_totals"].items() if v}
     print(f"  receiver classes: {tot}")
+    same_events = None
+    if ctrl is not None:
+        same_events = can_run.decisions(ctrl["node"]) == can_run.decisions(c)
+        print(f"  FAULT / RECOVER decisions: {'identical to' if same_events else 'DIFFERENT from'} {ctrl_path}")
     if r["commands_recorded"]:
         verdict = ("identical to the recording" if r["identical"] else
                    f"DIFFERENT from the recording from command {r['first_difference']} on")
         print(f"  {r['commands_replayed']} commands replayed, {r['commands_recorded']} recorded: {verdict}")
-        return 0 if r["identical"] else 1
+        return 0 if r["identical"] and same_events is not False else 1
     print(f"  {r['commands_replayed']} commands (the log holds no recorded commands to compare with)")
     return 0
 

@@ -21,7 +21,10 @@ figures are those of software emulation.
 from __future__ import annotations
 
 import argparse
+import json
+import math
 import os
+import signal
 import sys
 import tempfile
 import time
@@ -34,6 +37,7 @@ from ddtrack.hil.can.run import RunSpec, build_context
 
 TARGET_LOCKSTEP = 2000.0
 TARGET_P99_MS = 1.0
+TARGET_ABOVE_FLOOR_MS = 0.5  # the harness's p99 lateness over the floor's p99
 STALL_SECONDS = 10.0
 
 
@@ -96,46 +100,135 @@ def cpu_stalls(seconds: float, threshold_s: float = 0.001) -> dict:
             "over_10ms": sum(1 for g in gaps if g > 0.01)}
 
 
-def _floor_main(seconds: float, rt_priority: int | None, conn) -> None:
+CYCLICTEST = "cyclictest"  # Debian rt-tests: the field's standard wake-up latency measurement
+FLOOR_HIST_US = 200000  # histogram range [us]; longer wake-ups count at cyclictest's max
+
+
+def _floor_main(seconds: float, interval: float, rt_priority: int | None, conn) -> None:
+    """The timer loop of cyclictest in Python (where rt-tests is missing): absolute deadlines every
+    `interval`, one sample per wake-up (the lateness after its deadline), deadlines that passed while it was
+    not running skipped, as cyclictest does."""
+    import signal as _signal
+
+    from ddtrack.hil.can.run import die_with_parent
     from ddtrack.hil.can.timing import Samples
 
+    die_with_parent(_signal.SIGKILL)
     if rt_priority is not None:
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(rt_priority))
         except OSError:
             pass
+    stop = []
+    _signal.signal(_signal.SIGTERM, lambda *a: stop.append(1))
     s = Samples()
-    nxt = time.monotonic()
-    for _ in range(int(seconds / 0.01)):
-        nxt += 0.01
-        d = nxt - time.monotonic()
+    clock = time.monotonic
+    nxt = clock()
+    end = nxt + seconds
+    while not stop and nxt < end:
+        nxt += interval
+        d = nxt - clock()
         if d > 0:
             time.sleep(d)
-        s.add(max(0.0, time.monotonic() - nxt))
+        now = clock()
+        s.add(max(0.0, now - nxt))
+        while nxt + interval <= now:
+            nxt += interval
     conn.send(s.stats_ms())
     conn.close()
 
 
-def start_floor(seconds: float, rt_priority: int | None = None):
-    """A bare 10 ms sleep loop in its own process, running beside the HIL run: what this machine's
-    scheduler gives any process over the same seconds. `.result()` waits for its statistics."""
-    import multiprocessing
+def _histogram_stats(hist: dict, cycles: int, max_us: float) -> dict:
+    """p50 / p99 / p99.9 / max [ms] of cyclictest's 1-us histogram (overflows counted at its max), computed
+    as `timing.Samples` computes the harness's."""
+    import numpy as np
 
-    ctx = multiprocessing.get_context("fork")
-    rx, tx = ctx.Pipe(duplex=False)
-    p = ctx.Process(target=_floor_main, args=(seconds, rt_priority, tx), daemon=True)
-    p.start()
+    vals = [int(k) for k, c in hist.items() for _ in range(int(c))]
+    vals += [max_us] * max(0, cycles - len(vals))
+    if not vals:
+        return {"n": 0, "p50_ms": None, "p99_ms": None, "p999_ms": None, "max_ms": None}
+    a = np.asarray(vals, dtype=np.float64) * 1e-3
+    p50, p99, p999 = np.percentile(a, (50, 99, 99.9))
+    return {"n": len(vals), "p50_ms": float(p50), "p99_ms": float(p99), "p999_ms": float(p999),
+            "max_ms": float(max(a.max(), max_us * 1e-3))}
 
-    class Floor:
-        @staticmethod
-        def result() -> dict:
-            st = rx.recv() if rx.poll(seconds + 30.0) else {"n": 0, "p50_ms": None, "p99_ms": None, "max_ms": None}
-            p.join(5.0)
-            if p.is_alive():
-                p.kill()
-            return st
 
-    return Floor
+class Floor:
+    """This machine's own wake-up latency, measured beside a real-time run over the same seconds: cyclictest
+    (one thread, the run's period, SCHED_OTHER or the run's SCHED_FIFO priority) where rt-tests is installed,
+    else the same timer loop in a Python process. `stop()` ends it and returns its statistics."""
+
+    def __init__(self, seconds: float, interval: float = 0.01, rt_priority: int | None = None,
+                 tool: str | None = None) -> None:
+        import shutil
+        import subprocess
+
+        self.interval = interval
+        self.t_start = time.monotonic()
+        exe = shutil.which(CYCLICTEST) if tool in (None, CYCLICTEST) else None
+        self.proc = self.py = None
+        if exe:
+            import tempfile as _tf
+
+            from ddtrack.hil.can.run import die_with_parent
+            fd, self.json = _tf.mkstemp(prefix="ddtrack-cyclictest-", suffix=".json")
+            os.close(fd)
+            cmd = [exe, "-q", "-t", "1", "-i", str(round(interval * 1e6)), "-h", str(FLOOR_HIST_US),
+                   "--default-system", f"--json={self.json}", "-D", f"{max(1, math.ceil(seconds))}s"]
+            if rt_priority:
+                cmd += ["-p", str(rt_priority)]
+            self.tool = "cyclictest " + " ".join(cmd[1:-3])
+            self.proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                                         preexec_fn=lambda: die_with_parent(signal.SIGKILL))
+        else:
+            import multiprocessing
+
+            ctx = multiprocessing.get_context("fork")
+            self.rx, tx = ctx.Pipe(duplex=False)
+            self.py = ctx.Process(target=_floor_main, args=(seconds, interval, rt_priority, tx), daemon=True)
+            self.py.start()
+            self.tool = f"python timer loop ({interval * 1e3:g} ms" + (", cyclictest not installed)" if tool is None else ")")
+
+    def stop(self) -> dict:
+        dur = time.monotonic() - self.t_start
+        if self.proc is not None:
+            if self.proc.poll() is None:
+                self.proc.send_signal(signal.SIGINT)  # cyclictest writes its results on SIGINT
+            try:
+                _, err = self.proc.communicate(timeout=10.0)
+            except Exception:
+                self.proc.kill()
+                err = b""
+            try:
+                d = json.loads(Path(self.json).read_text())
+                th = d["thread"]["0"]
+                st = _histogram_stats(th["histogram"], int(th["cycles"]), float(th["max"]))
+            except (OSError, ValueError, KeyError) as exc:
+                st = {"n": 0, "p50_ms": None, "p99_ms": None, "p999_ms": None, "max_ms": None,
+                      "error": f"cyclictest: {exc} {err.decode(errors='replace')[-200:]}"}
+            finally:
+                Path(self.json).unlink(missing_ok=True)
+        else:
+            self.py.terminate()
+            st = self.rx.recv() if self.rx.poll(10.0) else {"n": 0, "p50_ms": None, "p99_ms": None,
+                                                           "p999_ms": None, "max_ms": None}
+            self.py.join(5.0)
+            if self.py.is_alive():
+                self.py.kill()
+        return {"tool": self.tool, "seconds": dur, **st}
+
+
+def start_floor(seconds: float, rt_priority: int | None = None, interval: float = 0.01) -> Floor:
+    """The floor, started now for about `seconds` (stop it when the run ends)."""
+    return Floor(seconds, interval, rt_priority)
+
+
+def above_floor(lateness: dict, floor: dict) -> dict | None:
+    """The harness's lateness minus the floor's, percentile by percentile [ms]."""
+    keys = ("p50_ms", "p99_ms", "p999_ms", "max_ms")
+    if not lateness.get("n") or not floor.get("n"):
+        return None
+    return {k: lateness[k] - floor[k] for k in keys}
 
 
 def realtime(seconds: float, tmp: Path, interface: str, rt_priority: int | None = None) -> dict:
@@ -145,18 +238,23 @@ def realtime(seconds: float, tmp: Path, interface: str, rt_priority: int | None 
     ctx = build_context(spec, "realtime", rt_priority=rt_priority)
     d = tmp / f"rt-{interface}{'' if rt_priority is None else '-fifo'}"
     d.mkdir()
-    floor = start_floor(seconds, rt_priority)
-    if interface == "virtual":
-        res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, d)
-    else:
-        res = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"},
-                                    {"rt_priority": rt_priority}, d, [], [], seconds * 2 + 120.0)
+    floor = start_floor(seconds + 5.0, rt_priority)
+    try:
+        if interface == "virtual":
+            res = can_run.run_virtual(ctx, {"interface": "virtual", "channel": None}, d)
+        else:
+            res = can_run.run_processes(ctx, {"interface": "socketcan", "channel": "vcan0"},
+                                        {"rt_priority": rt_priority}, d, [], [], seconds * 2 + 120.0)
+    finally:
+        fl = floor.stop()
     p, c = res["plant"]["node"], res["controller"]["node"]
     t = p["timing"]
-    return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"], "floor": floor.result(),
-            "round_trip": t["round_trip"], "misses": t["command_deadline_misses"], "overruns": t["overruns"],
+    return {"interface": interface, "periods": p["steps"], "lateness": t["tick_lateness"], "floor": fl,
+            "above_floor": above_floor(t["tick_lateness"], fl),
+            "round_trip": t["round_trip"], "misses": t["missed_deadlines"], "overruns": t["overruns"],
+            "skipped_samples": t["skipped_samples"], "longest_stall_ms": t["longest_stall_ms"],
             "controller_latency": c["timing"]["controller_latency"], "faults": c["faults"],
-            "safe_entries": p["safe_entries"]}
+            "safe_entries": p["safe_entries"], "log_frames": res["plant"]["port"]["tx"] + res["plant"]["port"]["rx"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -198,21 +296,44 @@ def main(argv: list[str] | None = None) -> int:
                   f"stalled only when its CPU is taken from it (other processes or, on a virtual machine, the "
                   f"hypervisor); a stall longer than 1 ms in 6000 periods already misses the real-time target.")
             prios = [None] + ([args.rt_priority] if args.rt_priority else [])
-            print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr; 'floor' = a bare 10 ms "
-                  f"sleep loop in another process during the same seconds (what the scheduler gives any process):")
+            print(f"\nreal time, {seconds:g} s ({seconds / 0.01:.0f} periods of 10 ms), lqr; floor = the machine's own "
+                  f"wake-up latency over the same seconds (cyclictest, or its timer loop in Python where rt-tests is "
+                  f"missing):")
             for prio in prios:
                 sched = "default scheduler" if prio is None else f"SCHED_FIFO {prio}"
                 for iface in ["virtual"] + (["socketcan"] if vcan else []):
                     r = realtime(seconds, tmp, iface, prio)
-                    la, rt, fl = r["lateness"], r["round_trip"], r["floor"]
-                    ok = la["p99_ms"] is not None and la["p99_ms"] < TARGET_P99_MS and r["misses"] == 0
-                    print(f"  {sched}, {iface}: tick lateness p50 {la['p50_ms']:.3f} p99 {la['p99_ms']:.3f} max "
-                          f"{la['max_ms']:.3f} ms (floor p50 {fl['p50_ms']:.3f} p99 {fl['p99_ms']:.3f} max "
-                          f"{fl['max_ms']:.3f}); round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; "
-                          f"{r['misses']} missed deadlines, {r['overruns']} overruns in {r['periods']} periods; "
-                          f"faults {r['faults']}, SAFE {r['safe_entries']}; target (p99 < {TARGET_P99_MS:g} ms, "
-                          f"0 misses): {'met' if ok else 'NOT met'}")
+                    for line in realtime_lines(r, sched):
+                        print("  " + line)
     return 0
+
+
+def fmt_lat(s: dict) -> str:
+    if not s.get("n"):
+        return "(no samples)"
+    return (f"p50 {s['p50_ms']:.3f} / p99 {s['p99_ms']:.3f} / p99.9 {s['p999_ms']:.3f} / max {s['max_ms']:.3f} ms "
+            f"(n={s['n']})")
+
+
+def realtime_lines(r: dict, sched: str = "default scheduler") -> list[str]:
+    """A real-time result beside its floor, and the verdict on the target (harness p99 within 0.5 ms of the
+    floor's p99; no missed deadline that the floor does not explain)."""
+    la, fl, rel, rt = r["lateness"], r["floor"], r["above_floor"], r["round_trip"]
+    ok = rel is not None and rel["p99_ms"] <= TARGET_ABOVE_FLOOR_MS
+    lines = [f"{sched}, {r['interface']}, {r['periods']} periods:",
+             f"  harness tick lateness {fmt_lat(la)}",
+             f"  floor ({fl['tool']}) {fmt_lat(fl)}"]
+    if rel is not None:
+        lines.append(f"  harness minus floor: p50 {rel['p50_ms']:+.3f} / p99 {rel['p99_ms']:+.3f} / p99.9 "
+                     f"{rel['p999_ms']:+.3f} / max {rel['max_ms']:+.3f} ms")
+    lines.append(f"  round trip p50 {rt['p50_ms']:.3f} p99 {rt['p99_ms']:.3f} ms; {r['misses']} missed deadlines, "
+                 f"{r['overruns']} overruns ({r['skipped_samples']} samples skipped, longest stall "
+                 f"{r['longest_stall_ms']:.1f} ms); faults {r['faults']}, SAFE {r['safe_entries']}; "
+                 f"log {r['log_frames']} frames")
+    lines.append(f"  target (harness p99 within {TARGET_ABOVE_FLOOR_MS:g} ms of the floor's p99): "
+                 f"{'met' if ok else 'NOT met'}; absolute (p99 < {TARGET_P99_MS:g} ms, no miss): "
+                 f"{'met' if la['p99_ms'] is not None and la['p99_ms'] < TARGET_P99_MS and r['misses'] == 0 else 'NOT met'}")
+    return lines
 
 
 if __name__ == "__main__":
