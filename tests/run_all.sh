@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Install what the tests need and run the whole suite: the README's test command, and CI's.
 #
-#   1. Debian packages: the Cortex-M cross compiler (cross-build tests) and, for the vcan
+#   1. Debian packages: the Cortex-M cross compiler (cross-build tests), rt-tests (cyclictest: the latency
+#      floor beside every real-time HIL figure) and, for the vcan
 #      tests on a kernel without CAN, what the VM needs (hil/can/vm.py installs those itself).
 #   2. ddtrack with its test extras (pip, editable).
 #   3. pytest on the host; the vcan-marked tests need SocketCAN: where this kernel has it
@@ -9,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi)
+apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi rt-tests)
 missing=()
 for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
 if [ ${#missing[@]} -gt 0 ]; then
