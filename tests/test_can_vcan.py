@@ -113,7 +113,7 @@ def test_realtime_over_vcan(tmp_path):
     assert p["result"] == "DONE" and p["steps"] == 300, res.get("plant_console")
     assert c["result"] == "DONE", res.get("controller_console")
     t = p["timing"]
-    assert t["tick_lateness"]["n"] == 301
+    assert t["tick_lateness"]["n"] + t["skipped_samples"] == 301  # one per wake-up; a stall skips samples
     # Stated tolerances (docs/hil.md): the timing itself is the bench's business (target p99 < 1 ms on a
     # host); this bound only catches a broken clock loop. Inside the VM (TCG) periods are often missed.
     assert t["tick_lateness"]["p50_ms"] < (10.0 if IN_VM else 2.0)

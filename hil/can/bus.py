@@ -178,7 +178,8 @@ class Port:
         self.injector = injector
         self.clock = clock
         self.own_ids = frozenset(own_ids)
-        self._sent: deque = deque()  # (time, id, data) of our frames, for recognising echoes
+        self._sent: deque = deque()  # (time, (id, data)) of our frames in the last ECHO_WINDOW, oldest first
+        self._pending: dict[tuple, deque] = {}  # (id, data) -> times of those not echoed yet
         self.last = 0.0
         self.tx = 0
         self.rx = 0
@@ -235,23 +236,32 @@ class Port:
         self.log(msg)
         self.tx += 1
         if self.own_ids:
-            self._sent.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
+            key = (msg.arbitration_id, bytes(msg.data))
+            self._sent.append((msg.timestamp, key))
+            self._pending.setdefault(key, deque()).append(msg.timestamp)
 
     def _is_echo(self, msg: can.Message) -> bool:
         if not msg.is_rx:
             return True
         if msg.arbitration_id not in self.own_ids or msg.is_extended_id or msg.is_error_frame:
             return False
-        sent = self._sent
+        sent, pending = self._sent, self._pending
         old = self.last - ECHO_WINDOW
-        while sent and sent[0][0] < old:
-            sent.popleft()
+        while sent and sent[0][0] < old:  # forget frames sent too long ago (a bus that does not echo)
+            t, key = sent.popleft()
+            q = pending.get(key)
+            if q and q[0] == t:
+                q.popleft()
+                if not q:
+                    del pending[key]
         key = (msg.arbitration_id, bytes(msg.data))
-        for i, (_, fid, data) in enumerate(sent):
-            if (fid, data) == key:
-                del sent[i]
-                return True
-        return False
+        q = pending.get(key)
+        if not q:
+            return False
+        q.popleft()  # the oldest of ours with this ID and data came back
+        if not q:
+            del pending[key]
+        return True
 
     def _wait_flush(self) -> None:
         if self._sink is not None:

@@ -4,8 +4,9 @@
 `loop.PlantSide`: the same firmware, plant, noise, record and metrics as the
 in-process run, nothing duplicated.
 
-Controller (sans-IO: `on_frame(msg, now)` and `poll(now)` return the frames
-to send, so `ddtrack hil replay` can drive it from a log):
+Controller (sans-IO: `step(frames, now)`, `on_frame(msg, now)` and `poll(now)`
+return the frames to send, so `ddtrack hil replay` can drive it from its log;
+`now` is the node's own receive time, its decisions use whole microseconds):
 
 - A feedback cycle is the PlantWheelSpeed and PlantMotorCurrent frames with
   the same SampleTick, both usable (E2E OK or SOME_LOST). A complete cycle
@@ -31,11 +32,13 @@ to send, so `ddtrack hil replay` can drive it from a log):
 Plant:
 
 - Real time: period k starts on the plant's wall clock t0 + k P (monotonic,
-  absolute deadlines); the plant samples and sends the two feedback frames,
-  and integrates period k as soon as the command for tick k arrives. A
-  command not there by the next tick is a missed deadline: the period is
-  integrated with the last voltage held. A wake-up more than a period late is
-  an overrun: the clock is re-anchored (the simulated world paused).
+  absolute deadlines, never re-anchored); the plant samples and sends the two
+  feedback frames, and integrates period k as soon as the command for tick k
+  arrives. A command not taken off the queue by the next tick is a missed
+  deadline: the period is integrated with the last voltage held. A wake-up a
+  whole period or more late is an overrun (a stall): the samples whose periods
+  ended meanwhile are never sent, each is a missed deadline integrated with the
+  held voltage, so the simulated world keeps wall time.
 - Lockstep: the plant sends sample k and waits for its command (at most
   `lockstep_wait` of wall time, then the period counts as missed and holds).
   Deterministic: with no loss, the result equals the in-process run with the
