@@ -719,6 +719,8 @@ class PlantNode:
             if not self.applied:
                 self._missed(self.k)  # the period that just ended had no command in time
             self._drain(port)
+            # One lateness sample per wake-up, the whole of it (as cyclictest counts its own).
+            self.lateness.add(late if late > 0.0 else 0.0)
             if late > self.longest_stall:
                 self.longest_stall = late
             if late >= p:
@@ -734,7 +736,6 @@ class PlantNode:
                 self.skipped_samples += skipped
                 self.events.append({"t": now, "event": "OVERRUN", "k": self.k - skipped,
                                     "late_ms": (late + skipped * p) * 1e3, "skipped_samples": skipped})
-            self.lateness.add(late if late > 0.0 else 0.0)  # one per wake-up, as cyclictest counts
             if self.k >= self.n:
                 self._done(port, now)
                 return

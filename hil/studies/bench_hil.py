@@ -263,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seconds", type=float, help="real-time run length (default 60, --quick 10)")
     ap.add_argument("--controllers", default="lqr,pid,flc", help="lockstep controllers (default lqr,pid,flc)")
     ap.add_argument("--no-realtime", action="store_true", help="skip the real-time runs")
+    ap.add_argument("--no-lockstep", action="store_true", help="skip the lockstep runs")
     ap.add_argument("--rt-priority", type=int, default=0 if IN_VM else 50, metavar="N",
                     help="also run real time under SCHED_FIFO priority N (default 50, in the VM 0: do not)")
     args = ap.parse_args(argv)
@@ -277,7 +278,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="ddtrack-bench-") as tmpd:
         tmp = Path(tmpd)
         print(f"\nlockstep, circle Test 1, {steps} cycles (cycles/s; in-process = same loop without CAN):")
-        for ctl in args.controllers.split(","):
+        for ctl in ([] if args.no_lockstep else args.controllers.split(",")):
             r = lockstep(ctl.strip(), steps, tmp, vcan)
             line = (f"  {ctl:4s} in-process {r['inprocess_cycles_per_s']:7.0f}   virtual bus, one CPU "
                     f"{r['virtual_cycles_per_s']:7.0f} (x{r['virtual_cycles_per_s'] / r['inprocess_cycles_per_s']:.2f}"
