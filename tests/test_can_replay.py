@@ -9,7 +9,13 @@ import subprocess
 import sys
 
 import pytest
-from can_helpers import SLACK_S, RunSpec, assert_log_complete, build_context, events, virtual_run
+from can_helpers import (
+    SLACK_S,
+    RunSpec,
+    assert_log_complete,
+    build_context,
+    virtual_run,
+)
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
 from ddtrack.hil.cli import main as cli
@@ -163,8 +169,9 @@ def test_log_formats_convert_decode_and_replay(capsys, tmp_path, fmt):
             assert [m.is_rx for m in back] == [m.is_rx for m in msgs]
         # cantools decode reads the candump form of every log
         cand = log if fmt == "log" else tmp_path / f"{role}-{fmt}.log"
-        r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(cc.DBC_PATH)],
-                           stdin=open(cand), capture_output=True, text=True, timeout=120)
+        with open(cand) as f:
+            r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(cc.DBC_PATH)],
+                               stdin=f, capture_output=True, text=True, timeout=120, check=False)
         assert r.returncode == 0 and r.stdout.count("PlantWheelSpeed(") >= 100, r.stderr[-500:]
         assert r.stdout.count("CtrlMotorVoltage(") >= 100
         # hil replay reads every format; the controller's log replays exactly (the plant's has the plant's time

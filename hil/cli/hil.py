@@ -202,7 +202,8 @@ def cmd_run(args) -> int:
     with can_run._Signals():  # SIGTERM / SIGINT: stop the nodes, still write summary.json and timing.txt
         try:
             if ctx.timing.mode == REALTIME:
-                from ddtrack.hil.studies import bench_hil  # the floor: cyclictest over the same seconds
+                # the floor: cyclictest over the same seconds
+                from ddtrack.hil.studies import bench_hil
 
                 floor = bench_hil.start_floor(sc.n_steps * ctx.timing.period + 10.0, args.rt_priority)
             if virtual:
@@ -279,7 +280,8 @@ def cmd_run(args) -> int:
 def _read_summary(path: Path, what: str) -> dict:
     try:
         s = json.loads(path.read_text(encoding="utf-8"))
-        s["scenario"], s["node"]["link"]  # noqa: B018 (the keys a replay needs)
+        if not isinstance(s["scenario"], dict) or not isinstance(s["node"]["link"], dict):
+            raise TypeError("scenario or node.link is not a table")
         return s
     except (OSError, ValueError, KeyError, TypeError) as exc:
         raise ParamError(what, str(path), f"not a ddtrack hil node summary ({exc})") from None
