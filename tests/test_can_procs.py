@@ -134,9 +134,9 @@ def test_killing_hil_run_leaves_no_process_and_a_marked_summary(tmp_path, bus, s
         kids = descendants(parent.pid)
         assert len(set(processes_of(out)) & kids) >= 2, (kids, processes_of(out))
         os.kill(parent.pid, sig)
-        parent.join(30)
+        parent.join(TIMEOUT)
         assert not parent.is_alive()
-        wait_for(lambda: not alive(kids | set(processes_of(out))), 30, "the node processes (and cyclictest) to end")
+        wait_for(lambda: not alive(kids | set(processes_of(out))), TIMEOUT, "the node processes (and cyclictest) to end")
     finally:
         if parent.is_alive():
             parent.kill()

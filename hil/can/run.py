@@ -516,8 +516,9 @@ def run_processes(ctx: Context, bus_cfg: dict, timing_kw: dict, out: Path, plant
             except Terminated as exc:
                 interrupted = str(exc)
     finally:
+        grace = 60.0 if os.environ.get(IN_VM_ENV) == "1" else 10.0  # software emulation writes slowly
         for p in procs.values():
-            stop_process(p)  # SIGTERM: each writes its log and summary
+            stop_process(p, grace)  # SIGTERM: each writes its log and summary
     res = {"interrupted": interrupted}
     for role, p in procs.items():
         path = out / f"{role}.json"
