@@ -113,8 +113,9 @@ def alive(pids) -> list[int]:
 
 
 def _hil_run(argv):
-    from ddtrack.hil.cli import main as cli
-    os._exit(cli.main(argv))
+    # `python -m ddtrack.hil.cli.hil`: `ddtrack hil` without importing the other commands (minutes in the VM)
+    from ddtrack.hil.cli import hil as hil_cli
+    os._exit(hil_cli.main(argv[1:]))
 
 
 MODE = "lockstep" if IN_VM else "realtime"
