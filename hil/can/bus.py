@@ -165,9 +165,9 @@ class Port:
     saw them), never the sender's. So each log is monotonic and holds what its node decided on. The log
     names the channel as the user did (`channel_name`), whatever the bus calls it internally.
 
-    A frame of our own that the bus hands back (python-can marks it `is_rx=False`; udp_multicast and some
-    drivers echo with `is_rx=True`, recognised by our own ID and data) is counted in `echoes`, not
-    delivered and not logged again: the log has it once, as sent."""
+    A frame of our own that the bus hands back (an echo: one of our own IDs with the data of a frame we sent
+    in the last `ECHO_WINDOW`; python-can's `is_rx` cannot tell, SocketCAN sets it False for every frame
+    made on this host) is counted in `echoes`, not delivered and not logged again: the log has it once."""
 
     def __init__(self, bus: can.BusABC, log_path: str | Path, channel_name: str, injector=None,
                  clock: Callable[[], float] = time.monotonic, own_ids=()) -> None:
@@ -241,8 +241,7 @@ class Port:
             self._pending.setdefault(key, deque()).append(msg.timestamp)
 
     def _is_echo(self, msg: can.Message) -> bool:
-        if not msg.is_rx:
-            return True
+        # Not python-can's is_rx alone: SocketCAN marks every frame made on this host is_rx=False (vcan: all).
         if msg.arbitration_id not in self.own_ids or msg.is_extended_id or msg.is_error_frame:
             return False
         sent, pending = self._sent, self._pending
