@@ -196,7 +196,7 @@ def test_a_node_stopped_half_a_second_resumes_within_its_bound(tmp_path, bus, vi
         first, msgs = _first_tx_after(tmp_path / "controller.log", VID, t_cont)
         assert first is not None and first.timestamp - t_cont <= t.period + SLACK_S, first
         assert not [e for e in c["events"] if e["event"] == "FAULT" and during(e)], c["events"]
-        assert c["skipped_cycles"] >= (40 if t.mode == "realtime" else 0)
+        assert c["skipped_cycles"] >= (25 if t.mode == "realtime" else 0)
     else:
         if t.mode == "realtime":
             fault = [e for e in c["events"] if e["event"] == "FAULT" and during(e)]

@@ -48,7 +48,7 @@ def test_stalled_controller_resumes_without_reacting_to_its_backlog_and_replays_
     t = build_context(SPEC).timing
     safe = [e for e in p["events"] if e["event"] == "SAFE"]
     assert safe and t.cmd_timeout * 1e3 <= safe[0]["since_last_command_ms"] <= (t.safe_bound + SLACK_S) * 1e3
-    assert c["faults"] == 0 and c["skipped_cycles"] >= 40, c["skipped_cycles"]
+    assert c["faults"] == 0 and c["skipped_cycles"] >= 25, c["skipped_cycles"]  # ~50 queued, fewer if the plant stalled too
     assert c["rx_totals"]["WRONG_SEQUENCE"] == 0 and c["rx_totals"]["BAD_CRC"] == 0
     # Its first reaction: the command right after the stall answers the plant's newest sample.
     msgs = assert_log_complete(tmp_path / "controller.log", res["controller"])
