@@ -19,6 +19,7 @@ import signal
 import sys
 import threading
 import time
+from collections.abc import Callable
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -284,6 +285,15 @@ def _port(bus_cfg: dict, out: Path, role: str, injector, own: tuple[str, ...], c
         raise LinkError(f"cannot write {out / (role + ext)}: {exc.strerror}") from exc
 
 
+# watch(role, node) -> stop(): called when a node starts to run, in the node's own process too (set it before
+# the fork); the CLI's live status line. stop() is called when the node ends.
+watch: Callable[[str, object], Callable[[], None]] | None = None
+
+
+def _watch(role: str, node) -> Callable[[], None]:
+    return watch(role, node) if watch is not None else (lambda: None)
+
+
 def drive_controller(node: ControllerNode, port: Port, stop: threading.Event | None = None) -> None:
     """The controller's loop: each step takes every queued frame (one time stamp, the node's own clock),
     runs the node, and sends what it decided stamped with the same time, so the log is the node's input."""
@@ -318,6 +328,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
     port = _port(bus_cfg, out, "controller", injector, cc.CTRL_TX, ctx.codec)
     sched = scheduling(ctx)
     interrupted = None
+    unwatch = _watch("controller", node)
     try:
         with _Signals():
             try:
@@ -326,6 +337,7 @@ def controller_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str]
                 interrupted = str(exc)
                 node.finish(port.now(), cc.CTRL_ABORT, f"terminated ({exc})", [])
     finally:
+        unwatch()
         port.close()
         summary = node_summary("controller", ctx, node, port, injector, bus_cfg)
         summary["scheduling"] = sched
@@ -343,6 +355,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
     port = _port(bus_cfg, out, "plant", injector, cc.PLANT_TX, ctx.codec)
     sched = scheduling(ctx)
     interrupted = None
+    unwatch = _watch("plant", node)
     try:
         with _Signals():
             try:
@@ -353,6 +366,7 @@ def plant_process(ctx: Context, bus_cfg: dict, out: Path, faults: list[str] | No
             except LinkError:
                 pass  # node.error says why; the summary carries it
     finally:
+        unwatch()
         port.close()
         summary = node_summary("plant", ctx, node, port, injector, bus_cfg, in_thread=in_thread)
         summary["scheduling"] = sched
