@@ -279,7 +279,9 @@ def test_flc_figures(tmp_path, cal_design):
 
 
 def test_hil_run_realtime_has_a_live_line_on_stderr(tmp_path, capfd):
-    argv = ["hil", "run", "--interface", "virtual", "--mode", "realtime", "--steps", "120", "--out", str(tmp_path)]
+    # --allow-degraded: a real-time run on a loaded machine may miss deadlines (exit 3 otherwise, issue 15)
+    argv = ["hil", "run", "--interface", "virtual", "--mode", "realtime", "--steps", "120", "--out", str(tmp_path),
+            "--allow-degraded"]
     assert main(argv) == 0
     err = capfd.readouterr().err
     # The last state, written when the plant ends: cycle, faults, lateness.
