@@ -3,7 +3,8 @@
 #
 #   bash tests/run_all.sh [--no-vm] [PYTEST ARGS...]      (DDTRACK_NO_VM=1 = --no-vm)
 #
-#   1. Debian packages (as root): the Cortex-M cross compiler (cross-build tests); python3-venv if needed.
+#   1. Debian packages (as root): the Cortex-M cross compiler (cross-build tests), rt-tests (cyclictest:
+#      the latency floor beside every real-time HIL figure); python3-venv if needed.
 #   2. A Python environment: the active virtual environment if there is one, else .venv here
 #      (created on first use; DDTRACK_VENV=DIR to put it elsewhere). PEP 668 systems (Debian 12)
 #      refuse pip outside one. ddtrack goes in editable, with its test extras.
@@ -26,7 +27,7 @@ is_root() { [ "$(id -u)" = 0 ]; }
 
 # -- 1. Debian packages ----------------------------------------------------------------------------------
 in_venv=$(python3 -c 'import sys; print(int(sys.prefix != sys.base_prefix))')
-apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind)
+apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind rt-tests)
 missing=()
 if command -v dpkg >/dev/null; then
     for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
