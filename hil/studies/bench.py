@@ -363,13 +363,14 @@ def hil_section(args) -> Section:
                 f"{st['stalled_ms'] / (st['seconds'] * 10):.2f} % of the time): the floor under any real-time figure "
                 "below (docs/hil.md, Bench).")
         r = bench_hil.realtime(seconds, tmp, "virtual")
-        la, rt = r["lateness"], r["round_trip"]
         sec.add("")
-        sec.add(f"Real time, {seconds:g} s ({r['periods']} periods of 10 ms), LQR: tick lateness p50 "
-                f"{la['p50_ms']:.3f} ms, p99 {la['p99_ms']:.3f} ms, max {la['max_ms']:.3f} ms; round trip p50 "
-                f"{rt['p50_ms']:.3f} ms, p99 {rt['p99_ms']:.3f} ms; {r['misses']} missed deadlines, "
-                f"{r['overruns']} overruns (target p99 < {bench_hil.TARGET_P99_MS:g} ms and no miss). "
-                "vcan figures: `ddtrack hil vm -- python -m ddtrack.hil.studies.bench_hil` (software emulation, see docs/hil.md).")
+        sec.add(f"Real time, {seconds:g} s of 10 ms periods, LQR, the machine's own latency (the floor) measured "
+                "in the same seconds:")
+        sec.add("")
+        sec.add("    " + "\n    ".join(bench_hil.realtime_lines(r)))
+        sec.add("")
+        sec.add("vcan figures: `ddtrack hil vm -- python -m ddtrack.hil.studies.bench_hil` (software emulation, "
+                "see docs/hil.md).")
     return sec
 
 
