@@ -135,7 +135,7 @@ def _fixed_build_sources():
 
 def test_fixed_build_sources_have_no_floating_point(tmp_path):
     for f in _fixed_build_sources():
-        code = _code(f)
+        code = re.sub(r"\b0[xX][0-9a-fA-F]+[uUlL]*", "0", _code(f))  # a hex integer (the header-set hash) has 'e's
         assert not re.search(r"\b(float|double|long\s+double)\b|\d\.\d|\d[eE][-+]?\d", code), f
     # ... and the check would see one
     probe = tmp_path / "p.c"

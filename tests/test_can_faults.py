@@ -31,7 +31,7 @@ def test_parse_fault_fields():
     f = parse_fault("burst@200", c, cc.PLANT_TX)
     assert (f.message, f.count) == (None, 10)
     f = parse_fault("babble@3+4,ids=0x123,rate=500", c, cc.CTRL_TX)
-    assert f.params == {"ids": 0x123, "rate": 500.0, "seed": 1, "dlc": "random"}
+    assert f.params == {"ids": 0x123, "rate": 500.0, "seed": 1}  # no dlc: random 0..8 per frame
     f = parse_fault("corrupt:PlantWheelSpeed@1,byte=3,mask=0x80", c, cc.PLANT_TX)
     assert f.params == {"byte": 3, "mask": 0x80}
 

@@ -102,9 +102,10 @@ def test_progress_counter_and_live_line(tmp_path, capsys):
 # ---- one list of controller names ------------------------------------------------------------------------------
 
 def test_one_controller_list_and_its_parts():
-    # Independent spelling of what the list must hold: 4 inner controllers x 4 outer-loop forms.
-    expected = {f"{k}{m}" for k in ("lqr", "pid", "flc", "lqi") for m in ("", "+pose", "+pose+ext", "+pose+odo")}
-    assert set(CONTROLLER_CHOICES) == expected and len(CONTROLLER_CHOICES) == 16
+    # Independent spelling of what the list must hold: 6 inner controllers x 4 outer-loop forms.
+    expected = {f"{k}{m}" for k in ("lqr", "pid", "flc", "lqi", "lqg", "lqgi")
+                for m in ("", "+pose", "+pose+ext", "+pose+odo")}
+    assert set(CONTROLLER_CHOICES) == expected and len(CONTROLLER_CHOICES) == 24
     for c in CONTROLLER_CHOICES:
         split_controller(c)
     # What reproduce --beyond, fixed --compare and sweep run by default come from that list.
@@ -213,7 +214,7 @@ def test_wide_numbers_keep_the_columns_aligned():
     rows = [_row("lqr", "circle", 1, 1.5), _row("pid", "circle", 1, 123456789.0, rem=1e-12),
             _row("flc", "circle", 1, math.inf, lem=-2.5e300)]
     text = report.main_table(rows, "calibrated", "title").splitlines()
-    table = [ln for ln in text if ln.count("|") == 4]
+    table = [ln for ln in text if ln.count("|") == 5]  # bars after the names, the verdict and each metric group
     assert len(table) == 5  # two header lines, three rows
     bars = {tuple(i for i, ch in enumerate(ln) if ch == "|") for ln in table}
     assert len(bars) == 1, table  # every '|' at the same place in every line

@@ -335,7 +335,12 @@ def cmd_run(args) -> int:
     print(text)
     ext = cfg["log_ext"]
     print(f"wrote {out}/: plant{ext}, controller{ext}, plant.json, controller.json, summary.json, timing.txt")
-    print(deg["line"])
+    v = ((p or {}).get("node") or {}).get("verdict") or {}
+    if v:
+        print(f"  verdict {v['verdict']}: saturated {100 * v['sat_share_r']:.1f} % / {100 * v['sat_share_l']:.1f} % of "
+              f"samples R / L; peak feedforward wheel speed {v['peak_wheel_ref']:.4g} of {v['reachable_speed']:.4g} "
+              "rad/s reachable")
+    print(deg["line"])  # the run's last line: CLEAN or DEGRADED
     if interrupted:
         print(f"ddtrack: error: interrupted ({interrupted}); summary.json and timing.txt say so", file=sys.stderr)
         sig = next((x for x in (signal.SIGINT, signal.SIGTERM) if interrupted.startswith(x.name)), signal.SIGTERM)
@@ -346,11 +351,6 @@ def cmd_run(args) -> int:
             if res.get(f"{role}_console"):
                 print(f"--- {role} output ---\n{res[f'{role}_console']}")
         raise LinkError("; ".join(errors))
-    v = ((p or {}).get("node") or {}).get("verdict") or {}
-    if v:
-        print(f"  verdict {v['verdict']}: saturated {100 * v['sat_share_r']:.1f} % / {100 * v['sat_share_l']:.1f} % of "
-              f"samples R / L; peak feedforward wheel speed {v['peak_wheel_ref']:.4g} of {v['reachable_speed']:.4g} "
-              "rad/s reachable")
     if args.strict and v.get("verdict") != "OK":
         return 3
     if deg["degraded"] and not args.allow_degraded:
