@@ -27,7 +27,7 @@ is_root() { [ "$(id -u)" = 0 ]; }
 
 # -- 1. Debian packages ----------------------------------------------------------------------------------
 in_venv=$(python3 -c 'import sys; print(int(sys.prefix != sys.base_prefix))')
-apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind rt-tests)
+apt_pkgs=(gcc make gcc-arm-none-eabi libnewlib-arm-none-eabi cppcheck valgrind rt-tests iproute2)
 missing=()
 if command -v dpkg >/dev/null; then
     for p in "${apt_pkgs[@]}"; do dpkg -s "$p" >/dev/null 2>&1 || missing+=("$p"); done
@@ -97,6 +97,25 @@ else
     fi
 fi
 
-if [ "$host" = passed ] && [[ "$vm" != FAILED* ]]; then verdict=PASS; rc=0; else verdict=FAIL; rc=1; fi
-say "$verdict: host stage $host; VM stage $vm"
+# -- 5. multicast stage: the HIL node-process tests (kill, stop/resume) over python-can's udp_multicast,
+#       inside a private network namespace with only loopback, so no multicast leaves this machine.
+mc="not run (pytest arguments given)"
+if [ ${#args[@]} -eq 0 ]; then
+    if is_root && command -v unshare >/dev/null && command -v ip >/dev/null; then
+        say "multicast stage: tests/test_can_procs.py in a private network namespace (unshare -n, loopback only)"
+        if DDTRACK_NETNS=1 unshare -n sh -c 'ip link set lo up && ip link set lo multicast on &&
+                ip route add 224.0.0.0/4 dev lo && exec "$0" -m pytest -q -p no:cacheprovider -m "not vcan" \
+                tests/test_can_procs.py' "$py"; then
+            mc=passed
+        else
+            mc="FAILED"
+        fi
+    else
+        mc="SKIPPED (needs root, unshare and ip for a private network namespace)"
+        say "multicast stage skipped: $mc"
+    fi
+fi
+
+if [ "$host" = passed ] && [[ "$vm" != FAILED* ]] && [[ "$mc" != FAILED* ]]; then verdict=PASS; rc=0; else verdict=FAIL; rc=1; fi
+say "$verdict: host stage $host; VM stage $vm; multicast stage $mc"
 exit $rc

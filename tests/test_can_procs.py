@@ -27,6 +27,11 @@ TIMEOUT = 180.0 if IN_VM else 60.0
 
 
 def _udp_reason() -> str | None:
+    if os.environ.get("DDTRACK_NETNS") != "1":
+        # A multicast group is joined on a network: only inside a namespace of the test run's own (run_all.sh
+        # runs this file under `unshare -n` with only loopback, DDTRACK_NETNS=1).
+        return ("python-can udp_multicast runs only inside a private network namespace: "
+                "DDTRACK_NETNS=1 unshare -n (tests/run_all.sh does it)")
     try:
         open_bus({"interface": "udp_multicast", "channel": "239.74.163.2"}).shutdown()
     except Exception as exc:  # no multicast route, no msgpack, ...
@@ -39,7 +44,10 @@ _VCAN = vcan_reason("vcan0")
 
 @pytest.fixture(params=[
     pytest.param("udp", marks=pytest.mark.skipif(IN_VM, reason="inside the VM the vcan run covers it")),
-    pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.skipif(_VCAN is not None, reason=f"{_VCAN}")])])
+    pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.skipif(_VCAN is not None, reason=f"{_VCAN}"),
+                                pytest.mark.skipif(IN_VM and os.environ.get("DDTRACK_VM_PROCS") != "1",
+                                                   reason="node processes under qemu TCG take minutes each: "
+                                                          "DDTRACK_VM_PROCS=1 runs them")])])
 def bus(request, tmp_path):
     """(python-can config, config file for the CLI) of a bus linking processes, private to this test."""
     if request.param == "vcan":
