@@ -129,7 +129,9 @@ def _trial(argv_for, cmd: str, root: Path, k: int, delay: float, sig: int, group
         return f"{where}: exit {rc}, stderr {err[-500:]!r}"
     if took > GRACE_S:
         return f"{where}: took {took:.2f} s to end"
-    lines = [ln for ln in err.splitlines() if ln.startswith("ddtrack: ")]  # progress lines read "ddtrack CMD: ..."
+    # progress lines read "ddtrack CMD: ..."; the 0.3 s paths are beyond the motor, which the run warns of before
+    # any work ("ddtrack: warning: ...", issue 11): not a line about the interruption
+    lines = [ln for ln in err.splitlines() if ln.startswith("ddtrack: ") and not ln.startswith("ddtrack: warning: ")]
     if err.splitlines()[-1:] != [LINE[rc]] or lines != [LINE[rc]]:
         return f"{where}: stderr does not end in the one line {LINE[rc]!r}: {err[-500:]!r}"
     # A signal during the final renames waits for them: then the output is there, and whole.
