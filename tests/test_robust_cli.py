@@ -143,7 +143,7 @@ def test_babble_dlc_is_used(tmp_path):
 
     spec = parse_fault("babble@10,dlc=3", cc.Codec(), cc.PLANT_TX)
     assert spec.params["dlc"] == 3
-    assert parse_fault("babble@10", cc.Codec(), cc.PLANT_TX).params["dlc"] == "random"
+    assert "dlc" not in parse_fault("babble@10", cc.Codec(), cc.PLANT_TX).params  # no dlc: random 0..8 per frame
 
 
 # ---- all-or-nothing writes ------------------------------------------------------------------------

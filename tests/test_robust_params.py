@@ -31,6 +31,8 @@ for _ln in BASE.splitlines():
     elif m := re.match(r"^(\w+) = ", _ln):
         FIELDS.append((_sec, m.group(1)))
 
+MATRICES = ("Q", "R", "lqi_Q", "lqi_R", "lqg_Q", "lqg_R", "lqgi_Q", "lqgi_R")  # fields whose entries are ranged
+
 
 def with_values(changes: dict[tuple[str, str], str]) -> str:
     out, sec = [], None
@@ -72,7 +74,7 @@ def test_every_scalar_field_states_its_range_in_defaults_toml():
             stated[f"{sec}.{m.group(1)}"] = (float(m.group(2)), float(m.group(3)))
     for key, (lo, hi) in config.RANGES.items():
         name = key.split(".")[1]
-        if name in ("Q", "R", "lqi_Q", "lqi_R"):
+        if name in MATRICES:
             assert f"entries in [{lo:g}, {hi:g}]" in BASE, key
         elif name == "start":
             assert f"each in [{lo:g}, {hi:g}]" in BASE
@@ -84,8 +86,7 @@ def test_every_scalar_field_states_its_range_in_defaults_toml():
     assert numeric <= set(config.RANGES), numeric - set(config.RANGES)
 
 
-@pytest.mark.parametrize("key", sorted(k for k in config.RANGES if k.split(".")[1] not in ("Q", "R", "lqi_Q", "lqi_R",
-                                                                                          "start")))
+@pytest.mark.parametrize("key", sorted(k for k in config.RANGES if k.split(".")[1] not in MATRICES + ("start",)))
 def test_range_ends_are_enforced(tmp_path, key):
     sec, name = key.split(".")
     lo, hi = config.RANGES[key]
@@ -248,7 +249,9 @@ def test_any_parameter_file_exit_0_with_output_or_exit_2_one_line(tmp_path_facto
                                       "--test", "2", "--out", str(sim)])
     event(f"simulate exit {rc}")
     if rc == 0:
-        assert err == "", err
+        # at most the one-line warning of a path beyond the motor (issue 11; an error only with --strict)
+        assert err == "" or (err.count("\n") == 1 and err.startswith("ddtrack: warning: ")
+                             and "CANNOT FOLLOW" in err), err
         assert "EM " in stdout and len(list(sim.glob("*.csv"))) == 1
     else:
         assert_one_line_error(rc, err)
