@@ -108,6 +108,10 @@ def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, control
     assert r["identical"] and r["commands_recorded"] == steps
 
 
+# Seen once (session 3, host at load 5-20 while the VM ran): the controller under qemu TCG got no valid plant
+# frame after step 131 of 300 and aborted. Not reproduced on an idle host; kept visible, not counted as a pass.
+@pytest.mark.xfail(IN_VM, strict=False, reason="real time under qemu TCG on a loaded host: the controller can starve "
+                                               "(issue 15 open)")
 def test_realtime_over_vcan(tmp_path):
     spec = RunSpec("circle", 1, "pid", steps=300)
     ctx = build_context(spec, "realtime")
