@@ -16,6 +16,7 @@ import hashlib
 import os
 import shutil
 import signal
+import sys
 import tempfile
 import threading
 from collections.abc import Iterator
@@ -99,6 +100,18 @@ def _on_alarm(signum, frame) -> None:
         _raise_for(_PENDING[0])
 
 
+def _quiet_unraisable(unraisable) -> None:
+    # A signal raised inside a weakref callback or __del__ (importlib's module-lock cleanup) cannot
+    # propagate: Python would print "Exception ignored in ..." with a traceback. The signal is pending
+    # and the REPEAT_S timer raises it again where it can propagate, so nothing is lost by silence.
+    if _PENDING and isinstance(unraisable.exc_value, (KeyboardInterrupt, Terminated)):
+        return
+    _PREVIOUS_UNRAISABLE[0](unraisable)
+
+
+_PREVIOUS_UNRAISABLE: list = [sys.unraisablehook]
+
+
 def raise_pending() -> None:
     if _PENDING:
         _raise_for(_PENDING[0])
@@ -117,6 +130,8 @@ def interruptible() -> Iterator[None]:
         return
     sigs = (signal.SIGINT, signal.SIGTERM, signal.SIGALRM)
     old = {s: signal.getsignal(s) for s in sigs}
+    _PREVIOUS_UNRAISABLE[0] = sys.unraisablehook
+    sys.unraisablehook = _quiet_unraisable
     signal.signal(signal.SIGALRM, _on_alarm)
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
@@ -126,6 +141,7 @@ def interruptible() -> Iterator[None]:
         clear_pending()
         for s, h in old.items():
             signal.signal(s, h)
+        sys.unraisablehook = _PREVIOUS_UNRAISABLE[0]
 
 
 DEFERRED = {signal.SIGINT, signal.SIGTERM, signal.SIGALRM}

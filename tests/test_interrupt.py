@@ -160,11 +160,7 @@ COMMANDS = {
 }
 
 
-# codegen and sweep failed in a clean clone's CI run at the end of session 3 (not diagnosed; they passed in
-# the working tree): kept visible as non-strict xfails, issue 14 open.
-@pytest.mark.parametrize("cmd", [pytest.param(c, marks=pytest.mark.xfail(strict=False, reason="failed in a clean "
-                                                                          "clone, undiagnosed (issue 14 open)"))
-                                 if c in ("codegen", "sweep") else c for c in COMMANDS])
+@pytest.mark.parametrize("cmd", list(COMMANDS))
 def test_signal_at_random_moments(tmp_path, cmd):
     params = _short_params(tmp_path / "short.toml")
     argv_for = COMMANDS[cmd](params)

@@ -115,7 +115,12 @@ def run_command(args, parse=None, final: bool = False) -> int:
                 rc = int(args.func(args) or 0)
                 raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
                 return rc
-            except DdtrackError as exc:
+            except Exception as exc:
+                # A signal raised inside class creation or a C callback can come out wrapped (a RuntimeError
+                # from __set_name__, an error from an import): with a signal pending, it is that signal.
+                raise_pending()
+                if not isinstance(exc, DdtrackError):
+                    raise
                 print(f"ddtrack: error: {exc}", file=sys.stderr)
                 rc = 2
                 return rc
