@@ -38,7 +38,6 @@ if "ddtrack.hil.cli" in _sys.orig_argv[1:3] or _os.path.basename(_sys.orig_argv[
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING  # noqa: E402
 
-from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config  # noqa: E402
 from ddtrack.codegen.errors import DdtrackError, DesignError, ParamError  # noqa: E402
 from ddtrack.codegen.cbuild import C_ARITHMETICS  # noqa: E402
 from ddtrack.firmware import ARITHMETICS as _PY_ARITHMETICS  # noqa: E402
@@ -46,6 +45,7 @@ from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef  # no
 from ddtrack.hil.cli.main import package_version  # noqa: E402
 
 if TYPE_CHECKING:
+    from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
     from ddtrack.codegen.design import Design
     from ddtrack.hil.sim.loop import CaseResult
     from ddtrack.hil.sim.scenarios import Scenario
@@ -55,6 +55,11 @@ def __getattr__(name: str):
     # `__version__` on first use: importlib.metadata costs a tenth of a second that every command would pay.
     if name == "__version__":
         return package_version()
+    if name in ("CONTROLLERS", "TESTS", "TRAJECTORIES", "Config"):  # the parameter file's module: on first use
+        from ddtrack.codegen import config
+        value = getattr(config, name)
+        globals()[name] = value
+        return value
     raise AttributeError(f"module 'ddtrack' has no attribute {name!r}")
 
 
@@ -156,6 +161,7 @@ def controllers() -> tuple[str, ...]:
     tuple of str
         The paper's three ('lqr', 'pid', 'flc'), then the project's own (LQI, pose-tracking outer loop).
     """
+    from ddtrack.codegen.config import CONTROLLERS
     from ddtrack.hil.studies.beyond import BEYOND_CONTROLLERS
 
     return CONTROLLERS + tuple(BEYOND_CONTROLLERS)

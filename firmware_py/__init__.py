@@ -6,19 +6,45 @@ controller is created once from frozen parameters and offers `reset()` and
 """
 from __future__ import annotations
 
-from .flc import FlcController
-from .flc_fixed import FLC_PATHS, FlcControllerQ
-from .lqi import LqiController
-from .lqg import LqgController
-from .lqg_fixed import LqgControllerQ
-from .lqi_fixed import LqiControllerQ
-from .lqr_fixed import LqrControllerQ
-from .pid_fixed import PidControllerQ
-from .refgen_fixed import RefGenQ
-from .lqr import LqrController
-from .params import FirmwareParams
-from .pid import PidController
-from .refgen import RefGen
+from typing import TYPE_CHECKING
+
+# The controllers load on first use (PEP 562): `ddtrack --help` and the CLI's name lists need only the names.
+_LAZY = {
+    "FlcController": ".flc", "FLC_PATHS": ".flc_fixed", "FlcControllerQ": ".flc_fixed", "LqiController": ".lqi",
+    "LqgController": ".lqg", "LqgControllerQ": ".lqg_fixed", "LqiControllerQ": ".lqi_fixed",
+    "LqrControllerQ": ".lqr_fixed", "PidControllerQ": ".pid_fixed", "RefGenQ": ".refgen_fixed",
+    "LqrController": ".lqr", "FirmwareParams": ".params", "PidController": ".pid", "RefGen": ".refgen",
+}
+if TYPE_CHECKING:
+    from .flc import FlcController
+    from .flc_fixed import FLC_PATHS, FlcControllerQ
+    from .lqg import LqgController
+    from .lqg_fixed import LqgControllerQ
+    from .lqi import LqiController
+    from .lqi_fixed import LqiControllerQ
+    from .lqr import LqrController
+    from .lqr_fixed import LqrControllerQ
+    from .params import FirmwareParams
+    from .pid import PidController
+    from .pid_fixed import PidControllerQ
+    from .refgen import RefGen
+    from .refgen_fixed import RefGenQ
+
+
+def _load_all() -> None:
+    for name in _LAZY:
+        __getattr__(name)
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+        value = getattr(importlib.import_module(_LAZY[name], __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 from .signals import Measurement, Pose, Voltages, WheelRef
 
 CONTROLLER_KINDS = ("lqr", "pid", "flc", "lqi", "lqg", "lqgi")  # lqi, lqg, lqgi: the project's own (SPEC section 4)
@@ -40,6 +66,7 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
     always exact. Every controller has `reset()` and `step(meas, ref) -> Voltages`;
     the fixed ones also `step_q(MeasurementQ, WheelRefQ) -> VoltagesQ`.
     """
+    _load_all()
     if arith not in ARITHMETICS:
         raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
     if flc_path not in FLC_PATHS:
@@ -84,6 +111,7 @@ def make_controller(kind: str, params: FirmwareParams, arith: str = "float", flc
 
 def make_refgen(params: FirmwareParams, arith: str = "float"):
     """The wheel-speed reference generator in `arith`: `step(zd_now, zd_next) -> WheelRef`."""
+    _load_all()
     if arith not in ARITHMETICS:
         raise ValueError(f"arith = {arith!r}: must be one of {', '.join(ARITHMETICS)}")
     if arith == "fixed":
