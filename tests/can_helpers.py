@@ -11,7 +11,8 @@ from ddtrack.hil.can.run import RunSpec, build_context, read_log, run_virtual
 IN_VM = os.environ.get("DDTRACK_IN_VM") == "1"
 # Scheduling slack allowed on top of a stated bound: this host, and the TCG VM (software emulation,
 # sharing two host cores; see docs/hil.md).
-SLACK_S = 0.25 if IN_VM else 0.03
+HOST_SLACK_S = 0.03
+SLACK_S = 0.25 if IN_VM else HOST_SLACK_S
 
 
 def virtual_run(tmp_path: Path, spec: RunSpec, mode: str = "lockstep", plant_faults=(), controller_faults=(),
@@ -46,5 +47,5 @@ def frame_ids(names) -> set[int]:
     return {codec.specs[n].frame_id for n in names}
 
 
-__all__ = ["IN_VM", "SLACK_S", "RunSpec", "assert_log_complete", "build_context", "classes", "events",
+__all__ = ["HOST_SLACK_S", "IN_VM", "SLACK_S", "RunSpec", "assert_log_complete", "build_context", "classes", "events",
            "frame_ids", "virtual_run"]

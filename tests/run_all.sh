@@ -78,7 +78,7 @@ else
     if [ "$no_vm" = 1 ]; then
         vm="SKIPPED (--no-vm / DDTRACK_NO_VM=1)"
         say "VM stage skipped (--no-vm / DDTRACK_NO_VM=1): the vcan tests did not run; $how"
-    elif ! "$py" -m pytest -q -m vcan --collect-only ${args[@]+"${args[@]}"} >/dev/null 2>&1; then
+    elif ! vcan_ids=$("$py" -m pytest -q -p no:cacheprovider -m vcan --collect-only ${args[@]+"${args[@]}"} 2>/dev/null); then
         vm="not needed (no vcan-marked tests selected)"
     elif ! is_root && ! reason=$("$py" -m ddtrack.hil.can.vm --setup-only --quiet 2>&1); then
         vm="SKIPPED (not root)"
@@ -88,12 +88,20 @@ else
         say "VM stage skipped: not root, and the VM cache ${DDTRACK_VM_CACHE:-/var/cache/ddtrack-vm} is not writable" \
             "(DDTRACK_VM_CACHE=DIR picks another); the vcan tests did not run; $how"
     else
-        say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py)"
-        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- "$py" -m pytest -q -p no:cacheprovider -m vcan ${args[@]+"${args[@]}"}; then
+        # Only the files that hold vcan tests: collecting the whole suite imports every test module, minutes
+        # under TCG (given arguments are passed as they are).
+        vm_args=(${args[@]+"${args[@]}"})
+        if [ ${#vm_args[@]} -eq 0 ]; then
+            mapfile -t vm_args < <(printf '%s\n' "$vcan_ids" | sed -n 's/::.*//p' | sort -u)
+        fi
+        say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py): ${vm_args[*]}"
+        vm_t0=$SECONDS
+        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- "$py" -m pytest -q -p no:cacheprovider -m vcan "${vm_args[@]}"; then
             vm=passed
         else
             vm="FAILED (exit $?)"
         fi
+        vm="$vm in $((SECONDS - vm_t0)) s"
     fi
 fi
 

@@ -7,19 +7,29 @@ of the test's own); with the `vcan` marker SocketCAN vcan0, inside the VM
 """
 from __future__ import annotations
 
+import itertools
 import json
 import multiprocessing
 import os
 import random
 import signal
+import statistics
 import time
 from pathlib import Path
 
 import pytest
-from can_helpers import IN_VM, SLACK_S, RunSpec, assert_log_complete, build_context
+from can_helpers import (
+    HOST_SLACK_S,
+    IN_VM,
+    SLACK_S,
+    RunSpec,
+    assert_log_complete,
+    build_context,
+)
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
 from ddtrack.hil.can.bus import open_bus, vcan_reason
+from ddtrack.hil.cli import hil as hil_cli
 
 VID = cc.Codec().specs[cc.VOLTAGE].frame_id
 SPEED_ID = cc.Codec().specs[cc.SPEED].frame_id
@@ -44,10 +54,7 @@ _VCAN = vcan_reason("vcan0")
 
 @pytest.fixture(params=[
     pytest.param("udp", marks=pytest.mark.skipif(IN_VM, reason="inside the VM the vcan run covers it")),
-    pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.skipif(_VCAN is not None, reason=f"{_VCAN}"),
-                                pytest.mark.skipif(IN_VM and os.environ.get("DDTRACK_VM_PROCS") != "1",
-                                                   reason="node processes under qemu TCG take minutes each: "
-                                                          "DDTRACK_VM_PROCS=1 runs them")])])
+    pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.skipif(_VCAN is not None, reason=f"{_VCAN}")])])
 def bus(request, tmp_path):
     """(python-can config, config file for the CLI) of a bus linking processes, private to this test."""
     if request.param == "vcan":
@@ -121,8 +128,8 @@ def alive(pids) -> list[int]:
 
 
 def _hil_run(argv):
-    # `python -m ddtrack.hil.cli.hil`: `ddtrack hil` without importing the other commands (minutes in the VM)
-    from ddtrack.hil.cli import hil as hil_cli
+    # `ddtrack hil` in a forked child: its modules imported once by this test module, not in each child (and
+    # without the other commands), which under TCG costs tens of seconds a time
     os._exit(hil_cli.main(argv[1:]))
 
 
@@ -171,15 +178,26 @@ def _first_tx_after(log: Path, fid: int, t: float):
     return next((m for m in msgs if m.arbitration_id == fid and not m.is_rx and m.timestamp >= t), None), msgs
 
 
+def reaction_bound(t, msgs, fid: int, t_stop: float) -> tuple[float, float]:
+    """(bound, measured cycle) [s] of a resumed node's first frame: the stated bound (one period, plus the host's
+    scheduling slack) in the run's own time, i.e. times the node's measured cycle (median interval of its frames
+    before the stop) over the nominal period where the link ran slower than real time (lockstep under TCG)."""
+    ts = [m.timestamp for m in msgs if m.arbitration_id == fid and not m.is_rx and m.timestamp < t_stop]
+    cycle = statistics.median(b - a for a, b in itertools.pairwise(ts))
+    return (t.period + HOST_SLACK_S) * max(1.0, cycle / t.period), cycle
+
+
 @pytest.mark.parametrize("victim", ["plant", "controller"])
 def test_a_node_stopped_half_a_second_resumes_within_its_bound(tmp_path, bus, victim):
     cfg, _ = bus
-    spec = RunSpec("circle", 1, "lqr", steps=400)
+    # sized for the VM there (a lockstep cycle under TCG is several periods): 60 cycles before the stop, 100 after
+    spec = RunSpec("circle", 1, "lqr", steps=160 if IN_VM else 400)
+    before = 60 if IN_VM else 100
     kw = {"lockstep_wait": 0.3, "peer_timeout": 4.0} if IN_VM else {"peer_timeout": 1.5}
     t = build_context(spec, MODE, **kw).timing
     procs = {r: can_run.start_node(r, spec, MODE, kw, cfg, tmp_path, []) for r in ("controller", "plant")}
     try:
-        wait_for(lambda: commands_in(tmp_path / "controller.log") >= 100, TIMEOUT, "100 commands")
+        wait_for(lambda: commands_in(tmp_path / "controller.log") >= before, TIMEOUT, f"{before} commands")
         t_stop = time.monotonic()  # the clock of the logs (CLOCK_MONOTONIC, system-wide)
         os.kill(procs[victim].pid, signal.SIGSTOP)
         time.sleep(0.5)
@@ -202,7 +220,8 @@ def test_a_node_stopped_half_a_second_resumes_within_its_bound(tmp_path, bus, vi
         # The resumed controller: its first command comes at once, for the newest sample it had, and it does
         # not FAULT on its own backlog.
         first, msgs = _first_tx_after(tmp_path / "controller.log", VID, t_cont)
-        assert first is not None and first.timestamp - t_cont <= t.period + SLACK_S, first
+        bound, cycle = reaction_bound(t, msgs, VID, t_stop)
+        assert first is not None and first.timestamp - t_cont <= bound, (first, bound, cycle)
         assert not [e for e in c["events"] if e["event"] == "FAULT" and during(e)], c["events"]
         assert c["skipped_cycles"] >= (25 if t.mode == "realtime" else 0)
     else:
@@ -211,7 +230,8 @@ def test_a_node_stopped_half_a_second_resumes_within_its_bound(tmp_path, bus, vi
             assert fault and fault[0]["since_last_good_frame_ms"] <= (t.fault_bound + SLACK_S) * 1e3, c["events"]
             assert p["timing"]["skipped_samples"] >= 40 and p["timing"]["longest_stall_ms"] >= 450
         first, msgs = _first_tx_after(tmp_path / "plant.log", SPEED_ID, t_cont)
-        assert first is not None and first.timestamp - t_cont <= t.period + SLACK_S, first
+        bound, cycle = reaction_bound(t, msgs, SPEED_ID, t_stop)
+        assert first is not None and first.timestamp - t_cont <= bound, (first, bound, cycle)
         # its backlog held the controller's frames: the plant does not go SAFE on its own stall
         assert not [e for e in p["events"] if e["event"] == "SAFE" and during(e)], p["events"]
     for role in ("plant", "controller"):

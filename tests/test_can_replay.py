@@ -10,6 +10,7 @@ import sys
 
 import pytest
 from can_helpers import (
+    IN_VM,
     SLACK_S,
     RunSpec,
     assert_log_complete,
@@ -18,6 +19,7 @@ from can_helpers import (
 )
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
+from ddtrack.hil.can.bus import vcan_reason
 from ddtrack.hil.cli import main as cli
 
 SPEC = RunSpec("circle", 1, "lqr", steps=250)
@@ -144,10 +146,74 @@ def _cli(capsys, *argv):
     return code, cap.out, cap.err
 
 
+def run_tool(module: str, argv: list[str], stdin=None, timeout: float = 120.0) -> tuple[int, str, str]:
+    """`python -m module ARGV`: a new interpreter on a host. Inside the VM the same module's `__main__` code in a
+    forked child of this process (runpy, as -m does), its imports already loaded here: a new interpreter costs
+    tens of seconds of imports under TCG."""
+    if not IN_VM:
+        r = subprocess.run([sys.executable, "-m", module, *argv], stdin=stdin, capture_output=True, text=True,
+                           timeout=timeout, check=False)
+        return r.returncode, r.stdout, r.stderr
+    import importlib
+    import io
+    import os
+    import runpy
+    import tempfile
+    import time
+
+    importlib.import_module(module.rpartition(".")[0] or module)  # the package, in this process once
+    with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
+        pid = os.fork()
+        if pid == 0:  # pragma: no cover (child)
+            code = 70
+            try:
+                if stdin is not None:
+                    os.dup2(stdin.fileno(), 0)
+                os.dup2(out.fileno(), 1)
+                os.dup2(err.fileno(), 2)
+                sys.stdin = io.TextIOWrapper(os.fdopen(0, "rb", closefd=False))
+                sys.stdout = io.TextIOWrapper(os.fdopen(1, "wb", closefd=False), write_through=True)
+                sys.stderr = io.TextIOWrapper(os.fdopen(2, "wb", closefd=False), write_through=True)
+                sys.argv = [module, *argv]
+                try:
+                    runpy.run_module(module + (".__main__" if module == "cantools" else ""), run_name="__main__",
+                                     alter_sys=True)
+                    code = 0
+                except SystemExit as exc:
+                    code = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+            except BaseException:  # noqa: BLE001 (a traceback, as the interpreter would print it)
+                import traceback
+                traceback.print_exc()
+                code = 1
+            finally:
+                sys.stdout.flush()
+                sys.stderr.flush()
+                os._exit(code)
+        end = time.monotonic() + timeout
+        while (done := os.waitpid(pid, os.WNOHANG))[0] == 0 and time.monotonic() < end:
+            time.sleep(0.05)
+        if done[0] == 0:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            raise AssertionError(f"python -m {module} {argv}: still running after {timeout:g} s")
+        out.seek(0)
+        err.seek(0)
+        return os.waitstatus_to_exitcode(done[1]), out.read().decode(errors="replace"), err.read().decode(errors="replace")
+
+
+_VCAN = vcan_reason("vcan0")
+LINKS = [pytest.param("virtual", marks=pytest.mark.skipif(IN_VM, reason="inside the VM the vcan run covers it")),
+         pytest.param("vcan", marks=[pytest.mark.vcan, pytest.mark.skipif(_VCAN is not None, reason=f"{_VCAN}")])]
+
+
+@pytest.mark.parametrize("link", LINKS)
 @pytest.mark.parametrize("fmt", ["log", "asc", "blf"])
-def test_log_formats_convert_decode_and_replay(capsys, tmp_path, fmt):
+def test_log_formats_convert_decode_and_replay(capsys, tmp_path, fmt, link):
     out = tmp_path / "run"
-    code, text, err = _cli(capsys, "hil", "run", "--interface", "virtual", "--mode", "realtime", "--steps", "120",
+    # vcan: two processes over SocketCAN vcan0, in lockstep inside the VM (TCG cannot hold a 10 ms period)
+    bus = ["--interface", "virtual"] if link == "virtual" else ["--interface", "socketcan", "--channel", "vcan0"]
+    mode = ["--mode", "lockstep", "--lockstep-wait", "1.0"] if link == "vcan" and IN_VM else ["--mode", "realtime"]
+    code, text, err = _cli(capsys, "hil", "run", *bus, *mode, "--steps", "120",
                            "--log-format", fmt, "--out", str(out), "--allow-degraded")
     assert code == 0, text + err
     for role in ("plant", "controller"):
@@ -156,24 +222,26 @@ def test_log_formats_convert_decode_and_replay(capsys, tmp_path, fmt):
         msgs, bad = can_run.read_log(log)
         s = json.loads((out / f"{role}.json").read_text())
         assert bad == [] and len(msgs) == s["port"]["tx"] + s["port"]["rx"] and monotonic(msgs)
+        if link == "vcan":
+            assert s["channel"] == "vcan0" and not s["plant_in_thread"]
+            if fmt == "log":
+                assert all(" vcan0 " in line for line in log.read_text().splitlines())
         # python-can's own converter, to each other format
         for other in ("log", "asc", "blf"):
             if other == fmt:
                 continue
             dst = tmp_path / f"{role}-{fmt}.{other}"
-            r = subprocess.run([sys.executable, "-m", "can.logconvert", str(log), str(dst)], capture_output=True,
-                               text=True, timeout=120)
-            assert r.returncode == 0 and dst.is_file(), r.stderr
+            rc, _, stderr = run_tool("can.logconvert", [str(log), str(dst)])
+            assert rc == 0 and dst.is_file(), stderr
             back, bad = can_run.read_log(dst)
             assert bad == [] and [bytes(m.data) for m in back] == [bytes(m.data) for m in msgs]
             assert [m.is_rx for m in back] == [m.is_rx for m in msgs]
         # cantools decode reads the candump form of every log
         cand = log if fmt == "log" else tmp_path / f"{role}-{fmt}.log"
         with open(cand) as f:
-            r = subprocess.run([sys.executable, "-m", "cantools", "decode", "--single-line", str(cc.DBC_PATH)],
-                               stdin=f, capture_output=True, text=True, timeout=120, check=False)
-        assert r.returncode == 0 and r.stdout.count("PlantWheelSpeed(") >= 100, r.stderr[-500:]
-        assert r.stdout.count("CtrlMotorVoltage(") >= 100
+            rc, stdout, stderr = run_tool("cantools", ["decode", "--single-line", str(cc.DBC_PATH)], stdin=f)
+        assert rc == 0 and stdout.count("PlantWheelSpeed(") >= 100, stderr[-500:]
+        assert stdout.count("CtrlMotorVoltage(") >= 100
         # hil replay reads every format; the controller's log replays exactly (the plant's has the plant's time
         # stamps, not the controller's: identical only when no timer of the controller decided anything)
         code, text, err = _cli(capsys, "hil", "replay", str(log))
