@@ -89,14 +89,15 @@ else
             "(DDTRACK_VM_CACHE=DIR picks another); the vcan tests did not run; $how"
     else
         # Only the files that hold vcan tests: collecting the whole suite imports every test module, minutes
-        # under TCG (given arguments are passed as they are).
+        # under TCG (given arguments are passed as they are); no plugin autoload (the vcan tests use neither
+        # hypothesis nor pytest-benchmark; scanning every package's entry points over 9p takes minutes).
         vm_args=(${args[@]+"${args[@]}"})
         if [ ${#vm_args[@]} -eq 0 ]; then
             mapfile -t vm_args < <(printf '%s\n' "$vcan_ids" | sed -n 's/::.*//p' | sort -u)
         fi
         say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py): ${vm_args[*]}"
         vm_t0=$SECONDS
-        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- "$py" -m pytest -q -p no:cacheprovider -m vcan "${vm_args[@]}"; then
+        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- env PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 "$py" -m pytest -q -p no:cacheprovider -m vcan "${vm_args[@]}"; then
             vm=passed
         else
             vm="FAILED (exit $?)"

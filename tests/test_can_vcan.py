@@ -108,22 +108,40 @@ def test_lockstep_over_vcan_equals_inprocess(tmp_path, trajectory, test, control
     assert r["identical"] and r["commands_recorded"] == steps
 
 
-# Seen once (session 3, host at load 5-20 while the VM ran): the controller under qemu TCG got no valid plant
-# frame after step 131 of 300 and aborted. Not reproduced on an idle host; kept visible, not counted as a pass.
-@pytest.mark.xfail(IN_VM, strict=False, reason="real time under qemu TCG on a loaded host: the controller can starve "
-                                               "(issue 15 open)")
+# Under qemu TCG a 10 ms period is not held (no KVM: the guest's timers fire when the emulator's threads get
+# the host's cores). So the run is judged against the machine's own wake-up latency measured in the same
+# seconds in the same place (cyclictest, else a Python timer loop: `bench_hil.start_floor`), the issue-15
+# rule; inside the VM the run is shorter and its peer timeout longer than the emulator's stalls (once, on a
+# loaded host, a 2 s stall aborted the controller at step 131).
+RT_STEPS = 200 if IN_VM else 300
+RT_TIMING = {"peer_timeout": 8.0} if IN_VM else {}
+
+
 def test_realtime_over_vcan(tmp_path):
-    spec = RunSpec("circle", 1, "pid", steps=300)
-    ctx = build_context(spec, "realtime")
-    res = can_run.run_processes(ctx, BUS, {}, tmp_path, [], [], TIMEOUT)
+    from ddtrack.hil.studies import bench_hil
+
+    spec = RunSpec("circle", 1, "pid", steps=RT_STEPS)
+    ctx = build_context(spec, "realtime", **RT_TIMING)
+    floor = bench_hil.start_floor(RT_STEPS * ctx.timing.period + 30.0)
+    try:
+        res = can_run.run_processes(ctx, BUS, RT_TIMING, tmp_path, [], [], TIMEOUT)
+    finally:
+        fl = floor.stop()
     p, c = res["plant"]["node"], res["controller"]["node"]
-    assert p["result"] == "DONE" and p["steps"] == 300, res.get("plant_console")
-    assert c["result"] == "DONE", res.get("controller_console")
     t = p["timing"]
-    assert t["tick_lateness"]["n"] + t["skipped_samples"] == 301  # one per wake-up; a stall skips samples
-    # Stated tolerances (docs/hil.md): the timing itself is the bench's business (target p99 < 1 ms on a
-    # host); this bound only catches a broken clock loop. Inside the VM (TCG) periods are often missed.
-    assert t["tick_lateness"]["p50_ms"] < (10.0 if IN_VM else 2.0)
+    lat = t["tick_lateness"]
+    print(f"floor {fl}\nlateness {lat}\nmissed {t['missed_deadlines']} skipped {t['skipped_samples']} "
+          f"longest stall {t['longest_stall_ms']} ms; controller {c['result']} faults {c['faults']}")
+    assert p["result"] == "DONE" and p["steps"] == RT_STEPS, res.get("plant_console")
+    assert c["result"] == "DONE", res.get("controller_console")
+    assert lat["n"] + t["skipped_samples"] == RT_STEPS + 1  # one per wake-up; a stall skips samples
+    assert fl["n"] >= RT_STEPS // 2, fl
+    # The harness's wake-ups are as punctual as the machine's own timer loop at the same time, within one period
+    # at the median (a loop that lags, blocks or overruns its period fails this wherever it runs); on a host
+    # also in absolute terms (the timing itself, p99 within 0.5 ms of the floor, is the bench's business).
+    assert lat["p50_ms"] - fl["p50_ms"] < ctx.timing.period * 1e3, (lat, fl)
+    if not IN_VM:
+        assert lat["p50_ms"] < 2.0
     assert_log_complete(tmp_path / "plant.log", res["plant"])
     assert_log_complete(tmp_path / "controller.log", res["controller"])
 
