@@ -39,8 +39,7 @@ from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING  # noqa: E402
 
 from ddtrack.codegen.errors import DdtrackError, DesignError, ParamError  # noqa: E402
-from ddtrack.codegen.cbuild import C_ARITHMETICS  # noqa: E402
-from ddtrack.firmware import ARITHMETICS as _PY_ARITHMETICS  # noqa: E402
+from ddtrack.codegen.cbuild import SIM_ARITHMETICS as ARITHMETICS  # noqa: E402  (what `run` takes)
 from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef  # noqa: E402
 from ddtrack.hil.cli.main import package_version  # noqa: E402
 
@@ -64,7 +63,6 @@ def __getattr__(name: str):
 
 
 PARAM_SETS = ("calibrated", "printed")
-ARITHMETICS = _PY_ARITHMETICS + C_ARITHMETICS  # what `run` takes (ddtrack.hil.sim.loop.SIM_ARITHMETICS)
 
 __all__ = [
     "__version__", "load_params", "design", "scenario", "run", "controllers",

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from ddtrack.c_export import ROOT as C_EXPORT
 from ddtrack.codegen import cgen
-from ddtrack.codegen.cbuild import pil
+from ddtrack.codegen.cbuild import SIM_ARITHMETICS, pil
 from ddtrack.codegen.cbuild import vectors as cvectors
 from ddtrack.codegen.cbuild.bindings import CBackend, CTopTracker
 from ddtrack.codegen.errors import ParamError
@@ -30,7 +30,6 @@ from ddtrack.hil.cli import main as cli
 from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import (
     C_ARITHMETICS,
-    SIM_ARITHMETICS,
     ControllerSide,
     PlantSide,
     firmware_for,

@@ -590,7 +590,54 @@ def _wheel_fields(unit: str) -> tuple[str, ...]:
     return ()
 
 
-class PyBackend:
+class _VectorBackend:
+    """The vector-unit dispatch both backends share; each gives its types, functions and steps."""
+
+    funcs: dict
+
+    def run(self, vec: dict) -> list[list[int]]:
+        unit = vec["unit"]
+        if unit in self.funcs:
+            f = self.funcs[unit]
+            return [[int(f(*a))] for a in vec["steps"]]
+        if unit == "pose_law":
+            return self._pose_law(vec)
+        if unit.startswith("pose_est"):
+            return self._pose_est(vec)
+        if unit == "refgen":
+            self._refgen_reset()
+            p0, p1 = self._Pose(), self._Pose()
+            out = []
+            for a in vec["steps"]:
+                p0.x, p0.y, p0.theta, p1.x, p1.y, p1.theta = a
+                o = self._refgen_step(p0, p1)
+                out.append([o.w_r, o.w_l])
+            return out
+        s, step = self._controller(unit)
+        m, r = self._Meas(), self._Ref()
+        if unit == "lqi":
+            return _run_lqi(s, vec, step, m, r)
+        if unit in ("lqg", "lqgi"):
+            return _run_lqg(s, getattr(s, self._OUT), vec, step, m, r)
+        fields = _wheel_fields(unit)
+        if vec.get("state"):
+            st = vec["state"]
+            for i, w in enumerate((s.right, s.left)):
+                for j, f in enumerate(fields):
+                    setattr(w, f, bool(st[3 * i + j]) if f == "saturated" else st[3 * i + j])
+        out = []
+        for a in vec["steps"]:
+            m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
+            o = step(m, r)
+            row = [o.v_r, o.v_l, o.status]
+            if fields:
+                for w in (s.right, s.left):
+                    row.extend(int(getattr(w, f)) for f in fields)
+            out.append(row)
+        return out
+
+
+class PyBackend(_VectorBackend):
     """The Python fixed-point firmware (the oracle)."""
 
     def __init__(self, params: FirmwareParams) -> None:
@@ -651,51 +698,21 @@ class PyBackend:
 
         return _run_stateful(vec, law.reset, set_state, step)
 
-    def run(self, vec: dict) -> list[list[int]]:
-        unit = vec["unit"]
-        if unit in self.funcs:
-            f = self.funcs[unit]
-            return [[int(f(*a))] for a in vec["steps"]]
-        if unit == "pose_law":
-            return self._pose_law(vec)
-        if unit.startswith("pose_est"):
-            return self._pose_est(vec)
-        if unit == "refgen":
-            rg = self.refgen
-            rg.reset()
-            p0, p1 = PoseQ(), PoseQ()
-            out = []
-            for a in vec["steps"]:
-                p0.x, p0.y, p0.theta, p1.x, p1.y, p1.theta = a
-                o = rg.step_q(p0, p1)
-                out.append([o.w_r, o.w_l])
-            return out
+    _Meas, _Ref, _Pose, _OUT = MeasurementQ, WheelRefQ, PoseQ, "out_q"
+
+    def _refgen_reset(self) -> None:
+        self.refgen.reset()
+
+    def _refgen_step(self, p0, p1):
+        return self.refgen.step_q(p0, p1)
+
+    def _controller(self, unit: str):
         ctl = self.ctl[unit]
         ctl.reset()
-        if unit == "lqi":
-            return _run_lqi(ctl, vec, ctl.step_q, MeasurementQ(), WheelRefQ())
-        if unit in ("lqg", "lqgi"):
-            return _run_lqg(ctl, ctl.out_q, vec, ctl.step_q, MeasurementQ(), WheelRefQ())
-        fields = _wheel_fields(unit)
-        if vec.get("state"):
-            st = vec["state"]
-            for i, w in enumerate((ctl.right, ctl.left)):
-                for j, f in enumerate(fields):
-                    setattr(w, f, bool(st[3 * i + j]) if f == "saturated" else st[3 * i + j])
-        m, r = MeasurementQ(), WheelRefQ()
-        out = []
-        for a in vec["steps"]:
-            m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
-            o = ctl.step_q(m, r)
-            row = [o.v_r, o.v_l, o.status]
-            if fields:
-                for w in (ctl.right, ctl.left):
-                    row.extend(int(getattr(w, f)) for f in fields)
-            out.append(row)
-        return out
+        return ctl, ctl.step_q
 
 
-class CBackend:
+class CBackend(_VectorBackend):
     """The C firmware through ctypes (the firmware's own API, plus the test shim for the helpers)."""
 
     def __init__(self, lib: CLib) -> None:
@@ -751,52 +768,18 @@ class CBackend:
 
         return _run_stateful(vec, lambda: lib.pose_law_reset(byref(s)), set_state, step)
 
-    def run(self, vec: dict) -> list[list[int]]:
-        unit = vec["unit"]
-        lib = self.lib
-        if unit in self.funcs:
-            f = self.funcs[unit]
-            return [[int(f(*a))] for a in vec["steps"]]
-        if unit == "pose_law":
-            return self._pose_law(vec)
-        if unit.startswith("pose_est"):
-            return self._pose_est(vec)
-        if unit == "refgen":
-            lib.refgen_reset(byref(self.rg))
-            p0, p1 = PoseQ_(), PoseQ_()
-            out = []
-            for a in vec["steps"]:
-                p0.x, p0.y, p0.theta, p1.x, p1.y, p1.theta = a
-                o = lib.refgen_step(byref(self.rg), byref(p0), byref(p1)).contents
-                out.append([o.w_r, o.w_l])
-            return out
-        s = self.states[unit]
+    _Meas, _Ref, _Pose, _OUT = MeasQ, WheelRefQ_, PoseQ_, "out"
+
+    def _refgen_reset(self) -> None:
+        self.lib.refgen_reset(byref(self.rg))
+
+    def _refgen_step(self, p0, p1):
+        return self.lib.refgen_step(byref(self.rg), byref(p0), byref(p1)).contents
+
+    def _controller(self, unit: str):
+        s, step = self.states[unit], self.steps[unit]
         self.resets[unit](byref(s))
-        if unit == "lqi":
-            step = self.steps[unit]
-            return _run_lqi(s, vec, lambda m, r: step(byref(s), byref(m), byref(r)).contents, MeasQ(), WheelRefQ_())
-        if unit in ("lqg", "lqgi"):
-            step = self.steps[unit]
-            return _run_lqg(s, s.out, vec, lambda m, r: step(byref(s), byref(m), byref(r)).contents, MeasQ(),
-                            WheelRefQ_())
-        fields = _wheel_fields(unit)
-        if vec.get("state"):
-            st = vec["state"]
-            for i, w in enumerate((s.right, s.left)):
-                for j, f in enumerate(fields):
-                    setattr(w, f, bool(st[3 * i + j]) if f == "saturated" else st[3 * i + j])
-        step = self.steps[unit]
-        m, r = MeasQ(), WheelRefQ_()
-        out = []
-        for a in vec["steps"]:
-            m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = a
-            o = step(byref(s), byref(m), byref(r)).contents
-            row = [o.v_r, o.v_l, o.status]
-            if fields:
-                for w in (s.right, s.left):
-                    row.extend(int(getattr(w, f)) for f in fields)
-            out.append(row)
-        return out
+        return s, lambda m, r: step(byref(s), byref(m), byref(r)).contents
 
 
 def _run_lqi(state, vec: dict, step, m, r) -> list[list[int]]:

@@ -9,9 +9,9 @@ import threading
 import time
 from collections.abc import Callable
 
-from ddtrack.codegen.cbuild import C_ARITHMETICS
+from ddtrack.codegen.cbuild import SIM_ARITHMETICS
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS
+from ddtrack.firmware import CONTROLLER_KINDS
 
 CONTROLLER_HELP = (f"{', '.join(CONTROLLER_KINDS[:3])} (the paper's) or {', '.join(CONTROLLER_KINDS[3:])}, each alone or "
                    "with the outer pose loop: +pose (the parameter file's pose estimate), +pose+ext (odometry fused "
@@ -30,7 +30,7 @@ def check_controller(option: str, name: str) -> None:
 
 def common_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults; see `ddtrack params`")
-    p.add_argument("--arith", choices=ARITHMETICS + C_ARITHMETICS, default="float",
+    p.add_argument("--arith", choices=SIM_ARITHMETICS, default="float",
                    help="firmware: Python float (default) or fixed point, the C firmware in process (c) or its "
                         "Cortex-M4F / M0 build on the unicorn emulator (pil-m4, pil-m0)")
 

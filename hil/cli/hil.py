@@ -75,21 +75,15 @@ def register(sub) -> None:
     top = sub.add_parser("hil", help="CAN HIL link: plant and controller processes over python-can")
     hs = top.add_subparsers(dest="hil_command", required=True, parser_class=type(top))
 
-    p = hs.add_parser("plant", help="the plant simulator process")
-    _scenario_args(p)
-    _bus_args(p)
-    _timing_args(p)
-    p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="fault on the plant's frames")
-    p.add_argument("--out", default="out/hil", metavar="DIR", help="log and summary folder (default out/hil)")
-    p.set_defaults(func=cmd_plant)
-
-    p = hs.add_parser("controller", help="the controller (firmware) process")
-    _scenario_args(p)
-    _bus_args(p)
-    _timing_args(p)
-    p.add_argument("--fault", action="append", default=[], metavar="SPEC", help="fault on the controller's frames")
-    p.add_argument("--out", default="out/hil", metavar="DIR", help="log and summary folder (default out/hil)")
-    p.set_defaults(func=cmd_controller)
+    for role, what, func in (("plant", "the plant simulator process", cmd_plant),
+                             ("controller", "the controller (firmware) process", cmd_controller)):
+        p = hs.add_parser(role, help=what)
+        _scenario_args(p)
+        _bus_args(p)
+        _timing_args(p)
+        p.add_argument("--fault", action="append", default=[], metavar="SPEC", help=f"fault on the {role}'s frames")
+        p.add_argument("--out", default="out/hil", metavar="DIR", help="log and summary folder (default out/hil)")
+        p.set_defaults(func=func)
 
     p = hs.add_parser("run", help="start plant and controller, run a scenario, report EM/REM/LEM and timing")
     _scenario_args(p)

@@ -15,7 +15,7 @@ import numpy as np
 from ddtrack.codegen.cbuild import C_ARITHMETICS
 from ddtrack.codegen.config import RobotConfig
 from ddtrack.codegen.errors import ParamError
-from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS, Measurement, Pose, Voltages
+from ddtrack.firmware import CONTROLLER_KINDS, Measurement, Pose, Voltages
 from ddtrack.firmware.outer import wrap_pi
 from ddtrack.firmware.params import (
     ESTIMATOR_EXTERNAL,
@@ -30,8 +30,8 @@ from ddtrack.hil.sim.scenarios import Scenario
 if TYPE_CHECKING:  # the loop needs only .firmware and .config; importing the design tooling costs seconds
     from ddtrack.codegen.design import Design
 
-# C_ARITHMETICS: the C firmware's ddt_tracker_step each period (c_tracker below).
-SIM_ARITHMETICS = ARITHMETICS + C_ARITHMETICS
+# The loop's arithmetics: ddtrack.codegen.cbuild.SIM_ARITHMETICS; C_ARITHMETICS: the C firmware's ddt_tracker_step
+# each period (c_tracker below).
 
 # A link maps what one side sends to what the other receives (e.g. CAN signal
 # quantization); identity in a plain in-process run.
