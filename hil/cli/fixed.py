@@ -7,8 +7,12 @@ from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.cli.common import counter, jobs_option, note
+from ddtrack.hil.studies import docblocks
 from ddtrack.hil.studies.fixed import compare, compare_text, facts, text
 from ddtrack.hil.studies.reproduce import PARAM_SETS
+
+DOCS = "docs/fixed_point.md"  # committed; relative to the repository root, where the command runs
+DOC_BLOCK = "fixed:compare"  # docblocks: `<!-- ddtrack: fixed:compare -->` before its fenced block
 
 
 def register(sub) -> None:
@@ -20,6 +24,9 @@ def register(sub) -> None:
     p.add_argument("--compare", action="store_true",
                    help="also run the 18 cases, and the LQI and the outer-loop controllers on the 6 rows, in float, "
                         "fixed and fixed with the FLC LUT, and print the EM differences")
+    p.add_argument("--update-docs", action="store_true",
+                   help=f"with --compare: also rewrite the closed-loop table of the committed {DOCS} "
+                        "(calibrated set, default parameters; run from the repository root and commit the result)")
     jobs_option(p, "worker processes for --compare")
     p.set_defaults(func=cmd_fixed)
 
@@ -30,6 +37,12 @@ def cmd_fixed(args) -> int:
     cfg = config_mod.load(args.params)
     if args.param_set not in PARAM_SETS:
         raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
+    if args.update_docs:
+        for opt, val, bad in (("--compare", False, not args.compare), ("--params", args.params, args.params is not None),
+                              ("--set", args.param_set, args.param_set != "calibrated"), ("--json", True, args.json)):
+            if bad:
+                raise ParamError(opt, val, f"--update-docs needs --compare on the calibrated defaults, as {DOCS} shows")
+        docblocks.check_doc(DOCS, (DOC_BLOCK,))
     d = design(cfg.robot_set(args.param_set))
     if not args.no_lut_bound:
         note(args, "ddtrack fixed: verifying the FLC LUT error bound")
@@ -37,4 +50,6 @@ def cmd_fixed(args) -> int:
     if args.compare:
         f["em"] = compare(cfg, args.param_set, args.jobs, counter(args, "ddtrack fixed --compare:"))
     print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else ""))
+    if args.update_docs:
+        note(args, f"wrote the closed-loop table of {docblocks.update_doc(DOCS, {DOC_BLOCK: compare_text(f['em'])})}")
     return 0

@@ -8,11 +8,17 @@ from pathlib import Path
 
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
+from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.hil.cli.common import common_options, jobs_option, note
 from ddtrack.hil.cli.simulate import STRICT_EXIT, no_noise
 from ddtrack.hil.sim import metrics
-from ddtrack.hil.studies import beyond, report, reproduce
+from ddtrack.hil.studies import beyond, docblocks, report, reproduce
+
+DOCS = "docs/reproduction.md"  # committed; relative to the repository root, where the command runs
+# The blocks of DOCS this command writes (docblocks: `<!-- ddtrack: NAME -->` before each).
+DOC_BLOCKS = ("reproduce:design", "reproduce:calibrated", "reproduce:printed", "reproduce:checks",
+              "reproduce:studies")
 
 
 def register(sub) -> None:
@@ -27,11 +33,26 @@ def register(sub) -> None:
                         "against the targets of docs/beyond.md, with evidence runs and the odometry-drift measurement")
     p.add_argument("--no-noise", action="store_true", help="no measurement noise (= scenario.noise_power = 0)")
     p.add_argument("--strict", action="store_true", help="exit 3 if any run's verdict is not OK")
+    p.add_argument("--update-docs", action="store_true",
+                   help=f"also rewrite the tables of the committed {DOCS} with this run's (default options only; "
+                        "run from the repository root and commit the result)")
     p.set_defaults(func=cmd_reproduce)
+
+
+def _check_update_docs(args) -> None:
+    """The committed doc shows the default run: refuse options that would change it."""
+    for opt, bad in (("--params", args.params is not None), ("--arith", args.arith != "float"),
+                     ("--no-studies", args.no_studies), ("--no-noise", args.no_noise), ("--beyond", args.beyond)):
+        if bad:
+            raise ParamError(opt, getattr(args, opt[2:].replace("-", "_")),
+                             f"cannot be combined with --update-docs ({DOCS} shows the default run)")
+    docblocks.check_doc(DOCS, DOC_BLOCKS)
 
 
 def cmd_reproduce(args) -> int:
     check_dir("--out", args.out)  # before the runs, not after them
+    if args.update_docs:
+        _check_update_docs(args)
     cfg = config_mod.load(args.params)
     if args.no_noise:
         cfg = no_noise(cfg)
@@ -50,15 +71,17 @@ def cmd_reproduce(args) -> int:
     # The paper's tables and checks only ever see the paper's controllers.
     rows = [r for r in all_rows if not beyond.is_beyond(r.task)]
     brows = [r for r in all_rows if beyond.is_beyond(r.task)]
-    text = [report.design_text(designs)]
-    text.append(report.main_table(rows, "calibrated",
-                                  f"Calibrated set (La = {cfg.robot_set('calibrated').robot.La * 1e3:g} mH), "
-                                  f"the one compared with the paper ({args.arith} firmware)"))
-    text.append(report.main_table(rows, "printed", f"Printed set (Table II as printed, La = {cfg.robot.La * 1e3:g} mH)"))
     checks = reproduce.check_conclusions(rows, "calibrated")
-    text.append(report.checks_text(checks))
+    blocks = {"reproduce:design": report.design_text(designs),
+              "reproduce:calibrated": report.main_table(
+                  rows, "calibrated", f"Calibrated set (La = {cfg.robot_set('calibrated').robot.La * 1e3:g} mH), "
+                                      f"the one compared with the paper ({args.arith} firmware)"),
+              "reproduce:printed": report.main_table(
+                  rows, "printed", f"Printed set (Table II as printed, La = {cfg.robot.La * 1e3:g} mH)"),
+              "reproduce:checks": report.checks_text(checks)}
     if not args.no_studies:
-        text.append(report.study_table(rows))
+        blocks["reproduce:studies"] = report.study_table(rows)
+    text = list(blocks.values())
     drift = None
     if args.beyond:
         if not args.no_studies:
@@ -90,6 +113,8 @@ def cmd_reproduce(args) -> int:
                 written += beyond.comparison_figures(rows, brows, out / "figures")
     out = Path(args.out)
     note(args, f"\nwrote {len(written)} files under {out}/ in {time.perf_counter() - t0:.1f} s")
+    if args.update_docs:
+        note(args, f"wrote the tables of {docblocks.update_doc(DOCS, blocks)}")
     bad = [r for r in all_rows if r.verdict is not None and r.verdict.verdict != metrics.OK]
     if bad:
         print(f"{len(bad)} of {len(all_rows)} runs not OK: " + ", ".join(
