@@ -186,16 +186,31 @@ def test_export_reads_back_as_the_builtin(tmp_path, capsys, cfg, name):
     assert np.max(np.abs(back.zd - ref.zd)) < 1e-12
 
 
-def test_exported_eight_runs_like_the_builtin_without_noise(tmp_path, capsys):
+@pytest.mark.parametrize("test", [1, 2])
+def test_exported_eight_runs_as_the_builtin_bit_for_bit(tmp_path, capsys, test):
+    """`trajectory export eight > e.csv; simulate --trajectory e.csv` is the built-in run, noise included."""
     assert main(["trajectory", "export", "eight"]) == 0
     path = _write(tmp_path / "eight.csv", capsys.readouterr().out)
-    em = []
+    runs = []
     for i, traj in enumerate(("eight", str(path))):
-        assert main(["simulate", "--controller", "lqr", "--trajectory", traj, "--test", "2", "--no-noise",
+        assert main(["simulate", "--controller", "lqr", "--trajectory", traj, "--test", str(test),
                      "--out", str(tmp_path / str(i))]) == 0
         capsys.readouterr()
-        em.append(json.loads((tmp_path / str(i) / "lqr_eight_test2_calibrated.json").read_text())["EM"])
-    assert em[1] == pytest.approx(em[0], rel=1e-9)
+        res = json.loads((tmp_path / str(i) / f"lqr_eight_test{test}_calibrated.json").read_text())
+        rec = (tmp_path / str(i) / f"lqr_eight_test{test}_calibrated.csv").read_text()
+        runs.append(({k: res[k] for k in ("EM", "REM", "LEM", "chatter", "verdict")}, rec))
+    assert runs[1] == runs[0]
+
+
+def test_a_path_off_the_builtin_by_a_nanometre_is_a_user_path(tmp_path, capsys, cfg):
+    assert main(["trajectory", "export", "eight"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    t, x, y, th = lines[500].split(",")
+    lines[500] = ",".join([t, repr(float(x) + 1e-9), y, th])
+    path = _write(tmp_path / "eight.csv", "\n".join(lines) + "\n")
+    ref, user = scenarios.build(cfg, "eight", 1), scenarios.build(cfg, str(path), 1)
+    assert np.max(np.abs(user.zd - ref.zd)) < 2e-9  # the same path to a nanometre ...
+    assert not np.array_equal(user.noise, ref.noise)  # ... but not the built-in: the user paths' noise stream
 
 
 def test_no_noise_is_noise_power_zero(tmp_path, capsys):
@@ -258,3 +273,15 @@ def test_sweep_and_hil_take_a_path_file_and_check_it_first(tmp_path, capsys):
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err.count("\n") == 0 and "bad.csv, line 3, column 1 (t)" in err and "strictly increasing" in err
+
+
+def test_a_reader_that_leaves_early_ends_the_command_quietly():
+    """`ddtrack trajectory export eight | head`: exit 141 (as on SIGPIPE), no traceback."""
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-m", "ddtrack.hil.cli", "trajectory", "export", "eight"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()  # the reader is gone before the command writes: its write fails (EPIPE)
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) == 141 and err == "", err

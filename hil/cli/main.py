@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import importlib
 import importlib.util
 import os
@@ -133,6 +134,13 @@ def run_command(args, parse=None, final: bool = False) -> int:
         clear_pending()
         print("ddtrack: terminated (SIGTERM)", file=sys.stderr)
         rc = 143
+        return rc
+    except BrokenPipeError:
+        # stdout's reader left (`ddtrack ... | head`): end quietly as a shell tool does on SIGPIPE, and keep
+        # the interpreter's exit from failing again on flushing the dead pipe.
+        with contextlib.suppress(OSError, ValueError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        rc = 141
         return rc
     finally:
         if final and threading.current_thread() is threading.main_thread():

@@ -292,8 +292,30 @@ def from_path(cfg: Config, up: UserPath, test: int = 1, *, start: str | tuple[fl
               seed: int | None = None) -> Scenario:
     """The scenario of a user path: resampled onto the controller's grid (`sample`), run from the first
     to the last stamp (the load torques of Test 2 see t = 0 at the first stamp), started at the path's
-    first pose unless `start` (or the parameter file's scenario.start) says otherwise."""
+    first pose unless `start` (or the parameter file's scenario.start) says otherwise.
+
+    A path that is a built-in one sample for sample (as `ddtrack trajectory export` writes it) runs as
+    that built-in, with its noise stream: the exported file gives the built-in's run bit for bit."""
+    same = _as_builtin(cfg, up)
+    if same is not None:
+        return _scenario(cfg, up.source, TRAJECTORIES.index(same[0]), same[1], test, start, seed, up)
     return _scenario(cfg, up.source, _USER_STREAM, sample(up, cfg.control.Ts), test, start, seed, up)
+
+
+def _as_builtin(cfg: Config, up: UserPath, tol: float = 1e-12) -> tuple[str, np.ndarray] | None:
+    """(name, poses) of the built-in path `up` holds at t = k Ts, k = 0..N, heading included; else None."""
+    if up.theta is None:
+        return None
+    ts = cfg.control.Ts
+    for name in TRAJECTORIES:
+        n = int(round(duration(cfg, name) / ts))
+        tk = np.arange(n + 1) * ts
+        if len(up.t) != n + 1 or np.max(np.abs(up.t - tk)) > 1e-9:
+            continue
+        zd = desired_poses(cfg, name, tk)
+        if np.max(np.abs(np.column_stack([up.x, up.y, up.theta]) - zd)) <= tol:
+            return name, zd
+    return None
 
 
 def from_csv(cfg: Config, path: str | Path, test: int = 1, **kw) -> Scenario:
