@@ -148,8 +148,8 @@ def study_tasks(arith: str = "float") -> list[Task]:
                 tasks.append(Task("calibrated", traj, test, ctl, arith, study="noise=variance",
                                   overrides=(("scenario", "noise_convention", "variance"),)))
     # FLC output form: absolute instead of incremental, with the universes that
-    # `ddtrack tune-flc --mode absolute` ranks first (docs/reproduction.md).
-    absolute = (("flc", "mode", "absolute"), ("flc", "e_max", 1.0), ("flc", "de_max", 2.0), ("flc", "out_max", 4.0))
+    # `ddtrack tune-flc --mode absolute` chooses (the best robust point; docs/reproduction.md).
+    absolute = (("flc", "mode", "absolute"), ("flc", "e_max", 0.5), ("flc", "de_max", 1.0), ("flc", "out_max", 4.0))
     for traj in TRAJECTORIES:
         for test in TESTS:
             tasks.append(Task("calibrated", traj, test, "flc", arith, study="flc=absolute", overrides=absolute))
