@@ -162,6 +162,13 @@ def run_tool(module: str, argv: list[str], stdin=None, timeout: float = 120.0) -
     import time
 
     importlib.import_module(module.rpartition(".")[0] or module)  # the package, in this process once
+    if module == "cantools":
+        # its command line loads every subcommand, `plot` imports matplotlib: minutes under TCG in each child
+        import pkgutil
+
+        import cantools.subparsers as subs
+        for m in pkgutil.iter_modules(subs.__path__):
+            importlib.import_module(f"cantools.subparsers.{m.name}")
     with tempfile.TemporaryFile() as out, tempfile.TemporaryFile() as err:
         pid = os.fork()
         if pid == 0:  # pragma: no cover (child)
