@@ -12,8 +12,10 @@ from pathlib import Path
 from typing import Any
 
 from ddtrack.codegen.errors import ParamError
+from ddtrack.codegen.output import read_input
 
 DEFAULTS_PATH = Path(__file__).with_name("defaults.toml")
+MAX_PARAMS_BYTES = 1 << 20  # a parameter file is a few kB: more is not one (/dev/zero, a wrong file)
 
 CONTROLLERS = ("lqr", "pid", "flc")
 TRAJECTORIES = ("circle", "s", "eight")
@@ -362,7 +364,7 @@ def load(path: str | Path | None = None) -> Config:
     """Load and validate a parameter file (the defaults when `path` is None)."""
     p = Path(path) if path is not None else DEFAULTS_PATH
     try:
-        raw = p.read_bytes()
+        raw = read_input(p, MAX_PARAMS_BYTES) if path is not None else p.read_bytes()
     except OSError as exc:
         raise ParamError("params file", str(p), f"cannot be read ({exc.strerror or exc})") from None
     try:
@@ -376,6 +378,8 @@ def load(path: str | Path | None = None) -> Config:
         raise ParamError("params file", str(p), f"is not valid TOML ({exc})") from None
     except RecursionError:
         raise ParamError("params file", str(p), "nests arrays or tables too deeply to be a parameter file") from None
+    if not data:
+        raise ParamError("params file", str(p), "is empty (`ddtrack params` prints a complete one)")
     return parse(data, p.parent)
 
 

@@ -12,10 +12,12 @@ Here (not in hil/) because `codegen --out` needs it too; only the standard libra
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import shutil
 import signal
+import stat
 import sys
 import tempfile
 import threading
@@ -38,16 +40,32 @@ def _first_existing(p: Path) -> Path:
     return p
 
 
-def _check_parent(option: str, target: Path) -> None:
+def _check_parent(option: str, typed, target: Path) -> None:
+    """`typed`: the path as the user gave it (the message names it); `target`: its absolute form."""
     anc = _first_existing(target.parent)
     if not anc.is_dir():
-        raise ParamError(option, str(target), f"cannot be created: {anc} is not a folder")
+        raise ParamError(option, str(typed), f"cannot be created: {anc} is not a folder")
     if not os.access(anc, os.W_OK | os.X_OK):
-        raise ParamError(option, str(target), f"cannot be created: {anc} is not writable")
+        raise ParamError(option, str(typed), f"cannot be created: {anc} is not writable")
+    try:
+        name_max = os.pathconf(anc, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        name_max = 255
+    # The folders still to make: a name the file system cannot hold fails only at mkdir, after the work.
+    for part in target.relative_to(anc).parts:
+        if len(os.fsencode(part)) > name_max:
+            raise ParamError(option, str(typed), f"cannot be created: a name of {len(os.fsencode(part))} bytes "
+                                                  f"(at most {name_max})")
 
 
-def check_dir(option: str, path: str | os.PathLike) -> Path:
-    """`path` is, or can be made, a writable folder. Creates nothing."""
+def _checked(option: str, path, check) -> Path:
+    try:
+        return check(option, path)
+    except OSError as exc:  # a path the system refuses to look up (too long, a loop of links)
+        raise ParamError(option, str(path), f"cannot be used ({exc.strerror or exc})") from None
+
+
+def _check_dir(option: str, path) -> Path:
     p = Path(path)
     if str(path) == "":
         raise ParamError(option, str(path), "must name a folder")
@@ -56,19 +74,50 @@ def check_dir(option: str, path: str | os.PathLike) -> Path:
             raise ParamError(option, str(p), "is a file, not a folder")
         if not os.access(p, os.W_OK | os.X_OK):
             raise ParamError(option, str(p), "is not writable")
-    _check_parent(option, p.resolve() if p.exists() else p.absolute())
+    _check_parent(option, path, p.resolve() if p.exists() else p.absolute())
     return p
 
 
-def check_file(option: str, path: str | os.PathLike) -> Path:
-    """`path` is, or can be made, a writable regular file. Creates nothing."""
+def _check_file(option: str, path) -> Path:
     p = Path(path)
     if str(path) == "" or p.is_dir() or str(path).endswith(os.sep):
         raise ParamError(option, str(path), "is a folder, not a file")
     if p.exists() and not os.access(p, os.W_OK):
         raise ParamError(option, str(p), "is not writable")
-    _check_parent(option, p.absolute())
+    _check_parent(option, path, p.absolute())
     return p
+
+
+def check_dir(option: str, path: str | os.PathLike) -> Path:
+    """`path` is, or can be made, a writable folder. Creates nothing."""
+    return _checked(option, path, _check_dir)
+
+
+def check_file(option: str, path: str | os.PathLike) -> Path:
+    """`path` is, or can be made, a writable regular file. Creates nothing."""
+    return _checked(option, path, _check_file)
+
+
+def read_input(path: str | os.PathLike, limit: int) -> bytes:
+    """A file the user names as input, read so that no kind of file can hang or flood the command: a folder
+    is refused, a FIFO without a writer reads as empty (opened without waiting for one; a shell's <(...) has its
+    writer), and at most `limit` bytes are read (/dev/zero). OSError with a readable strerror otherwise."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    try:
+        if stat.S_ISDIR(os.fstat(fd).st_mode):
+            raise IsADirectoryError(errno.EISDIR, "Is a directory")
+        os.set_blocking(fd, True)
+        chunks, n = [], 0
+        while True:
+            b = os.read(fd, min(1 << 20, limit + 1 - n))
+            if not b:
+                return b"".join(chunks)
+            chunks.append(b)
+            n += len(b)
+            if n > limit:
+                raise OSError(errno.EFBIG, f"larger than {limit} bytes")
+    finally:
+        os.close(fd)
 
 
 class Terminated(BaseException):

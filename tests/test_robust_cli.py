@@ -95,6 +95,73 @@ def test_read_only_out(tmp_path, capfd):
         ro.chmod(0o755)
 
 
+def test_out_names_that_cannot_be_made_are_refused_before_the_work(tmp_path, capfd, monkeypatch):
+    """An empty --out is not the default; a name longer than the file system takes fails at the check, not at
+    the mkdir after the work (nor as a traceback from the check's own stat)."""
+    _no_work(monkeypatch)
+    monkeypatch.chdir(tmp_path)
+    long = "a" * 300
+    cmds = dict(OUT_COMMANDS, bench=["bench", "--quick"])
+    for cmd, argv in cmds.items():
+        for out in ("", long, f"x/{long}/y"):
+            rc, stdout, err, _ = run_cli(capfd, argv + ["--out", out])
+            one_line(rc, err, "--out")
+            assert stdout == "" and list(tmp_path.iterdir()) == [], (cmd, out[:8])
+
+
+def _cli_subprocess(args, stdout=subprocess.PIPE):
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "ddtrack.hil.cli", *args], stdout=stdout, stderr=subprocess.PIPE,
+                          text=True, timeout=300, stdin=subprocess.DEVNULL)
+
+
+def test_parameter_files_that_are_not_files(tmp_path, capfd):
+    """A folder, an empty file, a file of comments, /dev/null, /dev/zero: one line each, no flood of memory."""
+    (tmp_path / "empty.toml").write_text("")
+    (tmp_path / "comments.toml").write_text("# nothing but a comment\n")
+    cases = {str(tmp_path): "Is a directory", str(tmp_path / "empty.toml"): "is empty",
+             str(tmp_path / "comments.toml"): "is empty", os.devnull: "is empty", "/dev/zero": "larger than"}
+    for path, why in cases.items():
+        rc, stdout, err, _ = run_cli(capfd, ["trajectory", "export", "circle", "--params", path])
+        one_line(rc, err, why)
+        assert stdout == ""
+
+
+def test_parameter_file_fifo_does_not_hang(tmp_path):
+    fifo = tmp_path / "p.fifo"
+    os.mkfifo(fifo)
+    r = _cli_subprocess(["trajectory", "export", "circle", "--params", str(fifo)])  # no writer: empty, not a hang
+    one_line(r.returncode, r.stderr, "is empty")
+
+
+def test_parameter_file_from_a_pipe_with_a_writer(tmp_path):
+    """A shell's --params <(ddtrack params | sed ...) is a pipe whose writer is there: it still reads."""
+    import threading
+
+    r_fd, w_fd = os.pipe()
+    text = config.defaults_text().encode()
+    t = threading.Thread(target=lambda: (os.write(w_fd, text[:100]), time.sleep(0.2), os.write(w_fd, text[100:]),
+                                         os.close(w_fd)))
+    t.start()
+    try:
+        cfg = config.load(f"/dev/fd/{r_fd}")
+    finally:
+        t.join()
+        os.close(r_fd)
+    assert cfg == config.load(None)
+
+
+def test_standard_output_that_cannot_be_written(tmp_path):
+    """`ddtrack params > /dev/full` (a full disk): one line, exit 2, not a traceback."""
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full here")
+    for args in (["params"], ["trajectory", "export", "circle"], ["--help"]):
+        with open("/dev/full", "w") as full:
+            r = _cli_subprocess(args, stdout=full)
+        one_line(r.returncode, r.stderr, "standard output cannot be written (No space left on device)")
+
+
 # ---- bounded counts, options that do not apply, the option named as typed ------------------------------
 
 BAD_ARGS = [

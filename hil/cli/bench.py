@@ -29,8 +29,7 @@ def cmd_bench(args) -> int:
 
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
-    out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
-    check_file("--out", out)  # before minutes of measuring
+    out = check_file("--out", DOCS if args.update_docs else (DEFAULT_OUT if args.out is None else args.out))
     if args.quick and args.repeat != 3:
         raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
     repeat = 1 if args.quick else args.repeat

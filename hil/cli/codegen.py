@@ -38,7 +38,7 @@ def cmd_codegen(args) -> int:
     if args.update_committed and args.out is not None:
         raise ParamError("--out", args.out, "cannot be combined with --update-committed (which writes "
                                             "c_export/generated/)")
-    out = COMMITTED if args.update_committed else (args.out or DEFAULT_OUT)
+    out = COMMITTED if args.update_committed else (DEFAULT_OUT if args.out is None else args.out)
     check_dir("--out", out)  # before the design: a bad folder fails in a millisecond
     cfg = config_mod.load(args.params).robot_set(args.param_set)
     if args.trig_bits is not None and not 2 <= args.trig_bits <= 16:

@@ -9,6 +9,7 @@ import argparse
 import ast
 import importlib
 import importlib.util
+import io
 import os
 import signal
 import sys
@@ -100,6 +101,51 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     return parser
 
 
+class _StdoutFailed(DdtrackError):
+    """Standard output cannot take the result (a full disk, a closed pipe, a read-only file)."""
+
+
+def _drop_stdout() -> None:
+    """What is still buffered for a standard output that fails goes to /dev/null: the interpreter's exit must not
+    fail on it again."""
+    try:
+        fd = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(fd, sys.__stdout__.fileno())
+        os.close(fd)
+    except (OSError, ValueError, AttributeError):
+        pass
+
+
+class _Stdout(io.TextIOWrapper):
+    """The real standard output, whose write errors are one line (ddtrack: error: ...), not a traceback."""
+
+    def write(self, s):
+        try:
+            return super().write(s)
+        except OSError as exc:
+            _drop_stdout()
+            raise _StdoutFailed(f"standard output cannot be written ({exc.strerror or exc})") from None
+
+    def flush(self):
+        try:
+            return super().flush()
+        except OSError as exc:
+            _drop_stdout()
+            raise _StdoutFailed(f"standard output cannot be written ({exc.strerror or exc})") from None
+
+
+def _guard_stdout() -> None:
+    out = sys.stdout
+    if type(out) is not io.TextIOWrapper or out is not sys.__stdout__:
+        return  # a test's capture, or already wrapped
+    try:
+        out.flush()
+        sys.stdout = sys.__stdout__ = _Stdout(out.detach(), encoding=out.encoding, errors=out.errors,
+                                              line_buffering=out.line_buffering, write_through=out.write_through)
+    except (OSError, ValueError):
+        pass
+
+
 def run_command(args, parse=None, final: bool = False) -> int:
     """`args.func(args)` with the exits every command shares: 2 on a DdtrackError, 130 on SIGINT, 143 on SIGTERM;
     each with one line on stderr and no traceback. With `parse`, `args` are first parsed by it (inside the same
@@ -113,6 +159,7 @@ def run_command(args, parse=None, final: bool = False) -> int:
                 if parse is not None:
                     args = parse(args)  # argparse's --help, --version and errors exit (SystemExit) from here
                 rc = int(args.func(args) or 0)
+                sys.stdout.flush()  # a full disk or a closed pipe shows here, not in the interpreter's exit
                 raise_pending()  # a Ctrl-C some library swallowed still ends the command as one
                 return rc
             except Exception as exc:
@@ -148,6 +195,8 @@ def run_command(args, parse=None, final: bool = False) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None:
+        _guard_stdout()
     return run_command(argv, parse=lambda a: build_parser(sys.argv[1:] if a is None else a).parse_args(a),
                        final=argv is None)
 

@@ -44,7 +44,7 @@ def register(sub) -> None:
 
 
 def cmd_simulate(args) -> int:
-    if args.out:
+    if args.out is not None:
         check_dir("--out", args.out)
     cfg = config_mod.load(args.params)
     if args.no_noise:
@@ -59,7 +59,7 @@ def cmd_simulate(args) -> int:
     scenarios.check_reachable(c, scenarios.build(c, traj, int(args.test), start=start), args.strict,
                               lambda m: print(m, file=sys.stderr))
     task = reproduce.Task(args.param_set, traj, int(args.test), args.controller, args.arith,
-                          start=start, keep_record=bool(args.out))
+                          start=start, keep_record=args.out is not None)
     t0 = time.perf_counter()
     row = reproduce.run_task((cfg, task))
     dt = time.perf_counter() - t0
@@ -73,7 +73,7 @@ def cmd_simulate(args) -> int:
     elif scenarios.is_builtin(traj):
         em_t, eff_t, _ = beyond.targets(traj, int(args.test))
         print(f"target (docs/beyond.md): EM <= {em_t:.4g} m s, REM + LEM <= {eff_t:.3g} N^2 m^2 s")
-    if args.out:
+    if args.out is not None:
         with OutputDir(args.out, manifest=False) as out:  # a folder that collects cases: no manifest
             rec = row.record
             cols = np.column_stack([rec["t"], rec["zd"], rec["pose"], rec["wheel_ref"], rec["wheel"], rec["volt"],

@@ -21,12 +21,14 @@ from pathlib import Path
 import numpy as np
 from ddtrack.codegen.config import TRAJECTORIES, Config, noise_sigma
 from ddtrack.codegen.errors import DdtrackError, ParamError
+from ddtrack.codegen.output import read_input
 from ddtrack.hil.sim import metrics
 from ddtrack.hil.sim.plant import TorqueFn, torque_for_test
 
 TRAJECTORY_NAMES = {"circle": "Circle", "s": "S-shape", "eight": "8-shape"}
 N_NOISE_CHANNELS = 4  # w_r, w_l, I_r, I_l
 CSV_COLUMNS = ("t", "x", "y", "theta")  # theta optional
+MAX_CSV_BYTES = 128 << 20  # a million samples of four full-precision numbers, with room
 _USER_STREAM = len(TRAJECTORIES)  # the noise stream index of a user path (the built-ins use 0..2)
 # Below this share of the path's top speed the tangent heading is held: at a stop it is undefined, and the
 # spline through a stop rings (moves back and forth by micrometres), which would flip the tangent.
@@ -144,7 +146,7 @@ def read_csv(path: str | Path) -> UserPath:
     """Read and check a path file: header `t,x,y` (+ `theta`), one sample a line; '#' lines are comments."""
     source = str(path)
     try:
-        text = Path(path).read_text(encoding="utf-8")
+        text = read_input(path, MAX_CSV_BYTES).decode("utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise TrajectoryError(source, None, None, f"cannot be read ({getattr(exc, 'strerror', None) or exc})") from None
     header = None
