@@ -188,6 +188,12 @@ BAD_ARGS = [
     (["hil", "run", "--interface", "virtual", "--controller-fault", "drop"], "--controller-fault"),
     (["hil", "plant", "--fault", "babble@1,dlc=-1"], "--fault"),
     (["reproduce", "--bogus"], "unrecognized arguments: --bogus"),
+    # a fault past the run's last frame would never apply
+    (["hil", "run", "--interface", "virtual", "--steps", "10", "--controller-fault", "drop@10"],
+     "--controller-fault = 'drop@10': START 10 is past the run's 10 periods"),
+    (["hil", "run", "--interface", "virtual", "--plant-fault", "drop@99999999999999999999"], "--plant-fault"),
+    (["hil", "run", "--interface", "virtual", "--can-config", "."], "--can-config = '.': is not a regular file"),
+    (["hil", "replay", "."], "LOG = '.': is not a regular file"),
 ]
 
 
@@ -211,6 +217,34 @@ def test_babble_dlc_is_used(tmp_path):
     spec = parse_fault("babble@10,dlc=3", cc.Codec(), cc.PLANT_TX)
     assert spec.params["dlc"] == 3
     assert "dlc" not in parse_fault("babble@10", cc.Codec(), cc.PLANT_TX).params  # no dlc: random 0..8 per frame
+
+
+@pytest.mark.parametrize("argv, name", [(["--timeout", "nan"], "--timeout"), (["--timeout", "inf"], "--timeout"),
+                                        (["--cpus", "0"], "--cpus"), (["--memory", "lots"], "--memory")])
+def test_vm_options_are_checked_before_booting(capfd, monkeypatch, argv, name):
+    from ddtrack.hil.can import vm
+
+    monkeypatch.setattr(vm, "setup", lambda **k: (_ for _ in ()).throw(AssertionError("booted")))
+    capfd.readouterr()
+    rc = vm.main(argv + ["--", "true"])
+    out, err = capfd.readouterr()
+    assert rc == 2 and err.count("\n") == 1 and name in err and "Traceback" not in err, err
+
+
+def test_replay_summary_fifo_does_not_hang(tmp_path):
+    fifo = tmp_path / "s.fifo"
+    os.mkfifo(fifo)
+    log = tmp_path / "controller.log"
+    log.write_text("(0.0) vcan0 100#0000000000000000\n")
+    r = _cli_subprocess(["hil", "replay", str(log), "--summary", str(fifo)])
+    one_line(r.returncode, r.stderr, "--summary")
+
+
+def test_top_level_help_has_no_internal_notes(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    text = capsys.readouterr().out
+    assert "register(" not in text and "issue" not in text.lower() and "differential-drive" in text
 
 
 # ---- all-or-nothing writes ------------------------------------------------------------------------

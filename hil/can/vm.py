@@ -34,6 +34,7 @@ import dataclasses
 import glob
 import json
 import os
+import re
 import shlex
 import shutil
 import signal
@@ -634,13 +635,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--setup-only", action="store_true",
                         help="install qemu, virtme-ng and the VM kernel, then exit")
     parser.add_argument("--timeout", type=float, default=900, metavar="S",
-                        help="kill the VM after S seconds, exit 124 (default 900)")
+                        help="kill the VM after S seconds, exit 124 (0 < S <= 86400, default 900)")
     parser.add_argument("--rwdir", action="append", default=[], metavar="DIR",
                         help="extra host directory writable in the VM (repeatable)")
     parser.add_argument("--cwd", default=None, metavar="DIR",
                         help="directory to run CMD in (default: current; writable in the VM)")
-    parser.add_argument("--memory", default="1G", help="guest memory (default 1G)")
-    parser.add_argument("--cpus", type=int, default=2, help="guest CPUs (default 2)")
+    parser.add_argument("--memory", default="1G", help="guest memory, such as 512M or 2G (default 1G)")
+    parser.add_argument("--cpus", type=int, default=2, help="guest CPUs, 1..64 (default 2)")
     parser.add_argument("--cache-dir", default=None, metavar="DIR",
                         help=f"kernel cache (default ${CACHE_ENV} or {DEFAULT_CACHE_DIR})")
     parser.add_argument("--verbose", action="store_true",
@@ -662,8 +663,12 @@ def _strip_dashdash(cmd: Sequence[str]) -> list[str]:
 def run_from_args(args: argparse.Namespace) -> int:
     try:
         cmd = _strip_dashdash(args.cmd or [])
-        if args.timeout <= 0:
-            raise VmError("--timeout must be positive")
+        if not 0 < args.timeout <= 86400:  # also refuses nan and inf
+            raise VmError(f"--timeout = {args.timeout}: must lie in (0, 86400] seconds")
+        if not 1 <= args.cpus <= 64:
+            raise VmError(f"--cpus = {args.cpus}: must lie in 1..64")
+        if not re.fullmatch(r"[1-9][0-9]{0,6}[KMG]?", args.memory):
+            raise VmError(f"--memory = {args.memory!r}: must be a size such as 512M or 2G")
         if not args.setup_only and not cmd:
             raise VmError("no command given (usage: python -m ddtrack.hil.can.vm [options] -- CMD ARGS...)")
         assets = setup(cache_dir=args.cache_dir, quiet=args.quiet)

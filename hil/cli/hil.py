@@ -10,7 +10,7 @@ from pathlib import Path
 
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
-from ddtrack.codegen.output import check_dir
+from ddtrack.codegen.output import check_dir, read_input
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can import run as can_run
 from ddtrack.hil.can import vm
@@ -133,16 +133,21 @@ def _check_options(args) -> None:
         raise ParamError("--lockstep-wait", args.lockstep_wait, f"applies only with --mode {LOCKSTEP}")
     cfg_file = getattr(args, "can_config", None)
     if cfg_file is not None and not Path(cfg_file).is_file():
-        raise ParamError("--can-config", cfg_file, "no such file")
+        raise ParamError("--can-config", cfg_file, "is not a regular file" if Path(cfg_file).exists() else "no such file")
 
 
-def _faults(option: str, texts: list[str], codec, own) -> None:
-    """Parse every fault now, reporting it under the option the user typed."""
+def _faults(option: str, texts: list[str], ctx, own) -> None:
+    """Parse every fault now, reporting it under the option the user typed. A fault that starts past the run's
+    last frame would never apply (every message is sent at most once a period): an error, not a no-op."""
+    n = ctx.scenario.n_steps
     for f in texts:
         try:
-            can_run.parse_fault(f, codec, own)
+            spec = can_run.parse_fault(f, ctx.codec, own)
         except ParamError as exc:
             raise ParamError(option, exc.value, exc.reason) from None
+        if spec.start >= n:
+            raise ParamError(option, f, f"START {spec.start} is past the run's {n} periods: the fault would never "
+                                        "apply")
 
 
 def _timing_kw(args) -> dict:
@@ -222,7 +227,7 @@ def _one_node(args, role: str, process) -> int:
     """Run one node (`plant` or `controller`) in this process and report it."""
     check_dir("--out", args.out)
     ctx = _context(args)
-    _faults("--fault", args.fault, ctx.codec, cc.PLANT_TX if role == "plant" else cc.CTRL_TX)
+    _faults("--fault", args.fault, ctx, cc.PLANT_TX if role == "plant" else cc.CTRL_TX)
     cfg = _bus(args)
     _single_process_bus(cfg, role)
     with can_run.frozen_gc(), _live(args, role):
@@ -252,8 +257,8 @@ def cmd_run(args) -> int:
 
     ctx = _context(args)
     scenarios.check_reachable(ctx.design.config, ctx.scenario, args.strict, lambda m: print(m, file=sys.stderr))
-    _faults("--plant-fault", args.plant_fault, ctx.codec, cc.PLANT_TX)
-    _faults("--controller-fault", args.controller_fault, ctx.codec, cc.CTRL_TX)
+    _faults("--plant-fault", args.plant_fault, ctx, cc.PLANT_TX)
+    _faults("--controller-fault", args.controller_fault, ctx, cc.CTRL_TX)
     cfg = {**_bus(args), "log_ext": "." + args.log_format}
     out = _out(args)
     sc, spec = ctx.scenario, ctx.spec
@@ -354,7 +359,7 @@ def cmd_run(args) -> int:
 
 def _read_summary(path: Path, what: str) -> dict:
     try:
-        s = json.loads(path.read_text(encoding="utf-8"))
+        s = json.loads(read_input(path, 64 << 20).decode("utf-8"))  # a FIFO or /dev/zero: no hang, no flood
         if not isinstance(s["scenario"], dict) or not isinstance(s["node"]["link"], dict):
             raise TypeError("scenario or node.link is not a table")
         return s
@@ -365,7 +370,7 @@ def _read_summary(path: Path, what: str) -> dict:
 def cmd_replay(args) -> int:
     log = Path(args.log)
     if not log.is_file():
-        raise ParamError("LOG", str(log), "no such file")
+        raise ParamError("LOG", str(log), "is not a regular file" if log.exists() else "no such file")
     role = "plant" if log.stem.startswith("plant") else "controller"
     near = [log.parent / f"{n}.json" for n in (role, "controller", "plant")]
     summ_path = Path(args.summary) if args.summary else next((n for n in near if n.is_file()), None)

@@ -82,10 +82,14 @@ def _command_help(module: str) -> tuple[str, str] | None:
     return None
 
 
+DESCRIPTION = ("Tracking control of a two-wheel differential-drive robot: design, simulation, the paper's "
+               "reproduction, C firmware and CAN HIL. `ddtrack COMMAND --help` gives a command's options.")
+
+
 def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     """The full parser; with `argv`, only the command it names is imported and registered in full (the
     others are listed by name and help), which keeps `ddtrack --help` and every command's start-up light."""
-    parser = _Parser(prog="ddtrack", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="ddtrack", description=DESCRIPTION)
     parser.add_argument("--version", action=_Version, nargs=0, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     wanted = None
