@@ -122,11 +122,14 @@ def _drop_stdout() -> None:
 
 
 class _Stdout(io.TextIOWrapper):
-    """The real standard output, whose write errors are one line (ddtrack: error: ...), not a traceback."""
+    """The real standard output, whose write errors (a full disk) are one line (ddtrack: error: ...), not a
+    traceback; a closed pipe stays a BrokenPipeError (a quiet exit 141)."""
 
     def write(self, s):
         try:
             return super().write(s)
+        except BrokenPipeError:
+            raise  # the reader left (`| head`): run_command ends quietly with 141
         except OSError as exc:
             _drop_stdout()
             raise _StdoutFailed(f"standard output cannot be written ({exc.strerror or exc})") from None
@@ -134,6 +137,8 @@ class _Stdout(io.TextIOWrapper):
     def flush(self):
         try:
             return super().flush()
+        except BrokenPipeError:
+            raise
         except OSError as exc:
             _drop_stdout()
             raise _StdoutFailed(f"standard output cannot be written ({exc.strerror or exc})") from None
