@@ -194,6 +194,8 @@ BAD_ARGS = [
     (["hil", "run", "--interface", "virtual", "--plant-fault", "drop@99999999999999999999"], "--plant-fault"),
     (["hil", "run", "--interface", "virtual", "--can-config", "."], "--can-config = '.': is not a regular file"),
     (["hil", "replay", "."], "LOG = '.': is not a regular file"),
+    (["codegen", "--trig-bits", "-1"], "argument --trig-bits"),
+    (["codegen", "--lut-sub", "1000000000"], "argument --lut-sub"),
 ]
 
 

@@ -25,14 +25,14 @@ def register(sub) -> None:
 
 
 def cmd_bench(args) -> int:
-    from ddtrack.hil.studies import bench  # python-control and the peers: only when benchmarking
-
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
     out = check_file("--out", DOCS if args.update_docs else (DEFAULT_OUT if args.out is None else args.out))
     if args.quick and args.repeat != 3:
         raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
     repeat = 1 if args.quick else args.repeat
+    from ddtrack.hil.studies import bench  # python-control and the peers: only when benchmarking, after the checks
+
     t0 = time.perf_counter()
     steps = [("simulation speed", lambda: bench.sim_speed(repeat)), ("allocations per step", bench.alloc_per_step),
              ("sweep scaling", lambda: bench.sweep_scaling(args)), ("start-up", lambda: bench.startup(args)),

@@ -10,7 +10,7 @@ from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.scaling import LUT_SUB, LUT_WORD, FixedOptions
 from ddtrack.codegen.output import check_dir
-from ddtrack.hil.cli.common import note
+from ddtrack.hil.cli.common import bounded_int, note
 
 DEFAULT_OUT = "out/codegen"
 COMMITTED = C_EXPORT / "generated"  # the committed headers (default parameters): only with --update-committed
@@ -25,9 +25,9 @@ def register(sub) -> None:
     p.add_argument("--update-committed", action="store_true",
                    help="write into the committed c_export/generated/ instead (what `make -C c_export` builds "
                         "by default; commit the result)")
-    p.add_argument("--trig-bits", type=int, default=None, metavar="B",
+    p.add_argument("--trig-bits", type=bounded_int("--trig-bits", 2, 16), default=None, metavar="B",
                    help="sine table of 2^B intervals per quarter wave, 2..16 (default: the smallest with error <= 2^-27, 6)")
-    p.add_argument("--lut-sub", type=int, default=LUT_SUB, metavar="N",
+    p.add_argument("--lut-sub", type=bounded_int("--lut-sub", 1, 64), default=LUT_SUB, metavar="N",
                    help=f"FLC LUT cells per membership-function interval, 1..64 (default {LUT_SUB}: 37 x 37 nodes)")
     p.add_argument("--lut-word", type=int, default=LUT_WORD, choices=(16, 32),
                    help=f"FLC LUT entry width in bits (default {LUT_WORD})")
@@ -41,10 +41,6 @@ def cmd_codegen(args) -> int:
     out = COMMITTED if args.update_committed else (DEFAULT_OUT if args.out is None else args.out)
     check_dir("--out", out)  # before the design: a bad folder fails in a millisecond
     cfg = config_mod.load(args.params).robot_set(args.param_set)
-    if args.trig_bits is not None and not 2 <= args.trig_bits <= 16:
-        raise ParamError("--trig-bits", args.trig_bits, "must lie in 2..16")
-    if not 1 <= args.lut_sub <= 64:
-        raise ParamError("--lut-sub", args.lut_sub, "must lie in 1..64")
     opt = FixedOptions(trig_bits=args.trig_bits, lut_sub=args.lut_sub, lut_word=args.lut_word)
     files = generate(design(cfg, opt).firmware)  # all text first: a failure leaves nothing behind
     for path in write_outputs(files, out):
