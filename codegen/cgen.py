@@ -320,12 +320,20 @@ def generate_fixed_header(params: FirmwareParams) -> str:
         raise CodegenError(f"FLC LUT has {len(fq.lut)} values for {fq.lut_n_e} x {fq.lut_n_de} nodes")
     o.count("DDT_FLC_LUT_N_E", fq.lut_n_e, "LUT nodes along E (through every MF peak)", lo=7, hi=1 << 12)
     o.count("DDT_FLC_LUT_N_DE", fq.lut_n_de, "LUT nodes along dE", lo=7, hi=1 << 12)
-    o.coef("DDT_FLC_LUT_E_SCALE", fq.lut_e_scale, fq.lut_e_shift + fq.mu_frac - f_w,
-           3 * ((fq.lut_n_e - 1) // 6) / fp.e_max, "3 sub / e_max")
-    o.count("DDT_FLC_LUT_E_SHIFT", fq.lut_e_shift)
-    o.coef("DDT_FLC_LUT_DE_SCALE", fq.lut_de_scale, fq.lut_de_shift + fq.mu_frac - f_w,
-           3 * ((fq.lut_n_de - 1) // 6) / fp.de_max, "3 sub / de_max")
-    o.count("DDT_FLC_LUT_DE_SHIFT", fq.lut_de_shift)
+    for ax, n, off, scale, frac, top in (("E", fq.lut_n_e, fq.e_off, fq.lut_e_scale, fq.lut_e_shift, fq.lut_e_top),
+                                          ("DE", fq.lut_n_de, fq.de_off, fq.lut_de_scale, fq.lut_de_shift,
+                                           fq.lut_de_top)):
+        # pos = (clamp(x + off, 0, top) * scale) >> 32 must stay below the last node: index <= n - 2.
+        if not (0 < scale < 1 << 32 and off <= top <= INT32_MAX and (top * scale) >> 32 < (n - 1) << frac
+                and 1 <= frac <= 30):
+            raise CodegenError(f"FLC LUT {ax} axis: scale {scale}, {frac} fraction bits, top {top} do not keep the "
+                               f"position in [0, {n - 1})")
+        o.text(_define(f"DDT_FLC_LUT_{ax}_SCALE", f"UINT32_C({scale})",
+                       f"{ax} position = (x * SCALE) >> 32, Q.{frac}: (n - 1) 2^({frac} + 32) / (2 off) = "
+                       f"{c_double((n - 1) * 2.0 ** (frac + 32) / (2 * off))}"))
+        o.count(f"DDT_FLC_LUT_{ax}_SHIFT", frac, f"fraction bits of the {ax} position", lo=1, hi=30)
+        o.text(_define(f"DDT_FLC_LUT_{ax}_TOP", f"INT32_C({top})", f"clamp of x = {ax.lower()} + off: "
+                       "the last x before the last node"))
     o.count("DDT_FLC_LUT_LSHIFT", fq.lut_lshift, f"LUT entries (int{fq.lut_word}, Q.{f_v - fq.lut_lshift}) -> volt format")
     if fx.outer is not None:
         _fixed_outer(o, params, fx)

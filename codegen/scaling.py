@@ -544,12 +544,50 @@ def _d_min(p: FlcParams) -> float:
 
 
 @lru_cache(maxsize=16)
-def _lut_nodes(p: FlcParams, sub: int) -> tuple[float, ...]:
+def _lut_nodes(p: FlcParams, es: tuple[float, ...], ds: tuple[float, ...]) -> tuple[float, ...]:
+    """The float FLC at the LUT nodes (E and dE coordinates), row-major [iE][idE]."""
     wheel = FlcWheel(p)
-    n = 6 * sub + 1
-    es = [-p.e_max + 2.0 * p.e_max * i / (n - 1) for i in range(n)]
-    ds = [-p.de_max + 2.0 * p.de_max * j / (n - 1) for j in range(n)]
     return tuple(wheel.infer(e, d) for e in es for d in ds)
+
+
+LUT_POS_FRAC = 16  # most fraction bits of a LUT position (the interpolation weights)
+
+
+def lut_axis(n: int, off: int, f_w: int, frac_max: int = LUT_POS_FRAC):
+    """A LUT axis of n nodes over x = e + off in [0, 2 off]: pos = (x * scale) >> 32 with `frac` fraction bits.
+
+    Returns (scale, frac, top, node coordinates [input units]); top is the last x before the last node,
+    so the cell index stays <= n - 2 without a clamp."""
+    for frac in range(frac_max, 0, -1):
+        scale = round((n - 1) * 2 ** (frac + 32) / (2 * off))
+        if scale < 1 << 32:
+            break
+    else:
+        raise DesignError(f"fixed-point scaling: a LUT axis of {n} nodes over {2 * off} input steps has no position format")
+    top = ((((n - 1) << frac) << 32) - 1) // scale
+    if not off <= top <= INT32_MAX:
+        raise DesignError("fixed-point scaling: the LUT axis clamp does not fit int32")
+    nodes = tuple(((k << (frac + 32)) / scale - off) * 2.0 ** -f_w for k in range(n))
+    return scale, frac, top, nodes
+
+
+def lut_interp_format(lut, n_e: int, n_de: int, ls: int, frac_e: int, frac_d: int) -> tuple[int, int]:
+    """(F, G'): fraction bits of the E weight and of the dE position, proven int32-safe for this table.
+
+    a0 = u00 2^F + (u10 - u00) t (a convex combination: |a0| <= max|u| 2^F) and a1 - a0 (<= the largest
+    dE step 2^F) must fit int32, and so must a0 + 2^(31-G) with G = 32 + ls - F, the dE weight's bits in
+    the final int64 product, whose high word is the result."""
+    u = max(abs(v) for v in lut)
+    d_r = max((abs(lut[k + n_de] - lut[k]) for k in range(len(lut) - n_de)), default=0)
+    d_c = max((abs(lut[k + 1] - lut[k]) for k in range(len(lut) - 1) if (k + 1) % n_de), default=0)
+    for f in range(frac_e, 0, -1):
+        g = 32 + ls - f
+        if not 1 <= g <= 31:
+            continue
+        if u * (1 << f) + (1 << (31 - g)) <= INT32_MAX and d_r * ((1 << f) - 1) <= INT32_MAX \
+                and d_c * (1 << f) <= INT32_MAX:
+            return f, min(frac_d, g)
+    raise DesignError("fixed-point scaling: no int32 interpolation format holds this LUT")
 
 
 def lut_format(nodes, f_v: int, word: int) -> int:
@@ -571,21 +609,30 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB, word:
     grid_lo = tuple(min(one, max(0, math.floor(lo * one + 0.5))) for lo in los)
     e_sq, e_shift, e_fsc, e_scale = _axis("3/flc.e_max", p.e_max, 3, f_w, f_mu)
     d_sq, d_shift, d_fsc, d_scale = _axis("3/flc.de_max", p.de_max, 3, f_w, f_mu)
-    le_sq, le_shift, le_fsc, le_scale = _axis(f"{3 * sub}/flc.e_max (LUT)", p.e_max, 3 * sub, f_w, f_mu)
-    ld_sq, ld_shift, ld_fsc, ld_scale = _axis(f"{3 * sub}/flc.de_max (LUT)", p.de_max, 3 * sub, f_w, f_mu)
     if not 1 <= sub <= 64:
         raise DesignError(f"fixed-point scaling: lut_sub = {sub} must lie in 1..64")
     n_nodes = 6 * sub + 1
-    nodes = _lut_nodes(p, sub)
-    f_l = lut_format(nodes, f_v, word)
-    lut = tuple(q(u, f_l) for u in nodes)
     e_off, de_off = q(p.e_max, f_w, "flc.e_max"), q(p.de_max, f_w, "flc.de_max")
+    fe_max = fd_max = LUT_POS_FRAC
+    while True:  # the position formats the interpolation can take (a narrower one moves the nodes: again)
+        le_sq, le_frac, le_top, es = lut_axis(n_nodes, e_off, f_w, fe_max)
+        ld_sq, ld_frac, ld_top, ds = lut_axis(n_nodes, de_off, f_w, fd_max)
+        nodes = _lut_nodes(p, es, ds)
+        f_l = lut_format(nodes, f_v, word)
+        lut = tuple(q(u, f_l) for u in nodes)
+        fe_max, fd_max = lut_interp_format(lut, n_nodes, n_nodes, f_v - f_l, le_frac, ld_frac)
+        if (fe_max, fd_max) == (le_frac, ld_frac):
+            break
+    f_t = le_frac
+    u_max = q(p.u_max, f_v, "control.u_max")
+    if u_max + (max(abs(v) for v in lut) << (f_v - f_l)) + 1 > INT32_MAX:
+        raise DesignError("fixed-point scaling: u_max + the largest LUT output does not fit int32")
     params = FlcQParams(speed_frac=f_w, volt_frac=f_v, mu_frac=f_mu, e_off=e_off, e_scale=e_sq, e_shift=e_shift,
                         de_off=de_off, de_scale=d_sq, de_shift=d_shift, rules=p.rules, grid_j=tuple(js),
                         grid_lo=grid_lo, out_scale=gq, out_scale_frac=fg, incremental=p.incremental,
-                        u_max=q(p.u_max, f_v, "control.u_max"), lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
-                        lut_e_shift=le_shift, lut_de_scale=ld_sq, lut_de_shift=ld_shift, lut=lut, lut_word=word,
-                        lut_lshift=f_v - f_l)
+                        u_max=u_max, lut_n_e=n_nodes, lut_n_de=n_nodes, lut_e_scale=le_sq,
+                        lut_e_shift=f_t, lut_de_scale=ld_sq, lut_de_shift=ld_frac, lut_e_top=le_top,
+                        lut_de_top=ld_top, lut=lut, lut_word=word, lut_lshift=f_v - f_l)
     # Exact path bound: membership error eta, then the centroid's sensitivity to it.
     d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
     off_e, off_de = _err(p.e_max, e_off, f_w), _err(p.de_max, de_off, f_w)
@@ -605,10 +652,10 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB, word:
     per = d_c + d_g + _half(f_v) + FLOAT_SLACK
     kind = "incremental: V(k) = sat(V(k-1) + out), errors add up" if p.incremental else "absolute: memoryless"
     bound = Bound(0.0 if p.incremental else per, per if p.incremental else 0.0, "V", kind)
-    pos_err = {"e": _pos_error(p.e_max, d_e, off_e, le_sq, le_fsc, le_scale, f_mu),
-               "de": _pos_error(p.de_max, d_de, off_de, ld_sq, ld_fsc, ld_scale, f_mu)}
+    pos_err = {"e": lut_pos_error(p.e_max, d_e + off_e, n_nodes, f_t),
+               "de": lut_pos_error(p.de_max, d_de + off_de, n_nodes, ld_frac)}
     headroom = [Headroom("flc centroid numerator (+ den/2)", worst),
-                Headroom("flc LUT interpolation", (1 << 32) * one + (one >> 1))]
+                Headroom("flc LUT interpolation (int32 a0, a1 - a0)", max(abs(v) for v in lut) << f_t)]
     formats = [QFormat("membership", f_mu)]
     return params, bound, headroom, formats, d_min, pos_err
 
@@ -627,18 +674,18 @@ class LutBound:
 
 
 @lru_cache(maxsize=16)
-def _lut_interp(p: FlcParams, sub: int, verify: int) -> tuple[float, float, float, float, float]:
+def _lut_interp(p: FlcParams, es: tuple[float, ...], ds: tuple[float, ...], verify: int):
     """Max |bilinear(nodes) - surface| on a grid `verify` times finer than the LUT, plus a remainder.
 
     The remainder uses, per verification cell, the bilinear's exact slope and the surface's
     slope measured on the cell's edges, doubled: a sampled bound, not a proof
     (docs/fixed_point.md)."""
-    n = 6 * sub + 1
-    nodes = np.array(_lut_nodes(p, sub)).reshape(n, n)
+    n = len(es)
+    nodes = np.array(_lut_nodes(p, es, ds)).reshape(n, n)
     nv = (n - 1) * verify + 1
-    te = np.linspace(0.0, n - 1, nv)  # node-index coordinates
-    ev = -p.e_max + te * (2.0 * p.e_max / (n - 1))
-    dv = -p.de_max + te * (2.0 * p.de_max / (n - 1))
+    te = np.linspace(0.0, n - 1, nv)  # node-index coordinates (the nodes are evenly spaced)
+    ev = es[0] + te * ((es[-1] - es[0]) / (n - 1))
+    dv = ds[0] + te * ((ds[-1] - ds[0]) / (n - 1))
     f = np.empty((nv, nv))
     for i0 in range(0, nv, 64):
         ee, dd = np.meshgrid(ev[i0:i0 + 64], dv, indexing="ij")
@@ -666,23 +713,29 @@ def _lut_interp(p: FlcParams, sub: int, verify: int) -> tuple[float, float, floa
     return measured, remainder, node_step_e, node_step_d, total
 
 
+def lut_pos_error(half_width: float, d_in: float, n: int, frac: int) -> float:
+    """Error of a LUT position [cells] where it is not clamped: the input's error x cells per unit, the
+    multiply-high's floor (< 1 LSB) and the clamp before the last node (1 LSB). The node coordinates
+    are the grid's own (computed from the quantized scale), so the scale's rounding moves no node."""
+    return d_in * (n - 1) / (2.0 * half_width) + 2.0 * 2.0 ** -frac
+
+
 def lut_bound(fw: FirmwareParams, fx: FixedParams, verify: int = LUT_VERIFY) -> LutBound:
     p = fw.flc
     fq = fx.flc
     sub = (fq.lut_n_e - 1) // 6
-    measured, remainder, step_e, step_d, interp = _lut_interp(p, sub, verify)
-    f_v, f_w, f_mu = fq.volt_frac, fq.speed_frac, fq.mu_frac
+    f_v, f_w = fq.volt_frac, fq.speed_frac
+    _, _, _, es = lut_axis(fq.lut_n_e, fq.e_off, f_w, fq.lut_e_shift)
+    _, _, _, ds = lut_axis(fq.lut_n_de, fq.de_off, f_w, fq.lut_de_shift)
+    measured, remainder, step_e, step_d, interp = _lut_interp(p, es, ds, verify)
     d_e, d_de = 2.0 * _half(f_w), 4.0 * _half(f_w)
-    pe = _pos_error(p.e_max, d_e, _err(p.e_max, fq.e_off, f_w), fq.lut_e_scale,
-                    fq.lut_e_shift + f_mu - f_w, 3.0 * sub / p.e_max, f_mu)
-    pd = _pos_error(p.de_max, d_de, _err(p.de_max, fq.de_off, f_w), fq.lut_de_scale,
-                    fq.lut_de_shift + f_mu - f_w, 3.0 * sub / p.de_max, f_mu)
-    lsb_v = 2.0 ** -f_v
+    pe = lut_pos_error(p.e_max, d_e + _err(p.e_max, fq.e_off, f_w), fq.lut_n_e, fq.lut_e_shift)
+    pd = lut_pos_error(p.de_max, d_de + _err(p.de_max, fq.de_off, f_w), fq.lut_n_de, fq.lut_de_shift)
     f_l = f_v - fq.lut_lshift
-    # Node quantization (half an LSB of the LUT format) + two rounding steps of the interpolation
+    # Node quantization (half an LSB of the LUT format) + the one rounding of the interpolation
     # + position error x slope (the slope of the quantized nodes: one LUT LSB more than the surface's).
     lsb_l = 2.0 ** -f_l
-    arith = _half(f_l) + 2.0 * _half(f_v) + (step_e + lsb_l) * pe + (step_d + lsb_l) * pd
+    arith = _half(f_l) + _half(f_v) + (step_e + lsb_l) * pe + (step_d + lsb_l) * pd
     per = interp + arith + FLOAT_SLACK
     return LutBound(interp=interp, measured=measured, remainder=remainder, arith=arith, per_step=per, sub=sub,
                     verify=verify)

@@ -15,14 +15,17 @@ The index extraction `pos >> mu_frac` is the integer part of a non-negative
 number (exact), not a rounding. `den` is 0 only if no sample is covered
 (resolution < 3); then out = 0, as in the float code.
 
-LUT path: the same position arithmetic on the LUT grid (nodes at every MF peak,
-`sub` cells per MF interval), the four nodes (stored in the LUT format, int16 by
-default) scaled exactly to the volt format, then bilinear interpolation with three
-Nearest rounding shifts:
+LUT path (int32 arithmetic, one rounding; the generator proves every bound below, docs/fixed_point.md):
+the input clamped to the grid, its position by one unsigned multiply-high, the four nodes (int16
+by default, LUT format Q.f_l), a bilinear interpolation exact in int32 along E, and one rounding:
 
-    a0 = u00 + rnd((u10 - u00) t);  a1 = u01 + rnd((u11 - u01) t);  out = a0 + rnd((a1 - a0) s)
+    x   = clamp(e + off, 0, top)                      (top: the last x before the last node)
+    pos = (x * scale) >> 32;  i = pos >> F;  t = pos & (2^F - 1)        (dE: j, s, G' frac bits)
+    a0  = u00 2^F + (u10 - u00) t;   a1 = u01 2^F + (u11 - u01) t        (exact, |a| < 2^31)
+    out = ((a0 + 2^(31-G)) 2^G + (a1 - a0) s 2^(G-G')) >> 32            (Q.f_l+F+G -> volt, nearest)
 
-Then V(k) = clamp(V(k-1) + out) (incremental) or clamp(out), both in volt format.
+with G = 32 + ls - F (ls: LUT format -> volt format), so the last shift takes the high word.
+
 """
 from __future__ import annotations
 
@@ -42,6 +45,16 @@ def term_pos(x: int, off: int, scale: int, shift: int, top: int) -> int:
     if pos > top:
         return top
     return pos
+
+
+def lut_pos(x: int, off: int, top: int, scale: int) -> int:
+    """Position on a LUT axis: (clamp(x + off, 0, top) * scale) >> 32 (unsigned multiply-high in C)."""
+    v = x + off
+    if v < 0:
+        v = 0
+    elif v > top:
+        v = top
+    return (v * scale) >> 32
 
 
 class FlcWheelQ:
@@ -122,30 +135,24 @@ class FlcWheelQ:
 
     def infer_lut(self, e: int, de: int) -> int:
         q = self.q
-        mf = self._mf
-        one = self._one
-        n_e = q.lut_n_e
         n_de = q.lut_n_de
-        pe = term_pos(e, q.e_off, q.lut_e_scale, q.lut_e_shift, (n_e - 1) * one)
-        i = pe >> mf
-        if i > n_e - 2:
-            i = n_e - 2
-        t = pe - (i << mf)
-        pd = term_pos(de, q.de_off, q.lut_de_scale, q.lut_de_shift, (n_de - 1) * one)
-        j = pd >> mf
-        if j > n_de - 2:
-            j = n_de - 2
-        s = pd - (j << mf)
+        f = q.lut_e_shift
+        g = 32 + q.lut_lshift - f
+        pe = lut_pos(e, q.e_off, q.lut_e_top, q.lut_e_scale)
+        pd = lut_pos(de, q.de_off, q.lut_de_top, q.lut_de_scale)
+        i = pe >> f
+        t = pe & ((1 << f) - 1)
+        j = pd >> q.lut_de_shift
+        s = (pd & ((1 << q.lut_de_shift) - 1)) << (g - q.lut_de_shift)
         lut = q.lut
-        ls = q.lut_lshift  # LUT format -> volt format (exact: a multiplication by 2**ls in C)
         base = i * n_de + j
-        u00 = lut[base] << ls
-        u01 = lut[base + 1] << ls
-        u10 = lut[base + n_de] << ls
-        u11 = lut[base + n_de + 1] << ls
-        a0 = u00 + rshift_round((u10 - u00) * t, mf)
-        a1 = u01 + rshift_round((u11 - u01) * t, mf)
-        return a0 + rshift_round((a1 - a0) * s, mf)
+        u00 = lut[base]
+        u01 = lut[base + 1]
+        u10 = lut[base + n_de]
+        u11 = lut[base + n_de + 1]
+        a0 = (u00 << f) + (u10 - u00) * t
+        a1 = (u01 << f) + (u11 - u01) * t
+        return (((a0 + (1 << (31 - g))) << g) + (a1 - a0) * s) >> 32
 
     def step(self, e: int) -> int:
         """e: speed error (speed format) -> voltage (volt format)."""

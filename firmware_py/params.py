@@ -321,13 +321,16 @@ class FlcQParams:
     out_scale_frac: int
     incremental: bool
     u_max: int  # volt
-    # LUT: the control surface on a (E, dE) grid through every MF peak, sub cells per MF interval.
+    # LUT: the control surface on a (E, dE) grid through every MF peak, sub cells per MF interval
+    # (flc_fixed.py: pos = (clamp(x + off, 0, top) * scale) >> 32, shift fraction bits).
     lut_n_e: int
     lut_n_de: int
-    lut_e_scale: int  # 3 sub / e_max
-    lut_e_shift: int
+    lut_e_scale: int  # unsigned 32-bit multiplier: (n_e - 1) 2^(shift + 32) / (2 e_off)
+    lut_e_shift: int  # fraction bits of the E position (the interpolation weight t)
     lut_de_scale: int
     lut_de_shift: int
+    lut_e_top: int  # clamp of x = e + e_off: the last x whose position is before the last node
+    lut_de_top: int
     lut: tuple[int, ...]  # row-major [iE][idE], lut format (volt_frac - lut_lshift fraction bits)
     lut_word: int = 32  # storage word of the LUT entries: 16 or 32
     lut_lshift: int = 0  # lut format -> volt format: x * 2**lut_lshift

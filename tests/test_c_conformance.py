@@ -76,15 +76,19 @@ def test_vector_set_reaches_what_it_claims(cal_design, cal_vectors, py):
             assert any(o[wheel] == lim for o in outs) and any(o[wheel] == inner for o in outs)
     fq = q.flc
     one = 1 << fq.mu_frac
-    from ddtrack.firmware.flc_fixed import term_pos
+    from ddtrack.firmware.flc_fixed import lut_pos, term_pos
 
-    for lut in (False, True):
-        scale, shift = (fq.lut_e_scale, fq.lut_e_shift) if lut else (fq.e_scale, fq.e_shift)
-        top = ((fq.lut_n_e if lut else 7) - 1) * one
-        bps = cvectors.flc_breakpoints(fq, lut, "e")
-        assert len(bps) == (fq.lut_n_e if lut else 7)
-        for k, b in enumerate(bps[1:], 1):
-            assert term_pos(b, fq.e_off, scale, shift, top) >= k * one > term_pos(b - 1, fq.e_off, scale, shift, top)
+    bps = cvectors.flc_breakpoints(fq, False, "e")
+    assert len(bps) == 7
+    for k, b in enumerate(bps[1:], 1):
+        assert term_pos(b, fq.e_off, fq.e_scale, fq.e_shift, 6 * one) >= k * one > \
+            term_pos(b - 1, fq.e_off, fq.e_scale, fq.e_shift, 6 * one)
+    bps = cvectors.flc_breakpoints(fq, True, "e")
+    assert len(bps) == fq.lut_n_e
+    levels = [k << fq.lut_e_shift for k in range(1, fq.lut_n_e - 1)] + [((fq.lut_n_e - 1) << fq.lut_e_shift) - 1]
+    for b, level in zip(bps[1:], levels):
+        assert lut_pos(b, fq.e_off, fq.lut_e_top, fq.lut_e_scale) >= level > \
+            lut_pos(b - 1, fq.e_off, fq.lut_e_top, fq.lut_e_scale)
     assert len(cvectors.lut_ties(fq)) > 0
     assert cvectors.tie_inputs(q.lqr.c_ff, q.lqr.acc_shift) and cvectors.tie_inputs(q.pid.kd, q.pid.kd_shift)
     assert sum(1 for v in cal_vectors if v["unit"] == "pid" and v["state"]) >= 12

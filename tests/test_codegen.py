@@ -44,7 +44,7 @@ def test_floats_round_trip(cal_design):
 def _int_defines(text):
     """NAME -> (integer, comment) of every `#define NAME (INT32_C(v)) /* ... */` and `#define NAME (v)`."""
     out = {}
-    for m in re.finditer(r"#define (DDT_\w+) \((?:\(-INT(?:32|64)_C\((\d+)\) - 1\)|INT(?:32|64)_C\((-?\d+)\)|(-?\d+))\)"
+    for m in re.finditer(r"#define (DDT_\w+) \((?:\(-INT(?:32|64)_C\((\d+)\) - 1\)|U?INT(?:32|64)_C\((-?\d+)\)|(-?\d+))\)"
                          r"(?:  /\* (.*) \*/)?", text):
         v = -int(m.group(2)) - 1 if m.group(2) else int(m.group(3) or m.group(4))
         out[m.group(1)] = (v, m.group(5) or "")
@@ -66,7 +66,8 @@ def test_fixed_header_integers_are_the_fixed_params_with_their_float_values(cal_
         assert v == math.floor(math.ldexp(design_value, frac) + 0.5)
     for name in ("kd", "n_ts", "ki_ts", "kp", "n", "u_min", "u_max"):
         assert d[f"DDT_PID_{name.upper()}"][0] == getattr(fx.pid, name)
-    for name in ("e_off", "e_scale", "e_shift", "de_off", "out_scale", "u_max", "lut_n_e", "lut_e_scale"):
+    for name in ("e_off", "e_scale", "e_shift", "de_off", "out_scale", "u_max", "lut_n_e", "lut_e_scale",
+                 "lut_e_shift", "lut_e_top", "lut_de_scale", "lut_de_shift", "lut_de_top"):
         assert d[f"DDT_FLC_{name.upper()}"][0] == getattr(fx.flc, name)
     for f in fx.formats:
         assert d["DDT_Q_" + f.name.upper().replace(" ", "_") + "_FRAC"][0] == f.frac

@@ -222,7 +222,10 @@ def test_lut_is_exact_at_its_nodes(d):
     step = max(abs(lut[k + 1] - lut[k]) for k in range(len(lut) - 1))
     step = max(step, max(abs(lut[k + n] - lut[k]) for k in range(len(lut) - n)))
     cells_per_lsb = 3 * (n - 1) / 6 / min(p.e_max, p.de_max) * 2.0 ** -(fq.speed_frac + 1)
-    tol = 2 * cells_per_lsb * step + 2
+    # ... plus the position's own resolution (a floor to 2^-shift of a cell; the last node is reached
+    # to within one such step: the clamp keeps the cell index below n - 1).
+    pos_lsb = 2.0 ** -min(fq.lut_e_shift, fq.lut_de_shift)
+    tol = 2 * (cells_per_lsb + pos_lsb) * step + 2
     rnd = random.Random(3)
     for _ in range(200):
         i, j = rnd.randrange(n), rnd.randrange(n)

@@ -1,6 +1,8 @@
 /* ddt_flc.c: fixed-point FLC, exact and LUT paths (see ddt_flc.h). */
 #include "ddt_flc.h"
 
+#include <stddef.h>
+
 #include "ddt_fixed.h"
 #include "ddtrack_fixed_params.h"
 #include "ddtrack_flc_tables.h"
@@ -83,36 +85,46 @@ int32_t ddt_flc_infer_exact(int32_t e, int32_t de)
     return (int32_t)ddt_div_nearest(num * DDT_FLC_OUT_SCALE, ddt_lshift(den, DDT_FLC_OUT_SCALE_FRAC));
 }
 
-static inline int32_t infer_lut(int32_t e, int32_t de)
+/* -Os would call the LUT inference (twice a step) instead of inlining it: a call costs more than it saves. */
+#if defined(__GNUC__)
+#define DDT_FLC_ALWAYS_INLINE __attribute__((always_inline))
+#else
+#define DDT_FLC_ALWAYS_INLINE
+#endif
+
+/* G: the dE weight's fraction bits in the final product, chosen so that the result is its high word. */
+#define LUT_G (32 + DDT_FLC_LUT_LSHIFT - DDT_FLC_LUT_E_SHIFT)
+typedef char ddt_check_flc_lut_g[(LUT_G >= DDT_FLC_LUT_DE_SHIFT && LUT_G <= 31) ? 1 : -1];
+
+/* (clamp(x + off, 0, top) * scale) >> 32. x + off is formed in uint32 (wraps, defined): any value
+ * outside [0, top] (top < 2^31, off <= top) is above top as an unsigned number, and then x < 0 means
+ * x + off < 0. The position stays below the last node (generator check), so no index clamp. */
+static inline uint32_t lut_pos(int32_t x, int32_t off, int32_t top, uint32_t scale)
 {
-    int64_t pe = term_pos(e, DDT_FLC_E_OFF, DDT_FLC_LUT_E_SCALE, DDT_FLC_LUT_E_SHIFT,
-                          (int64_t)(DDT_FLC_LUT_N_E - 1) * ONE);
-    int64_t pd = term_pos(de, DDT_FLC_DE_OFF, DDT_FLC_LUT_DE_SCALE, DDT_FLC_LUT_DE_SHIFT,
-                          (int64_t)(DDT_FLC_LUT_N_DE - 1) * ONE);
-    int i = (int)(pe >> DDT_FLC_MU_FRAC);
-    int j = (int)(pd >> DDT_FLC_MU_FRAC);
-    int64_t t, u;
-    int base;
-    int64_t u00, u01, u10, u11, a0, a1;
-    if (i > DDT_FLC_LUT_N_E - 2) {
-        i = DDT_FLC_LUT_N_E - 2;
+    uint32_t v = (uint32_t)x + (uint32_t)off;
+    if (v > (uint32_t)top) {
+        v = (x < 0) ? 0u : (uint32_t)top;
     }
-    if (j > DDT_FLC_LUT_N_DE - 2) {
-        j = DDT_FLC_LUT_N_DE - 2;
-    }
-    t = pe - (int64_t)i * ONE;
-    u = pd - (int64_t)j * ONE;
-    base = i * DDT_FLC_LUT_N_DE + j;
-    /* The nodes in the LUT format; x 2^LSHIFT is the volt format, and rnd((d 2^LSHIFT) t >> MU_FRAC) equals
-     * rnd(d t >> (MU_FRAC - LSHIFT)) exactly, so only u00 and u01 are scaled. */
-    u00 = ddt_flc_lut[base];
-    u01 = ddt_flc_lut[base + 1];
-    u10 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE];
-    u11 = ddt_flc_lut[base + DDT_FLC_LUT_N_DE + 1];
-    a0 = ddt_lshift(u00, DDT_FLC_LUT_LSHIFT) + ddt_rshift_round((u10 - u00) * t, DDT_FLC_MU_FRAC - DDT_FLC_LUT_LSHIFT);
-    a1 = ddt_lshift(u01, DDT_FLC_LUT_LSHIFT) + ddt_rshift_round((u11 - u01) * t, DDT_FLC_MU_FRAC - DDT_FLC_LUT_LSHIFT);
-    /* A convex combination of LUT values: fits int32. */
-    return (int32_t)(a0 + ddt_rshift_round((a1 - a0) * u, DDT_FLC_MU_FRAC));
+    return (uint32_t)(((uint64_t)v * scale) >> 32);
+}
+
+/* The int32 bounds are proven by the generator for this table (codegen/scaling.py lut_interp_format):
+ * |a0|, |a1| <= max|u| 2^F and |a1 - a0| <= (largest dE node step) 2^F, with room for 2^(31-G). */
+DDT_FLC_ALWAYS_INLINE static inline int32_t infer_lut(int32_t e, int32_t de)
+{
+    uint32_t pe = lut_pos(e, DDT_FLC_E_OFF, DDT_FLC_LUT_E_TOP, DDT_FLC_LUT_E_SCALE);
+    uint32_t pd = lut_pos(de, DDT_FLC_DE_OFF, DDT_FLC_LUT_DE_TOP, DDT_FLC_LUT_DE_SCALE);
+    int32_t t = (int32_t)(pe & ((UINT32_C(1) << DDT_FLC_LUT_E_SHIFT) - 1u));
+    int32_t s = (int32_t)((pd & ((UINT32_C(1) << DDT_FLC_LUT_DE_SHIFT) - 1u)) << (LUT_G - DDT_FLC_LUT_DE_SHIFT));
+    /* size_t: the index needs no zero extension on a 64-bit host */
+    const ddt_flc_lut_entry_t *u =
+        &ddt_flc_lut[(size_t)(pe >> DDT_FLC_LUT_E_SHIFT) * DDT_FLC_LUT_N_DE + (size_t)(pd >> DDT_FLC_LUT_DE_SHIFT)];
+    int32_t u00 = u[0], u01 = u[1], u10 = u[DDT_FLC_LUT_N_DE], u11 = u[DDT_FLC_LUT_N_DE + 1];
+    int32_t a0 = u00 * (INT32_C(1) << DDT_FLC_LUT_E_SHIFT) + (u10 - u00) * t;
+    int32_t a1 = u01 * (INT32_C(1) << DDT_FLC_LUT_E_SHIFT) + (u11 - u01) * t;
+    /* (a0 2^G + (a1 - a0) s + 2^31) >> 32, the nearest volt-format value; 2^31 = 2^(31-G) 2^G. */
+    int64_t o = (int64_t)(a0 + (INT32_C(1) << (31 - LUT_G))) * (INT64_C(1) << LUT_G) + (int64_t)(a1 - a0) * s;
+    return (int32_t)(o >> 32);
 }
 
 int32_t ddt_flc_infer_lut(int32_t e, int32_t de)
@@ -159,6 +171,25 @@ static int32_t wheel_output(ddt_flc_wheel_t *w, int32_t e, int32_t out)
     return (int32_t)u;
 }
 
+/* The LUT path's V(k) in int32: |V(k-1)| <= U_MAX and |out| <= max|u| 2^LSHIFT + 1, whose sum the
+ * generator proves below 2^31 (codegen/scaling.py design_flc). */
+static int32_t wheel_output_lut(ddt_flc_wheel_t *w, int32_t e, int32_t out)
+{
+#if DDT_FLC_INCREMENTAL
+    int32_t u = w->u_prev + out;
+#else
+    int32_t u = out;
+#endif
+    bool sat = (uint32_t)u + (uint32_t)DDT_FLC_U_MAX > 2u * (uint32_t)DDT_FLC_U_MAX; /* |u| > U_MAX: one compare */
+    w->e_prev = e;
+    if (sat) {
+        u = (u < 0) ? -DDT_FLC_U_MAX : DDT_FLC_U_MAX;
+    }
+    w->saturated = sat;
+    w->u_prev = u;
+    return u;
+}
+
 static void finish(ddt_flc_t *s)
 {
     s->out.status = (uint8_t)((s->right.saturated || s->left.saturated) ? DDT_STATUS_SATURATED : DDT_STATUS_OK);
@@ -178,8 +209,8 @@ const ddt_volt_q_t *ddt_flc_step_lut(ddt_flc_t *s, const ddt_meas_q_t *m, const 
 {
     int32_t e_r = ddt_sub_sat(r->w_r, m->w_r);
     int32_t e_l = ddt_sub_sat(r->w_l, m->w_l);
-    s->out.v_r = wheel_output(&s->right, e_r, infer_lut(e_r, ddt_sub_sat(e_r, s->right.e_prev)));
-    s->out.v_l = wheel_output(&s->left, e_l, infer_lut(e_l, ddt_sub_sat(e_l, s->left.e_prev)));
-    finish(s);
+    s->out.v_r = wheel_output_lut(&s->right, e_r, infer_lut(e_r, ddt_sub_sat(e_r, s->right.e_prev)));
+    s->out.v_l = wheel_output_lut(&s->left, e_l, infer_lut(e_l, ddt_sub_sat(e_l, s->left.e_prev)));
+    s->out.status = (uint8_t)((s->right.saturated | s->left.saturated) ? DDT_STATUS_SATURATED : DDT_STATUS_OK);
     return &s->out;
 }

@@ -25,7 +25,7 @@ from ddtrack.firmware.fixed import (
     mul_shift,
     rshift_round,
 )
-from ddtrack.firmware.flc_fixed import term_pos
+from ddtrack.firmware.flc_fixed import lut_pos, term_pos
 from ddtrack.firmware.params import FirmwareParams
 
 EXTREMES32 = (INT32_MIN, INT32_MIN + 1, -(1 << 30), -1, 0, 1, 1 << 30, INT32_MAX - 1, INT32_MAX)
@@ -79,17 +79,22 @@ def _steps6(rows):
 # ---- FLC ---------------------------------------------------------------------------------------------
 
 def flc_breakpoints(fq, lut: bool, axis: str) -> list[int]:
-    """The integer inputs where the position on the term axis (or LUT grid) reaches each node."""
+    """The integer inputs where the position on the term axis (or LUT grid) reaches each node
+    (on the LUT grid: each node but the last, then the clamp just before it)."""
+    if lut:
+        off, top, scale, frac, nodes = ((fq.e_off, fq.lut_e_top, fq.lut_e_scale, fq.lut_e_shift, fq.lut_n_e)
+                                        if axis == "e" else
+                                        (fq.de_off, fq.lut_de_top, fq.lut_de_scale, fq.lut_de_shift, fq.lut_n_de))
+        levels = [k << frac for k in range(nodes - 1)] + [((nodes - 1) << frac) - 1]
+        return crossings(lambda x: lut_pos(x, off, top, scale), INT32_MIN, INT32_MAX, levels)
     one = 1 << fq.mu_frac
     if axis == "e":
-        off, scale, shift = fq.e_off, (fq.lut_e_scale if lut else fq.e_scale), (fq.lut_e_shift if lut else fq.e_shift)
-        nodes = fq.lut_n_e if lut else 7
+        off, scale, shift = fq.e_off, fq.e_scale, fq.e_shift
     else:
-        off, scale, shift = fq.de_off, (fq.lut_de_scale if lut else fq.de_scale), (fq.lut_de_shift if lut else fq.de_shift)
-        nodes = fq.lut_n_de if lut else 7
-    top = (nodes - 1) * one
+        off, scale, shift = fq.de_off, fq.de_scale, fq.de_shift
+    top = 6 * one
     pos = lambda x: term_pos(x, off, scale, shift, top)  # noqa: E731
-    return crossings(pos, INT32_MIN, INT32_MAX, [k * one for k in range(nodes)] + [top + 1])
+    return crossings(pos, INT32_MIN, INT32_MAX, [k * one for k in range(7)] + [top + 1])
 
 
 def flc_vectors(params: FirmwareParams) -> list[dict]:
@@ -108,36 +113,40 @@ def flc_vectors(params: FirmwareParams) -> list[dict]:
             pairs = [(e, d) for e in be for d in bd]
         pairs += [(e, d) for e in EXTREMES32 for d in EXTREMES32]
         vecs.append({"unit": unit, "state": None, "steps": [list(p) for p in pairs]})
-    # LUT interpolation ties: (u10 - u00) t = 2^(mu-1) mod 2^mu, found on the E axis with dE on a node.
+    # LUT rounding ties: the final product exactly half-way, found on the E axis with dE on a node.
     vecs.append({"unit": "infer_lut", "state": None, "steps": [list(p) for p in lut_ties(fq)]})
     return vecs
 
 
-def lut_ties(fq, per_power: int = 24, limit: int = 64) -> list[tuple[int, int]]:
-    """(e, de) with a rounding tie in the first interpolation step of the LUT path.
+def lut_ties(fq, per_cell: int = 4, limit: int = 64) -> list[tuple[int, int]]:
+    """(e, de) where the LUT path's one rounding is a tie.
 
-    A tie needs (u10 - u00) t to have exactly mu_frac - 1 factors of two, so the E inputs
-    are tried as odd multiples of each power of two in turn; dE sits at a LUT node."""
-    one = 1 << fq.mu_frac
+    With dE on a node (s = 0) the result is a0 >> (32 - G) rounded, a0 = u00 2^F + du t, so a tie
+    needs du t = 2^(m-1) mod 2^m (m = 32 - G = F - ls): t = 2^(m-1-v) k, k odd, v the factors of two of du."""
+    f = fq.lut_e_shift
+    m = f - fq.lut_lshift
     n_de = fq.lut_n_de
-    cells = list(range(0, n_de - 1, 6))
     d_nodes = flc_breakpoints(fq, True, "de")
+    e_at = lambda level: crossings(lambda x: lut_pos(x, fq.e_off, fq.lut_e_top, fq.lut_e_scale),  # noqa: E731
+                                   INT32_MIN, INT32_MAX, [level])[0]
     out = []
     rnd = random.Random(1)
-    for k in range(0, 31):
-        step = 1 << k
-        if step > 2 * fq.e_off:
-            break
-        for _ in range(per_power):
-            n = step * (2 * rnd.randrange(max(1, fq.e_off // step)) + 1)
-            e = n - fq.e_off
-            pe = term_pos(e, fq.e_off, fq.lut_e_scale, fq.lut_e_shift, (fq.lut_n_e - 1) * one)
-            i = min(pe >> fq.mu_frac, fq.lut_n_e - 2)
-            t = pe - (i << fq.mu_frac)
-            for jj in cells:
-                du = (fq.lut[(i + 1) * n_de + jj] - fq.lut[i * n_de + jj]) << fq.lut_lshift  # volt format
-                if (du * t) % one == one >> 1:
-                    out.append((e, d_nodes[jj]))
+    for jj in range(0, n_de - 1, 6):
+        for _ in range(per_cell):
+            i = rnd.randrange(fq.lut_n_e - 1)
+            du = fq.lut[(i + 1) * n_de + jj] - fq.lut[i * n_de + jj]
+            if du == 0:
+                continue
+            v = (du & -du).bit_length() - 1
+            if v > m - 1:
+                continue
+            step = 1 << (m - 1 - v)
+            t = step * (2 * rnd.randrange(max(1, ((1 << f) // step) // 2)) + 1)
+            if t >= 1 << f:
+                continue
+            e = e_at((i << f) + t)
+            assert lut_pos(e, fq.e_off, fq.lut_e_top, fq.lut_e_scale) == (i << f) + t
+            out.append((e, d_nodes[jj]))
             if len(out) >= limit:
                 return out
     return out
