@@ -571,6 +571,18 @@ def lut_axis(n: int, off: int, f_w: int, frac_max: int = LUT_POS_FRAC):
     return scale, frac, top, nodes
 
 
+def lut_headroom(lut, n_de: int, f: int, ls: int, u_max: int) -> list[Headroom]:
+    """The LUT path's int32 intermediates (docs/fixed_point.md): their bounds from the table itself."""
+    u = max(abs(v) for v in lut)
+    d_r = max((abs(lut[k + n_de] - lut[k]) for k in range(len(lut) - n_de)), default=0)
+    d_c = max((abs(lut[k + 1] - lut[k]) for k in range(len(lut) - 1) if (k + 1) % n_de), default=0)
+    g = 32 + ls - f
+    return [Headroom("flc LUT a0, a1 + 2^(31-G) (int32)", u * (1 << f) + (1 << (31 - g)), INT32_MAX),
+            Headroom("flc LUT (u10 - u00) t (int32)", d_r * ((1 << f) - 1), INT32_MAX),
+            Headroom("flc LUT a1 - a0 (int32)", d_c * (1 << f), INT32_MAX),
+            Headroom("flc LUT V(k-1) + out (int32)", u_max + (u << ls) + 1, INT32_MAX)]
+
+
 def lut_interp_format(lut, n_e: int, n_de: int, ls: int, frac_e: int, frac_d: int) -> tuple[int, int]:
     """(F, G'): fraction bits of the E weight and of the dE position, proven int32-safe for this table.
 
@@ -655,7 +667,7 @@ def design_flc(fw: FirmwareParams, f_w: int, f_v: int, sub: int = LUT_SUB, word:
     pos_err = {"e": lut_pos_error(p.e_max, d_e + off_e, n_nodes, f_t),
                "de": lut_pos_error(p.de_max, d_de + off_de, n_nodes, ld_frac)}
     headroom = [Headroom("flc centroid numerator (+ den/2)", worst),
-                Headroom("flc LUT interpolation (int32 a0, a1 - a0)", max(abs(v) for v in lut) << f_t)]
+                *lut_headroom(lut, n_nodes, f_t, f_v - f_l, u_max)]
     formats = [QFormat("membership", f_mu)]
     return params, bound, headroom, formats, d_min, pos_err
 

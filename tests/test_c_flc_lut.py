@@ -88,3 +88,22 @@ def test_closed_loop_em_within_2_percent_of_exact(cal_design):
                 lu = run_case(d, sc, "flc", "fixed", flc_path="lut").metrics.em
             worst = max(worst, abs(lu / ex - 1))
     assert worst <= 0.02
+
+
+def test_fixed_lut_seeds_command(capsys, cfg, cal_design):
+    """`ddtrack fixed --lut-seeds N`: per case the paired LUT/exact ratio over seeds noise_seed + 1 .. + N."""
+    import json
+
+    from ddtrack.hil.cli import main as cli
+
+    assert cli.main(["fixed", "--no-lut-bound", "--lut-seeds", "-1"]) == 2
+    assert "--lut-seeds" in capsys.readouterr().err
+    assert cli.main(["fixed", "--no-lut-bound", "--lut-seeds", "1", "--jobs", "1", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)["lut_seeds"]
+    assert [(r["trajectory"], r["test"]) for r in rows] == [(tr, te) for tr in TRAJECTORIES for te in TESTS]
+    sc = scenarios.build(cal_design.config, "s", 2, seed=cfg.scenario.noise_seed + 1)
+    with np.errstate(all="ignore"):
+        ex = run_case(cal_design, sc, "flc", "fixed", flc_path="exact").metrics.em
+        lu = run_case(cal_design, sc, "flc", "fixed", flc_path="lut").metrics.em
+    r = next(r for r in rows if (r["trajectory"], r["test"]) == ("s", 2))
+    assert r["n"] == 1 and r["exact_mean"] == ex and r["ratio_mean"] == r["ratio_min"] == lu / ex - 1

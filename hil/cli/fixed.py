@@ -7,7 +7,7 @@ from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.cli.common import counter, jobs_option, note
-from ddtrack.hil.studies.fixed import compare, compare_text, facts, text
+from ddtrack.hil.studies.fixed import compare, compare_text, facts, lut_seeds, lut_seeds_text, text
 from ddtrack.hil.studies.reproduce import PARAM_SETS
 
 
@@ -20,13 +20,18 @@ def register(sub) -> None:
     p.add_argument("--compare", action="store_true",
                    help="also run the 18 cases, and the LQI and the outer-loop controllers on the 6 rows, in float, "
                         "fixed and fixed with the FLC LUT, and print the EM differences")
-    jobs_option(p, "worker processes for --compare")
+    p.add_argument("--lut-seeds", type=int, metavar="N", default=0,
+                   help="also run the FLC LUT and exact paths on the six paper cases over N noise seeds, and "
+                        "print the spread of EM and the paired LUT/exact ratio")
+    jobs_option(p, "worker processes for --compare and --lut-seeds")
     p.set_defaults(func=cmd_fixed)
 
 
 def cmd_fixed(args) -> int:
-    if args.jobs is not None and not args.compare:
-        raise ParamError("--jobs", args.jobs, "applies only with --compare (nothing else runs in workers)")
+    if args.jobs is not None and not (args.compare or args.lut_seeds):
+        raise ParamError("--jobs", args.jobs, "applies only with --compare or --lut-seeds (nothing else runs in workers)")
+    if not 0 <= args.lut_seeds <= 1000:
+        raise ParamError("--lut-seeds", args.lut_seeds, "must lie in 0..1000")
     cfg = config_mod.load(args.params)
     if args.param_set not in PARAM_SETS:
         raise ParamError("--set", args.param_set, f"must be one of {', '.join(PARAM_SETS)}")
@@ -36,5 +41,8 @@ def cmd_fixed(args) -> int:
     f = facts(d, lut=not args.no_lut_bound)
     if args.compare:
         f["em"] = compare(cfg, args.param_set, args.jobs, counter(args, "ddtrack fixed --compare:"))
-    print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else ""))
+    if args.lut_seeds:
+        f["lut_seeds"] = lut_seeds(cfg, args.param_set, args.lut_seeds, args.jobs)
+    print(json.dumps(f, indent=2) if args.json else text(d, f) + ("\n\n" + compare_text(f["em"]) if args.compare else "")
+          + ("\n\n" + lut_seeds_text(f["lut_seeds"]) if args.lut_seeds else ""))
     return 0

@@ -20,7 +20,8 @@ def facts(d, lut: bool = True) -> dict:
                    "position": rep.ranges.position},
         "formats": [{"name": f.name, "q": f.q, "word": f.word, "frac": f.frac, "lsb": f.lsb, "max": f.max_real,
                      "rounding": f.rounding, "overflow": f.overflow} for f in rep.formats],
-        "headroom": [{"name": h.name, "worst_bits": h.bits, "holds": h.holds} for h in rep.headroom],
+        "headroom": [{"name": h.name, "worst_bits": h.bits, "limit_bits": 63 if h.limit > 1 << 32 else 31,
+                      "holds": h.holds} for h in rep.headroom],
         "lqr": {"K": rep.k.tolist(), "K_q": rep.k_q.tolist(), "max_abs_dK": float(np.max(np.abs(rep.k - rep.k_q))),
                 "rho": rep.rho, "rho_q": rep.rho_q},
         "pid_gains_q": rep.pid_gains_q,
@@ -51,9 +52,10 @@ def text(d, f: dict) -> str:
              f"{'quantity':40s} {'format':8s} {'word':>4s} {'frac':>4s} {'LSB':>10s} {'max':>12s}"]
     for x in f["formats"]:
         lines.append(f"{x['name']:40s} {x['q']:8s} {x['word']:4d} {x['frac']:4d} {x['lsb']:10.3g} {x['max']:12.6g}")
-    lines += ["", "int64 headroom (worst |value| over all int32 inputs):"]
+    lines += ["", "int64 / int32 headroom (worst |value| over all int32 inputs):"]
     for h in f["headroom"]:
-        lines.append(f"  {h['name']:44s} 2^{h['worst_bits']:.2f} <= 2^63 - 1  {'holds' if h['holds'] else 'FAILS'}")
+        lines.append(f"  {h['name']:44s} 2^{h['worst_bits']:.2f} <= 2^{h['limit_bits']} - 1  "
+                     f"{'holds' if h['holds'] else 'FAILS'}")
     q = f["lqr"]
     lines += ["", f"LQR gain quantized: max |K - K_q| = {q['max_abs_dK']:.3g}; spectral radius of Ad - Bd K "
                   f"{q['rho']:.9f}, of Ad - Bd K_q {q['rho_q']:.9f} (< 1: stable)",
@@ -118,6 +120,50 @@ def compare(cfg, param_set: str, jobs: int | None, progress=None) -> list[dict]:
     for tr, te, c, a, em in res:
         table.setdefault((tr, te, c), {})[a] = em
     return [{"trajectory": tr, "test": te, "controller": c, **v} for (tr, te, c), v in table.items()]
+
+
+def _lut_seed_case(task: tuple) -> tuple:
+    cfg, param_set, traj, test, seed = task
+    d = reproduce._design(cfg.robot_set(param_set))
+    sc = scenarios.build(d.config, traj, test, seed=seed)
+    with np.errstate(all="ignore"):
+        ex = run_case(d, sc, "flc", "fixed", flc_path="exact").metrics.em
+        lu = run_case(d, sc, "flc", "fixed", flc_path="lut").metrics.em
+    return traj, test, seed, ex, lu
+
+
+def lut_seeds(cfg, param_set: str, n: int, jobs: int | None) -> list[dict]:
+    """The FLC LUT path against the exact path on the six paper cases over n noise realisations
+    (seeds noise_seed + 1 .. noise_seed + n): the spread of the exact path's EM itself, and the
+    paired LUT/exact ratio per seed (mean, its standard error, range)."""
+    base = cfg.scenario.noise_seed
+    tasks = [(cfg, param_set, tr, te, base + 1 + k) for tr in TRAJECTORIES for te in TESTS for k in range(n)]
+    jobs = jobs or os.cpu_count() or 1
+    res = list(map(_lut_seed_case, tasks)) if jobs <= 1 else list(pool_map(_lut_seed_case, tasks, jobs))
+    rows = []
+    for tr in TRAJECTORIES:
+        for te in TESTS:
+            ex = np.array([r[3] for r in res if r[:2] == (tr, te)])
+            lu = np.array([r[4] for r in res if r[:2] == (tr, te)])
+            ratio = lu / ex - 1
+            rows.append({"trajectory": tr, "test": te, "n": int(ex.size), "exact_mean": float(ex.mean()),
+                         "exact_rel_sd": float(ex.std(ddof=1) / ex.mean()) if ex.size > 1 else 0.0,
+                         "ratio_mean": float(ratio.mean()),
+                         "ratio_se": float(ratio.std(ddof=1) / np.sqrt(ratio.size)) if ratio.size > 1 else 0.0,
+                         "ratio_min": float(ratio.min()), "ratio_max": float(ratio.max()),
+                         "within_2pct": int(np.sum(np.abs(ratio) <= 0.02))})
+    return rows
+
+
+def lut_seeds_text(rows: list[dict]) -> str:
+    out = ["FLC LUT vs exact path (fixed point), closed-loop EM over noise realisations:", "",
+           f"{'trajectory':10s} {'test':>4s} {'seeds':>5s} {'EM exact':>9s} {'sd/mean':>8s} "
+           f"{'LUT/exact-1':>12s} {'+-se':>7s} {'min':>8s} {'max':>8s} {'|.|<=2%':>8s}"]
+    for r in rows:
+        out.append(f"{r['trajectory']:10s} {r['test']:4d} {r['n']:5d} {r['exact_mean']:9.4g} {r['exact_rel_sd']:8.1%} "
+                   f"{r['ratio_mean']:+12.2%} {r['ratio_se']:7.2%} {r['ratio_min']:+8.1%} {r['ratio_max']:+8.1%} "
+                   f"{r['within_2pct']:5d}/{r['n']}")
+    return "\n".join(out)
 
 
 def compare_text(rows: list[dict]) -> str:
