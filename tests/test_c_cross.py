@@ -97,7 +97,8 @@ def test_size_table(arm_build, cal_design):
             assert ram == state[prog], (core, prog)  # the struct sizes of the host ABI: same on Cortex-M
             assert 0 < flash and 0 < int(stack.rstrip("+")) < 512, (core, prog)
         lut_bytes = fq.lut_word // 8 * fq.lut_n_e * fq.lut_n_de
-        assert t["flc_lut"][0] > lut_bytes + t["flc_exact"][0] // 4  # the LUT path carries its table
+        assert lut_bytes < t["flc_lut"][0] < lut_bytes + t["flc_exact"][0]  # the LUT path carries its table, and
+        # its code is smaller than the exact path's
         assert t["flc_exact"][0] < lut_bytes  # exact does not
         assert t["refgen"][0] > 4 * len(rg.sin_table)  # the sine table
         assert t["all"][0] < sum(v[0] for k, v in t.items() if k not in ("all", "tracker"))

@@ -187,11 +187,7 @@ def _it_covered(flash: bytes, block: tuple[int, int], address: int) -> bool:
     return False
 
 
-@pytest.mark.parametrize("core", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="since the ACLE/LQG merge the M4 build has code-hook "
-                                                                "skips outside an IT block: the M4 count's faithfulness "
-                                                                "is unproven (issue 12 open)"))
-    if c == "m4" else c for c in pil.CORES])
+@pytest.mark.parametrize("core", pil.CORES)
 def test_block_count_is_the_instruction_count(cal_design, elfs, core):
     """Both hooks on one engine, over 30 closed-loop steps of every controller with the outer loop:
     the instructions the code hook saw are the blocks' instructions; the only ones it missed are

@@ -1,8 +1,6 @@
 /* ddt_flc.c: fixed-point FLC, exact and LUT paths (see ddt_flc.h). */
 #include "ddt_flc.h"
 
-#include <stddef.h>
-
 #include "ddt_fixed.h"
 #include "ddtrack_fixed_params.h"
 #include "ddtrack_flc_tables.h"
@@ -116,9 +114,9 @@ DDT_FLC_ALWAYS_INLINE static inline int32_t infer_lut(int32_t e, int32_t de)
     uint32_t pd = lut_pos(de, DDT_FLC_DE_OFF, DDT_FLC_LUT_DE_TOP, DDT_FLC_LUT_DE_SCALE);
     int32_t t = (int32_t)(pe & ((UINT32_C(1) << DDT_FLC_LUT_E_SHIFT) - 1u));
     int32_t s = (int32_t)((pd & ((UINT32_C(1) << DDT_FLC_LUT_DE_SHIFT) - 1u)) << (LUT_G - DDT_FLC_LUT_DE_SHIFT));
-    /* size_t: the index needs no zero extension on a 64-bit host */
+    /* uintptr_t: the index needs no zero extension on a 64-bit host */
     const ddt_flc_lut_entry_t *u =
-        &ddt_flc_lut[(size_t)(pe >> DDT_FLC_LUT_E_SHIFT) * DDT_FLC_LUT_N_DE + (size_t)(pd >> DDT_FLC_LUT_DE_SHIFT)];
+        &ddt_flc_lut[(uintptr_t)(pe >> DDT_FLC_LUT_E_SHIFT) * DDT_FLC_LUT_N_DE + (uintptr_t)(pd >> DDT_FLC_LUT_DE_SHIFT)];
     int32_t u00 = u[0], u01 = u[1], u10 = u[DDT_FLC_LUT_N_DE], u11 = u[DDT_FLC_LUT_N_DE + 1];
     int32_t a0 = u00 * (INT32_C(1) << DDT_FLC_LUT_E_SHIFT) + (u10 - u00) * t;
     int32_t a1 = u01 * (INT32_C(1) << DDT_FLC_LUT_E_SHIFT) + (u11 - u01) * t;
