@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+from ddtrack.codegen.defaults import LUT_SUB, LUT_WORD
 from ddtrack.codegen.errors import DesignError
 from ddtrack.codegen.lq import augment
 from ddtrack.firmware.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
@@ -45,8 +46,6 @@ TRIG_ERROR = 2.0 ** -27  # target for the sine's error (sin_bam vs sin): picks t
 TRIG_FRAC = 30  # sine table values, Q1.30
 MU_FRAC_MAX = 30  # memberships, 1.0 = 2**30 at most
 OUT_SCALE_MIN_BITS = 20  # the FLC output scale keeps at least this many significant bits
-LUT_SUB = 6  # LUT cells per membership-function interval, both axes (even: the MF midlines are grid lines)
-LUT_WORD = 16  # LUT entry storage: int16 (37 x 37 nodes = 2,738 B) or 32
 LUT_VERIFY = 8  # verification points per LUT cell and axis (LUT bound)
 FLOAT_SLACK = 1e-12  # per step: the float reference's own (53-bit) rounding, generously [V or rad/s]
 MAX_SHIFT = 62

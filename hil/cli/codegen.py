@@ -5,10 +5,8 @@ from pathlib import Path
 
 from ddtrack.c_export import ROOT as C_EXPORT
 from ddtrack.codegen import config as config_mod
-from ddtrack.codegen.cgen import generate, write_outputs
-from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
-from ddtrack.codegen.scaling import LUT_SUB, LUT_WORD, FixedOptions
+from ddtrack.codegen.defaults import LUT_SUB, LUT_WORD
 from ddtrack.codegen.output import check_dir
 from ddtrack.hil.cli.common import bounded_int, note
 
@@ -35,6 +33,11 @@ def register(sub) -> None:
 
 
 def cmd_codegen(args) -> int:
+    # The design tooling (python-control, scipy) loads here, not with the parser: `codegen --help` stays light.
+    from ddtrack.codegen.cgen import generate, write_outputs
+    from ddtrack.codegen.design import design
+    from ddtrack.codegen.scaling import FixedOptions
+
     if args.update_committed and args.out is not None:
         raise ParamError("--out", args.out, "cannot be combined with --update-committed (which writes "
                                             "c_export/generated/)")

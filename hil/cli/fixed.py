@@ -4,12 +4,8 @@ from __future__ import annotations
 import json
 
 from ddtrack.codegen import config as config_mod
-from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.hil.cli.common import counter, jobs_option, note
-from ddtrack.hil.studies import docblocks
-from ddtrack.hil.studies.fixed import compare, compare_text, facts, lut_seeds, lut_seeds_text, text
-from ddtrack.hil.studies.reproduce import PARAM_SETS
 
 DOCS = "docs/fixed_point.md"  # committed; relative to the repository root, where the command runs
 DOC_BLOCK = "fixed:compare"  # docblocks: `<!-- ddtrack: fixed:compare -->` before its fenced block
@@ -35,6 +31,12 @@ def register(sub) -> None:
 
 
 def cmd_fixed(args) -> int:
+    # The design tooling (python-control, scipy) loads here, not with the parser: `fixed --help` stays light.
+    from ddtrack.codegen.design import design
+    from ddtrack.hil.studies import docblocks
+    from ddtrack.hil.studies.fixed import compare, compare_text, facts, lut_seeds, lut_seeds_text, text
+    from ddtrack.hil.studies.reproduce import PARAM_SETS
+
     if args.jobs is not None and not (args.compare or args.lut_seeds):
         raise ParamError("--jobs", args.jobs, "applies only with --compare or --lut-seeds (nothing else runs in workers)")
     if not 0 <= args.lut_seeds <= 1000:

@@ -7,13 +7,9 @@ import time
 from pathlib import Path
 
 from ddtrack.codegen import config as config_mod
-from ddtrack.codegen.design import design
 from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.hil.cli.common import common_options, jobs_option, note
-from ddtrack.hil.cli.simulate import STRICT_EXIT, no_noise
-from ddtrack.hil.sim import metrics
-from ddtrack.hil.studies import beyond, docblocks, report, reproduce
 
 DOCS = "docs/reproduction.md"  # committed; relative to the repository root, where the command runs
 # The blocks of DOCS this command writes (docblocks: `<!-- ddtrack: NAME -->` before each).
@@ -46,10 +42,17 @@ def _check_update_docs(args) -> None:
         if bad:
             raise ParamError(opt, getattr(args, opt[2:].replace("-", "_")),
                              f"cannot be combined with --update-docs ({DOCS} shows the default run)")
+    from ddtrack.hil.studies import docblocks
     docblocks.check_doc(DOCS, DOC_BLOCKS)
 
 
 def cmd_reproduce(args) -> int:
+    # The design tooling and matplotlib load here, not with the parser: `reproduce --help` stays light.
+    from ddtrack.codegen.design import design
+    from ddtrack.hil.cli.simulate import STRICT_EXIT, no_noise
+    from ddtrack.hil.sim import metrics
+    from ddtrack.hil.studies import beyond, docblocks, report, reproduce
+
     check_dir("--out", args.out)  # before the runs, not after them
     if args.update_docs:
         _check_update_docs(args)
