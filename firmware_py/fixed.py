@@ -55,6 +55,12 @@ def rshift_round(x: int, s: int) -> int:
     return (x + (1 << (s - 1))) >> s
 
 
+def rnd_const(s: int) -> int:
+    """The rounding constant of rshift_round by s: rshift_round(x, s) == (x + rnd_const(s)) >> s for every
+    s >= 0. The controllers precompute it with their shifts, so a step spells the rounding shift inline."""
+    return (1 << s) >> 1
+
+
 def mul_shift(a: int, b: int, s: int) -> int:
     """sat32(round(a * b * 2**-s)): int32 x int32 -> int64 product -> rounded -> int32."""
     return sat32(rshift_round(a * b, s))

@@ -11,14 +11,14 @@ the accumulator cannot overflow int64 for any int32 inputs.
 """
 from __future__ import annotations
 
-from .fixed import reset_inputs, reset_outputs, rshift_round, sat32
+from .fixed import reset_inputs, reset_outputs, rnd_const, sat32
 from .params import LqrQParams
 from .signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, Voltages, VoltagesQ, WheelRefQ
 from .wheels import StateFeedbackQ
 
 
 class LqrControllerQ(StateFeedbackQ):
-    __slots__ = ("q", "out", "out_q", "_m", "_r")
+    __slots__ = ("q", "out", "out_q", "_m", "_r", "_c")
 
     def __init__(self, q: LqrQParams) -> None:
         self.q = q
@@ -26,23 +26,24 @@ class LqrControllerQ(StateFeedbackQ):
         self.out_q = VoltagesQ()
         self._m = MeasurementQ()
         self._r = WheelRefQ()
+        # The design's constants as locals of step_q (attribute lookups cost more than the arithmetic
+        # in Python); (x + x_r) >> x_sh is rshift_round(x, x_sh), its rounding constant precomputed.
+        self._c = (q.c_ff, *q.k, q.i_per_w, q.i_per_w_shift, rnd_const(q.i_per_w_shift), q.acc_shift,
+                   rnd_const(q.acc_shift), q.u_max)
 
     def reset(self) -> None:
         reset_outputs(self.out, self.out_q)
         reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
-        q = self.q
-        k = q.k
-        e0 = sat32(r.w_r - m.w_r)
-        e1 = sat32(r.w_l - m.w_l)
-        e2 = sat32(sat32(rshift_round(q.i_per_w * r.w_r, q.i_per_w_shift)) - m.i_r)
-        e3 = sat32(sat32(rshift_round(q.i_per_w * r.w_l, q.i_per_w_shift)) - m.i_l)
-        acc_r = q.c_ff * r.w_r + k[0] * e0 + k[1] * e1 + k[2] * e2 + k[3] * e3
-        acc_l = q.c_ff * r.w_l + k[4] * e0 + k[5] * e1 + k[6] * e2 + k[7] * e3
-        u_r = rshift_round(acc_r, q.acc_shift)
-        u_l = rshift_round(acc_l, q.acc_shift)
-        lim = q.u_max
+        c_ff, k0, k1, k2, k3, k4, k5, k6, k7, ipw, ipw_sh, ipw_r, acc_sh, acc_r, lim = self._c
+        w_r, w_l = r.w_r, r.w_l
+        e0 = sat32(w_r - m.w_r)
+        e1 = sat32(w_l - m.w_l)
+        e2 = sat32(sat32((ipw * w_r + ipw_r) >> ipw_sh) - m.i_r)
+        e3 = sat32(sat32((ipw * w_l + ipw_r) >> ipw_sh) - m.i_l)
+        u_r = (c_ff * w_r + k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + acc_r) >> acc_sh
+        u_l = (c_ff * w_l + k4 * e0 + k5 * e1 + k6 * e2 + k7 * e3 + acc_r) >> acc_sh
         status = STATUS_OK
         if u_r > lim:
             u_r = lim

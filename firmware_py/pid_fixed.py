@@ -21,16 +21,21 @@ left-shifting a negative value is undefined behaviour there.
 """
 from __future__ import annotations
 
-from .fixed import mul_shift, rshift_round, sat32
+from .fixed import rnd_const, sat32
 from .params import PidQParams
 from .wheels import WheelPairQ
 
 
 class PidWheelQ:
-    __slots__ = ("q", "integ", "filt", "saturated")
+    __slots__ = ("q", "integ", "filt", "saturated", "_c")
 
     def __init__(self, q: PidQParams) -> None:
         self.q = q
+        # The design's constants as locals of step (attribute lookups cost more than the arithmetic in
+        # Python); (x + x_r) >> x_sh is rshift_round(x, x_sh), its rounding constant precomputed.
+        self._c = (q.kd, q.kd_shift, rnd_const(q.kd_shift), q.kp, q.integ_lshift, q.n, q.acc_shift,
+                   rnd_const(q.acc_shift), q.u_max, q.u_min, q.ki_ts, q.ki_ts_shift, rnd_const(q.ki_ts_shift),
+                   q.n_ts, q.n_ts_shift, rnd_const(q.n_ts_shift))
         self.integ = 0
         self.filt = 0
         self.saturated = False
@@ -42,22 +47,22 @@ class PidWheelQ:
 
     def step(self, e: int) -> int:
         """e: speed error (speed format) -> voltage (volt format)."""
-        q = self.q
-        x = mul_shift(q.kd, e, q.kd_shift)
-        dx = sat32(x - self.filt)
-        acc = q.kp * e + (self.integ << q.integ_lshift) + q.n * dx
-        u_raw = rshift_round(acc, q.acc_shift)
+        kd, kd_sh, kd_r, kp, i_lsh, n, acc_sh, acc_r, u_max, u_min, ki_ts, ki_sh, ki_r, n_ts, nts_sh, nts_r = self._c
+        integ, filt = self.integ, self.filt
+        x = sat32((kd * e + kd_r) >> kd_sh)
+        dx = sat32(x - filt)
+        u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
         u = u_raw
-        if u > q.u_max:
-            u = q.u_max
-        elif u < q.u_min:
-            u = q.u_min
+        if u > u_max:
+            u = u_max
+        elif u < u_min:
+            u = u_min
         sat = u != u_raw
         self.saturated = sat
-        di = mul_shift(q.ki_ts, e, q.ki_ts_shift)
+        di = sat32((ki_ts * e + ki_r) >> ki_sh)
         if not (sat and ((di > 0 and u_raw > 0) or (di < 0 and u_raw < 0))):
-            self.integ = sat32(self.integ + di)
-        self.filt = sat32(self.filt + mul_shift(q.n_ts, dx, q.n_ts_shift))
+            self.integ = sat32(integ + di)
+        self.filt = sat32(filt + sat32((n_ts * dx + nts_r) >> nts_sh))
         return u
 
 

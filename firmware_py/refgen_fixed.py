@@ -16,66 +16,79 @@ and cos both); the design step states its error.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, quantize_pose, rshift_round, sat32, wrap_bam
+from .fixed import dequantize, quantize_pose, rnd_const, sat32, wrap_bam
 from .params import RefGenQParams
 from .signals import Pose, PoseQ, WheelRef, WheelRefQ
 
 QUARTER = 1 << 30  # binary angle of pi/2
 
 
-def _node(b: int, q) -> tuple[int, int, int]:
-    """The nearest table node of b on the whole circle: (sin, cos at the node, offset r in BAM units)."""
+def trig_constants(q) -> tuple:
+    """The sine's constants of `q` (RefGenQParams or OuterQParams), once: what the C has as macros.
+
+    (table, trig_bits, node shift, half an interval, offset mask, index mask, h, h shift, h rounding,
+    third, third shift, third rounding, trig_frac, trig_frac rounding). A rounding constant is
+    2**(s - 1) for a shift s > 0, else 0: `(x + rounding) >> s` is `rshift_round(x, s)`.
+    """
     bits = q.trig_bits
     sh = 30 - bits
-    half = 1 << (sh - 1)
+    return (q.sin_table, bits, sh, 1 << (sh - 1), (1 << sh) - 1, (1 << bits) - 1, q.trig_h, q.trig_h_shift,
+            rnd_const(q.trig_h_shift), q.trig_third, q.trig_third_shift, rnd_const(q.trig_third_shift), q.trig_frac,
+            rnd_const(q.trig_frac))
+
+
+def sincos_bam(b: int, tc: tuple) -> tuple[int, int]:
+    """(sin, cos) of the binary angle b (0 .. 2**32 - 1), Q1.30 (c_export sincos_q op for op), `tc` from
+    `trig_constants`: the nearest node of a quarter-wave table of 2**trig_bits intervals, its sin s0
+    and cos c0, h = the offset from it in rad, then Taylor to third order,
+        sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0))."""
+    t, bits, sh, half, off_mask, j_mask, th, th_sh, th_r, third, third_sh, third_r, f, f_r = tc
     u = (b + half) & 0xFFFFFFFF
     k = u >> sh  # node 0 .. 4 2**bits - 1
-    r = (u & ((1 << sh) - 1)) - half  # -half <= r < half
-    j = k & ((1 << bits) - 1)
-    quad = k >> bits
-    t = q.sin_table
+    r = (u & off_mask) - half  # -half <= r < half
+    j = k & j_mask
     a = t[j]
-    c = t[(1 << bits) - j]
+    bb = t[(1 << bits) - j]
+    quad = k >> bits
     if quad == 0:
-        return a, c, r
-    if quad == 1:
-        return c, -a, r
-    if quad == 2:
-        return -a, -c, r
-    return -c, a, r
+        s0, c0 = a, bb
+    elif quad == 1:
+        s0, c0 = bb, -a
+    elif quad == 2:
+        s0, c0 = -a, -bb
+    else:
+        s0, c0 = -bb, a
+    h = (r * th + th_r) >> th_sh
+    h2 = (h + 1) >> 1
+    h3 = (h * third + third_r) >> third_sh
+    x = s0 + ((h3 * c0 + f_r) >> f)
+    x = c0 - ((h2 * x + f_r) >> f)
+    sn = s0 + ((h * x + f_r) >> f)
+    x = c0 - ((h3 * s0 + f_r) >> f)
+    x = s0 + ((h2 * x + f_r) >> f)
+    return sn, c0 - ((h * x + f_r) >> f)
 
 
 def sin_bam(b: int, q) -> int:
-    """sin of the binary angle b (0 .. 2**32 - 1), Q1.30: the nearest node of a quarter-wave
-    table of 2**trig_bits intervals, then Taylor to third order in h = the offset in rad:
-    sin = s0 + h (c0 - h/2 (s0 + h/3 c0)). `q`: RefGenQParams or OuterQParams."""
-    s0, c0, r = _node(b, q)
-    f = q.trig_frac
-    h = rshift_round(r * q.trig_h, q.trig_h_shift)
-    h2 = rshift_round(h, 1)
-    h3 = rshift_round(h * q.trig_third, q.trig_third_shift)
-    t = s0 + rshift_round(h3 * c0, f)
-    t = c0 - rshift_round(h2 * t, f)
-    return s0 + rshift_round(h * t, f)
+    """sin of the binary angle b, Q1.30 (`sincos_bam`). `q`: RefGenQParams or OuterQParams."""
+    return sincos_bam(b, trig_constants(q))[0]
 
 
 def cos_bam(b: int, q) -> int:
-    """cos of the binary angle b, Q1.30: cos = c0 - h (s0 + h/2 (c0 - h/3 s0)) (as sin_bam)."""
-    s0, c0, r = _node(b, q)
-    f = q.trig_frac
-    h = rshift_round(r * q.trig_h, q.trig_h_shift)
-    h2 = rshift_round(h, 1)
-    h3 = rshift_round(h * q.trig_third, q.trig_third_shift)
-    t = c0 - rshift_round(h3 * s0, f)
-    t = s0 + rshift_round(h2 * t, f)
-    return c0 - rshift_round(h * t, f)
+    """cos of the binary angle b, Q1.30 (`sincos_bam`)."""
+    return sincos_bam(b, trig_constants(q))[1]
 
 
 class RefGenQ:
-    __slots__ = ("q", "out", "out_q", "_p0", "_p1")
+    __slots__ = ("q", "out", "out_q", "_p0", "_p1", "_c", "_trig")
 
     def __init__(self, q: RefGenQParams) -> None:
         self.q = q
+        # The design's constants as locals of step_q (attribute lookups cost more than the arithmetic
+        # in Python): shifts with their rounding constants, (x + x_r) >> x_sh == rshift_round(x, x_sh).
+        self._c = (q.d_shift, rnd_const(q.d_shift), q.trig_frac, rnd_const(q.trig_frac), q.a_lin, q.a_lin_shift,
+                   rnd_const(q.a_lin_shift), q.a_rot, q.a_rot_shift, rnd_const(q.a_rot_shift))
+        self._trig = trig_constants(q)
         self.out = WheelRef()
         self.out_q = WheelRefQ()
         self._p0 = PoseQ()
@@ -92,14 +105,13 @@ class RefGenQ:
             p.theta = 0
 
     def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
-        q = self.q
-        dx = sat32(rshift_round(p1.x - p0.x, q.d_shift))
-        dy = sat32(rshift_round(p1.y - p0.y, q.d_shift))
-        c = cos_bam(p0.theta, q)
-        s = sin_bam(p0.theta, q)
-        disp = sat32(rshift_round(c * dx + s * dy, q.trig_frac))
-        lin = sat32(rshift_round(q.a_lin * disp, q.a_lin_shift))
-        rot = sat32(rshift_round(q.a_rot * wrap_bam(p1.theta - p0.theta), q.a_rot_shift))
+        d_sh, d_r, f, f_r, a_lin, lin_sh, lin_r, a_rot, rot_sh, rot_r = self._c
+        dx = sat32((p1.x - p0.x + d_r) >> d_sh)
+        dy = sat32((p1.y - p0.y + d_r) >> d_sh)
+        s, c = sincos_bam(p0.theta, self._trig)
+        disp = sat32((c * dx + s * dy + f_r) >> f)
+        lin = sat32((a_lin * disp + lin_r) >> lin_sh)
+        rot = sat32((a_rot * wrap_bam(p1.theta - p0.theta) + rot_r) >> rot_sh)
         out = self.out_q
         out.w_r = sat32(lin + rot)
         out.w_l = sat32(lin - rot)

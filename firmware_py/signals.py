@@ -105,10 +105,10 @@ class PoseQ:
     __slots__ = ("x", "y", "theta")
     __repr__ = _repr
 
-    def __init__(self) -> None:
-        self.x = 0
-        self.y = 0
-        self.theta = 0  # binary angle, 0 .. 2**32 - 1
+    def __init__(self, x: int = 0, y: int = 0, theta: int = 0) -> None:
+        self.x = x  # int64, pos_frac
+        self.y = y
+        self.theta = theta  # binary angle, 0 .. 2**32 - 1
 
 
 class VoltagesQ:

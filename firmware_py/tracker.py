@@ -13,7 +13,7 @@ from . import make_controller, make_refgen
 from .outer import PoseEstimator, PoseLaw
 from .outer_fixed import PoseEstimatorQ, PoseLawQ
 from .params import FirmwareParams
-from .signals import Measurement, Pose, Voltages, WheelRef
+from .signals import Measurement, MeasurementQ, Pose, PoseQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
 
 class Tracker:
@@ -70,3 +70,17 @@ class Tracker:
             est = self.estimator.step(meas)
             ref = self.law.step(ref, zd_now, est if self._est_q is None else self._est_q)
         return self.ctl.step(meas, ref)
+
+    def step_q(self, m: MeasurementQ, fix: PoseQ | None, zd_now: PoseQ, zd_next: PoseQ) -> VoltagesQ:
+        """Fixed point, all integer (c_export ddt_tracker_step): the measurement as the ADC gives it, an
+        external pose fix or None, the desired poses quantized (refgen's pos_frac). The float records
+        (`ref`, the controller's `out`) are not written; `ref_q` is the reference of this step."""
+        ref = self.refgen.step_q(zd_now, zd_next)
+        if self.law is not None:
+            ref = self.law.step_q(ref, zd_now, self.estimator.step_q(m, fix))
+        return self.ctl.step_q(m, ref)
+
+    @property
+    def ref_q(self) -> WheelRefQ:
+        """Fixed point: the integer wheel-speed reference of the last step (`ref` before dequantizing)."""
+        return self.law.out_q if self.law is not None else self.refgen.out_q

@@ -148,8 +148,9 @@ def test_c_plant_is_bit_identical_to_the_python_plant(cfg, load):
 
 
 def test_every_loop_path_gives_the_same_record(cal_design):
-    """run_case on the Python plant, on the C plant (one C call a period), and with the C firmware's top level
-    on the C plant (one C call a run) against the Python fixed firmware on the Python plant: equal arrays."""
+    """run_case on the Python plant, on the C plant (one C call a period; the fixed point with integers across
+    the boundary, Tracker.step_q), and with the C firmware's top level on the C plant (one C call a run)
+    against the Python firmware on the Python plant (Tracker.step, its float boundary): equal arrays."""
     _c_plant_or_skip()
     from ddtrack.codegen.cbuild import build as cbuild
     from ddtrack.codegen.cbuild.bindings import CTopTracker
@@ -191,3 +192,21 @@ def test_plant_choice_and_fallback(cal_design, monkeypatch):
     monkeypatch.setenv("CC", "no-such-compiler-ddtrack")
     assert cplant.lib() is None and "no C compiler" in cplant.why()
     assert type(loop.PlantSide(cal_design, sc).plant) is Plant
+
+
+def test_pose_quantization_columns_equal_quantize_pose():
+    """The vectorized quantization of the desired poses (and its row-by-row fallback, for poses outside the
+    exact range) against fixed.quantize_pose row by row."""
+    from ddtrack.firmware import fixed as fx
+    from ddtrack.firmware.signals import PoseQ
+    from ddtrack.hil.sim import loop
+
+    rng = np.random.default_rng(3)
+    frac = 40
+    zd = np.column_stack([rng.uniform(-50, 50, 500), rng.uniform(-50, 50, 500), rng.uniform(-40, 40, 500)])
+    zd[:4, :2] = [[0.5 * 2.0**-frac, 0.0], [-0.5 * 2.0**-frac, 1.5 * 2.0**-frac], [0.0, -2.5 * 2.0**-frac], [0, 0]]
+    zd[:4, 2] = [0.5 / fx.BAM_PER_RAD, -0.5 / fx.BAM_PER_RAD, -2.5 / fx.BAM_PER_RAD, -np.pi]  # ties
+    for rows in (zd, np.vstack([zd, [[np.nan, 1e300, 2.0**30]]])):  # the second takes the fallback
+        want = [fx.quantize_pose(PoseQ(), *z, frac) for z in rows.tolist()]
+        cols = loop._quantize_pose_columns(rows, frac, fx)
+        assert [c.tolist() for c in cols] == [[getattr(p, f) for p in want] for f in ("x", "y", "theta")]

@@ -50,10 +50,17 @@ class CMeas(Structure):
     _fields_ = [(n, c_double) for n in ("w_r", "w_l", "i_r", "i_l", "x", "y", "theta")] + [("has_pose", c_bool)]
 
 
+class CMeasQ(Structure):
+    """firmware_py's MeasurementQ record (the ADC's integers), in C memory: written by ddp_period_q."""
+
+    _fields_ = [(n, c_int32) for n in ("w_r", "w_l", "i_r", "i_l")]
+
+
 class RecordS(Structure):
     _fields_ = [("p", POINTER(Params)), ("s", POINTER(State)), ("n", c_int32)] + \
                [(n, POINTER(c_double)) for n in ("pose", "wheel", "torque", "volt", "wheel_ref", "noise", "pose_noise")] + \
-               [("meas", CMeas), ("k", c_int32), ("cmd", c_double * 4)]
+               [("meas", CMeas), ("k", c_int32), ("cmd", c_double * 4), ("meas_q", CMeasQ),
+                ("frac", c_int32 * 3)]
 
 
 _LIB: ctypes.CDLL | None = None
@@ -112,6 +119,9 @@ def lib() -> ctypes.CDLL | None:
     period = ctypes.CDLL(str(path)).ddp_period
     period.restype = None
     dll.period = period
+    period_q = ctypes.CDLL(str(path)).ddp_period_q
+    period_q.restype = None
+    dll.period_q = period_q
     _LIB = dll
     return _LIB
 

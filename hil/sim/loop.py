@@ -7,6 +7,7 @@ the CAN runners connect the same two objects through frames.
 """
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
@@ -16,6 +17,7 @@ from ddtrack.codegen.cbuild import C_ARITHMETICS
 from ddtrack.codegen.config import RobotConfig
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS, CONTROLLER_KINDS, Measurement, Pose, Voltages
+from ddtrack.firmware.signals import PoseQ
 from ddtrack.firmware.outer import wrap_pi
 from ddtrack.firmware.params import (
     ESTIMATOR_EXTERNAL,
@@ -111,12 +113,17 @@ class ControllerSide:
         self.tracker = tracker
         self._zd_now = Pose()
         self._zd_next = Pose()
-        self._zd = scenario.zd.tolist()  # plain floats: cheaper per step than indexing numpy
         self.tracker.set_pose(*scenario.start)  # odometry starts from the known start pose
 
     def reset(self) -> None:
         self.tracker.reset()
         self.tracker.set_pose(*self.scenario.start)
+
+    @functools.cached_property
+    def _zd(self) -> list[list[float]]:
+        """The desired poses as plain floats (cheaper per step than indexing numpy), made on first use:
+        the C plant's fast paths read the scenario's array directly."""
+        return self.scenario.zd.tolist()
 
     def step(self, k: int, meas: Measurement) -> Voltages:
         zd = self._zd
@@ -232,6 +239,8 @@ def run_case(design: Design, scenario: Scenario, controller: str, arith: str = "
     if isinstance(sim.plant, cplant.CPlant) and meas_link is None and volt_link is None and observer is None:
         if arith == "c" and _is_c_top(ctl.tracker) and not _uses_fix(ctl.tracker):  # PIL steps run on the emulator
             _run_c_both(ctl, sim)
+        elif type(ctl.tracker) is Tracker and ctl.tracker.arith == "fixed" and not _uses_fix(ctl.tracker):
+            _run_c_plant_q(ctl, sim)
         else:
             _run_c_plant(ctl, sim)
     else:
@@ -280,12 +289,47 @@ def _run_c_plant(ctl: ControllerSide, sim: PlantSide) -> None:
     m = cr.r.meas
     tracker = ctl.tracker
     step, ref = tracker.step, tracker.ref
-    zd = [Pose(*z) for z in ctl._zd]  # N+1 records made once: no per-step copies
+    zd = list(map(Pose, *sim.scenario.zd.T.tolist()))  # N+1 records made once: no per-step copies
     for k in range(sc.n_steps):
         out = step(m, zd[k], zd[k + 1])
         cmd[0], cmd[1], cmd[2], cmd[3] = out.v_r, out.v_l, ref.w_r, ref.w_l
         period(pr)
     sim.k = sc.n_steps
+
+
+def _run_c_plant_q(ctl: ControllerSide, sim: PlantSide) -> None:
+    """firmware_py's fixed point on the C plant, integers across the boundary as in `_run_c_both`: the
+    desired poses quantized once, then per period `Tracker.step_q` and one C call that dequantizes its
+    volts and reference and quantizes the next measurement (the conversions of firmware_py/fixed.py,
+    bit for bit; tests/test_plant.py compares the paths)."""
+    from ddtrack.firmware import fixed as fx
+    from ddtrack.firmware.signals import PoseQ
+
+    tr, sc = ctl.tracker, sim.scenario
+    cq = tr.ctl.q  # every controller reads the shared speed, current and volt formats (PID and FLC: no currents)
+    xs, ys, ths = (c.tolist() for c in _quantize_pose_columns(sc.zd, tr.refgen.q.pos_frac, fx))
+    cr = _recorder(sim)
+    r, pr, dll = cr.r, cr.ref, sim.plant.lib
+    r.frac[:] = (cq.speed_frac, getattr(cq, "current_frac", cq.speed_frac), cq.volt_frac)
+    dll.ddp_sample(pr, 0)
+    dll.ddp_quantize_meas(pr, _field_address(r, "meas_q"), _field_address(r, "frac"))
+    r.k = 0
+    m, period_q = r.meas_q, dll.period_q
+    step, ref = tr.step_q, tr.ref_q
+    z0, z1 = PoseQ(xs[0], ys[0], ths[0]), PoseQ()  # Z_d(k) and Z_d(k+1), as the MCU's receive buffers
+    for x, y, th in zip(xs[1:], ys[1:], ths[1:]):
+        z1.x, z1.y, z1.theta = x, y, th
+        out = step(m, None, z0, z1)
+        period_q(pr, out.v_r, out.v_l, ref.w_r, ref.w_l)
+        z0, z1 = z1, z0
+    sim.k = sc.n_steps
+
+
+def _field_address(struct, name: str) -> int:
+    """The address of field `name` of the ctypes Structure `struct`."""
+    import ctypes
+
+    return ctypes.addressof(struct) + getattr(type(struct), name).offset
 
 
 def _run_c_both(ctl: ControllerSide, sim: PlantSide) -> None:
@@ -311,26 +355,30 @@ def _run_c_both(ctl: ControllerSide, sim: PlantSide) -> None:
     sim.k = sc.n_steps
 
 
+def _quantize_pose_columns(zd: np.ndarray, frac: int, fx) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """fixed.quantize_pose on every row of zd: the columns x, y (int64) and theta (binary angle, 0 ..
+    2**32 - 1, int64); vectorized where it is exact (finite, inside the position limit, |theta| < 2^20
+    rad: ldexp and floor are exact on doubles), else row by row."""
+    if np.all(np.isfinite(zd)) and np.abs(np.ldexp(zd[:, :2], frac)).max() < fx.POS_LIMIT \
+            and np.abs(zd[:, 2]).max() < 2.0**20:
+        xy = np.ldexp(zd[:, :2], frac)
+        n = np.floor(xy)
+        n += (xy - n) >= 0.5
+        bam = zd[:, 2] * fx.BAM_PER_RAD
+        b = np.floor(bam)
+        b += (bam - b) >= 0.5
+        return n[:, 0].astype(np.int64), n[:, 1].astype(np.int64), b.astype(np.int64) & 0xFFFFFFFF
+    rows = [fx.quantize_pose(PoseQ(), x, y, th, frac) for x, y, th in zd.tolist()]
+    return tuple(np.array([getattr(p, f) for p in rows], dtype=np.int64) for f in ("x", "y", "theta"))
+
+
 def _quantize_poses(zd: np.ndarray, frac: int, pose_t, fx):
-    """fixed.quantize_pose on every row of zd, into a ctypes array of `pose_t`: vectorized where
-    it is exact (finite, inside the position limit, |theta| < 2^20 rad: ldexp and floor are exact on
-    doubles), else row by row."""
+    """`_quantize_pose_columns` into a ctypes array of `pose_t` (the C firmware's records)."""
     import ctypes
 
     out = (pose_t * len(zd))()
     dt = np.dtype({"names": ["x", "y", "theta"], "formats": ["<i8", "<i8", "<u4"],
                    "offsets": [pose_t.x.offset, pose_t.y.offset, pose_t.theta.offset], "itemsize": ctypes.sizeof(pose_t)})
     view = np.frombuffer(out, dtype=dt)
-    xy = np.ldexp(zd[:, :2], frac)
-    bam = zd[:, 2] * fx.BAM_PER_RAD
-    if np.all(np.isfinite(zd)) and np.abs(xy).max() < fx.POS_LIMIT and np.abs(zd[:, 2]).max() < 2.0**20:
-        n = np.floor(xy)
-        n += (xy - n) >= 0.5
-        view["x"], view["y"] = n[:, 0].astype(np.int64), n[:, 1].astype(np.int64)
-        b = np.floor(bam)
-        b += (bam - b) >= 0.5
-        view["theta"] = (b.astype(np.int64) & 0xFFFFFFFF).astype(np.uint32)
-    else:
-        for k, (x, y, th) in enumerate(zd.tolist()):
-            fx.quantize_pose(out[k], x, y, th, frac)
+    view["x"], view["y"], view["theta"] = _quantize_pose_columns(zd, frac, fx)
     return out

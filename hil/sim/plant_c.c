@@ -9,6 +9,8 @@
  * ddp_advance       record volt[k] and wheel_ref[k], step, then ddp_sample(k + 1): one call a period
  * ddp_period        the same with k and the inputs in the record (one pointer argument)
  * ddp_quantize_meas the measurement as the firmware's integer record, as firmware_py/fixed.py does
+ * ddp_period_q      ddp_period for a fixed-point firmware: its integer volts and reference as arguments
+ *                   (dequantized here), the next measurement out as its integer record (the ADC's side)
  * ddp_run_fw        a whole run with the C fixed-point firmware's top level (a function pointer to
  *                   ddt_tracker_step: this file does not link the firmware), no Python in the loop
  */
@@ -45,6 +47,8 @@ typedef struct {
     ddp_meas meas;            /* the measurement of the current sample */
     int32_t k;                /* ddp_period: the current sample */
     double cmd[4];            /* ddp_period: v_r, v_l, wd_r, wd_l of sample k, set by the caller */
+    int32_t meas_q[4];        /* ddp_period_q: the measurement of sample k quantized (w_r, w_l, i_r, i_l) */
+    int32_t frac[3];          /* ddp_period_q: the speed, current and volt formats' fraction bits */
 } ddp_record;
 
 static const double PI = 3.141592653589793;      /* math.pi */
@@ -174,6 +178,17 @@ void ddp_quantize_meas(const ddp_record *r, int32_t *meas_q, const int32_t *frac
     meas_q[1] = quantize(r->meas.w_l, frac[0]);
     meas_q[2] = quantize(r->meas.i_r, frac[1]);
     meas_q[3] = quantize(r->meas.i_l, frac[1]);
+}
+
+/* ddp_period with the firmware's integer command (volts, reference), then the next sample's measurement
+ * into meas_q: the conversions of firmware_py/fixed.py (dequantize is ldexp, exact for int32), done once,
+ * here. Called with no argtypes: ctypes passes Python ints as C ints. */
+void ddp_period_q(ddp_record *r, int32_t v_r, int32_t v_l, int32_t wd_r, int32_t wd_l) {
+    const int32_t *f = r->frac;
+    ddp_advance(r, r->k, ldexp((double)v_r, -f[2]), ldexp((double)v_l, -f[2]), ldexp((double)wd_r, -f[0]),
+                ldexp((double)wd_l, -f[0]));
+    r->k++;
+    ddp_quantize_meas(r, r->meas_q, f);
 }
 
 /* c_export/include/ddt_tracker.h ddt_tracker_step, its records seen as int32 arrays (volts: v_r, v_l
