@@ -11,7 +11,9 @@ the accumulator cannot overflow int64 for any int32 inputs.
 """
 from __future__ import annotations
 
-from .fixed import reset_inputs, reset_outputs, rnd_const, sat32
+from .fixed import INT32_MAX as HI
+from .fixed import INT32_MIN as LO
+from .fixed import reset_inputs, reset_outputs, rnd_const
 from .params import LqrQParams
 from .signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, Voltages, VoltagesQ, WheelRefQ
 from .wheels import StateFeedbackQ
@@ -38,10 +40,17 @@ class LqrControllerQ(StateFeedbackQ):
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         c_ff, k0, k1, k2, k3, k4, k5, k6, k7, ipw, ipw_sh, ipw_r, acc_sh, acc_r, lim = self._c
         w_r, w_l = r.w_r, r.w_l
-        e0 = sat32(w_r - m.w_r)
-        e1 = sat32(w_l - m.w_l)
-        e2 = sat32(sat32((ipw * w_r + ipw_r) >> ipw_sh) - m.i_r)
-        e3 = sat32(sat32((ipw * w_l + ipw_r) >> ipw_sh) - m.i_l)
+        # sat32 inline (a call costs more than the test): x if LO <= x <= HI else (HI if x > 0 else LO)
+        e0 = w_r - m.w_r
+        e0 = e0 if LO <= e0 <= HI else (HI if e0 > 0 else LO)
+        e1 = w_l - m.w_l
+        e1 = e1 if LO <= e1 <= HI else (HI if e1 > 0 else LO)
+        e2 = (ipw * w_r + ipw_r) >> ipw_sh
+        e2 = (e2 if LO <= e2 <= HI else (HI if e2 > 0 else LO)) - m.i_r
+        e2 = e2 if LO <= e2 <= HI else (HI if e2 > 0 else LO)
+        e3 = (ipw * w_l + ipw_r) >> ipw_sh
+        e3 = (e3 if LO <= e3 <= HI else (HI if e3 > 0 else LO)) - m.i_l
+        e3 = e3 if LO <= e3 <= HI else (HI if e3 > 0 else LO)
         u_r = (c_ff * w_r + k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + acc_r) >> acc_sh
         u_l = (c_ff * w_l + k4 * e0 + k5 * e1 + k6 * e2 + k7 * e3 + acc_r) >> acc_sh
         status = STATUS_OK

@@ -21,7 +21,9 @@ left-shifting a negative value is undefined behaviour there.
 """
 from __future__ import annotations
 
-from .fixed import rnd_const, sat32
+from .fixed import INT32_MAX as HI
+from .fixed import INT32_MIN as LO
+from .fixed import rnd_const
 from .params import PidQParams
 from .wheels import WheelPairQ
 
@@ -49,20 +51,22 @@ class PidWheelQ:
         """e: speed error (speed format) -> voltage (volt format)."""
         kd, kd_sh, kd_r, kp, i_lsh, n, acc_sh, acc_r, u_max, u_min, ki_ts, ki_sh, ki_r, n_ts, nts_sh, nts_r = self._c
         integ, filt = self.integ, self.filt
-        x = sat32((kd * e + kd_r) >> kd_sh)
-        dx = sat32(x - filt)
+        x = (kd * e + kd_r) >> kd_sh
+        x = x if LO <= x <= HI else (HI if x > 0 else LO)  # sat32, inline: a call costs more than the test
+        dx = x - filt
+        dx = dx if LO <= dx <= HI else (HI if dx > 0 else LO)
         u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
-        u = u_raw
-        if u > u_max:
-            u = u_max
-        elif u < u_min:
-            u = u_min
+        u = u_max if u_raw > u_max else (u_min if u_raw < u_min else u_raw)
         sat = u != u_raw
         self.saturated = sat
-        di = sat32((ki_ts * e + ki_r) >> ki_sh)
+        di = (ki_ts * e + ki_r) >> ki_sh
+        di = di if LO <= di <= HI else (HI if di > 0 else LO)
         if not (sat and ((di > 0 and u_raw > 0) or (di < 0 and u_raw < 0))):
-            self.integ = sat32(integ + di)
-        self.filt = sat32(filt + sat32((n_ts * dx + nts_r) >> nts_sh))
+            x = integ + di
+            self.integ = x if LO <= x <= HI else (HI if x > 0 else LO)
+        x = (n_ts * dx + nts_r) >> nts_sh
+        x = filt + (x if LO <= x <= HI else (HI if x > 0 else LO))
+        self.filt = x if LO <= x <= HI else (HI if x > 0 else LO)
         return u
 
 

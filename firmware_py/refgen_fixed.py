@@ -16,11 +16,14 @@ and cos both); the design step states its error.
 """
 from __future__ import annotations
 
-from .fixed import dequantize, quantize_pose, rnd_const, sat32, wrap_bam
+from .fixed import INT32_MAX as HI
+from .fixed import INT32_MIN as LO
+from .fixed import dequantize, quantize_pose, rnd_const
 from .params import RefGenQParams
 from .signals import Pose, PoseQ, WheelRef, WheelRefQ
 
 QUARTER = 1 << 30  # binary angle of pi/2
+HALF_TURN = 1 << 31  # ((d + HALF_TURN) mod 2**32) - HALF_TURN is wrap_bam(d)
 
 
 def trig_constants(q) -> tuple:
@@ -106,15 +109,24 @@ class RefGenQ:
 
     def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
         d_sh, d_r, f, f_r, a_lin, lin_sh, lin_r, a_rot, rot_sh, rot_r = self._c
-        dx = sat32((p1.x - p0.x + d_r) >> d_sh)
-        dy = sat32((p1.y - p0.y + d_r) >> d_sh)
+        # sat32 inline (a call costs more than the test): x if LO <= x <= HI else (HI if x > 0 else LO)
+        dx = (p1.x - p0.x + d_r) >> d_sh
+        dx = dx if LO <= dx <= HI else (HI if dx > 0 else LO)
+        dy = (p1.y - p0.y + d_r) >> d_sh
+        dy = dy if LO <= dy <= HI else (HI if dy > 0 else LO)
         s, c = sincos_bam(p0.theta, self._trig)
-        disp = sat32((c * dx + s * dy + f_r) >> f)
-        lin = sat32((a_lin * disp + lin_r) >> lin_sh)
-        rot = sat32((a_rot * wrap_bam(p1.theta - p0.theta) + rot_r) >> rot_sh)
+        disp = (c * dx + s * dy + f_r) >> f
+        disp = disp if LO <= disp <= HI else (HI if disp > 0 else LO)
+        lin = (a_lin * disp + lin_r) >> lin_sh
+        lin = lin if LO <= lin <= HI else (HI if lin > 0 else LO)
+        dth = ((p1.theta - p0.theta + HALF_TURN) & 0xFFFFFFFF) - HALF_TURN  # wrap_bam
+        rot = (a_rot * dth + rot_r) >> rot_sh
+        rot = rot if LO <= rot <= HI else (HI if rot > 0 else LO)
         out = self.out_q
-        out.w_r = sat32(lin + rot)
-        out.w_l = sat32(lin - rot)
+        w = lin + rot
+        out.w_r = w if LO <= w <= HI else (HI if w > 0 else LO)
+        w = lin - rot
+        out.w_l = w if LO <= w <= HI else (HI if w > 0 else LO)
         return out
 
     def step(self, zd_now: Pose, zd_next: Pose) -> WheelRef:

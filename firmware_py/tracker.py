@@ -75,9 +75,9 @@ class Tracker:
         """Fixed point, all integer (c_export ddt_tracker_step): the measurement as the ADC gives it, an
         external pose fix or None, the desired poses quantized (refgen's pos_frac). The float records
         (`ref`, the controller's `out`) are not written; `ref_q` is the reference of this step."""
-        ref = self.refgen.step_q(zd_now, zd_next)
-        if self.law is not None:
-            ref = self.law.step_q(ref, zd_now, self.estimator.step_q(m, fix))
+        if self.law is None:
+            return self.ctl.step_q(m, self.refgen.step_q(zd_now, zd_next))
+        ref = self.law.step_q(self.refgen.step_q(zd_now, zd_next), zd_now, self.estimator.step_q(m, fix))
         return self.ctl.step_q(m, ref)
 
     @property

@@ -6,7 +6,9 @@ One wrapper per arithmetic, shared by every per-wheel controller: a wheel object
 """
 from __future__ import annotations
 
-from .fixed import dequantize_voltages, quantize, quantize_measurement, reset_inputs, reset_outputs, sat32
+from .fixed import INT32_MAX as HI
+from .fixed import INT32_MIN as LO
+from .fixed import dequantize_voltages, quantize, quantize_measurement, reset_inputs, reset_outputs
 from .signals import STATUS_OK, STATUS_SATURATED, Measurement, MeasurementQ, Voltages, VoltagesQ, WheelRef, WheelRefQ
 
 
@@ -57,10 +59,13 @@ class WheelPairQ:
         reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
-        out = self.out_q
-        out.v_r = self.right.step(sat32(r.w_r - m.w_r))
-        out.v_l = self.left.step(sat32(r.w_l - m.w_l))
-        out.status = STATUS_SATURATED if (self.right.saturated or self.left.saturated) else STATUS_OK
+        out, right, left = self.out_q, self.right, self.left
+        e_r = r.w_r - m.w_r
+        e_l = r.w_l - m.w_l
+        # sat32 inline (a call costs more than the test)
+        out.v_r = right.step(e_r if LO <= e_r <= HI else (HI if e_r > 0 else LO))
+        out.v_l = left.step(e_l if LO <= e_l <= HI else (HI if e_l > 0 else LO))
+        out.status = STATUS_SATURATED if (right.saturated or left.saturated) else STATUS_OK
         return out
 
     def step(self, m: Measurement, ref: WheelRef) -> Voltages:

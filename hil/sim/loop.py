@@ -303,7 +303,6 @@ def _run_c_plant_q(ctl: ControllerSide, sim: PlantSide) -> None:
     volts and reference and quantizes the next measurement (the conversions of firmware_py/fixed.py,
     bit for bit; tests/test_plant.py compares the paths)."""
     from ddtrack.firmware import fixed as fx
-    from ddtrack.firmware.signals import PoseQ
 
     tr, sc = ctl.tracker, sim.scenario
     cq = tr.ctl.q  # every controller reads the shared speed, current and volt formats (PID and FLC: no currents)
@@ -359,9 +358,10 @@ def _quantize_pose_columns(zd: np.ndarray, frac: int, fx) -> tuple[np.ndarray, n
     """fixed.quantize_pose on every row of zd: the columns x, y (int64) and theta (binary angle, 0 ..
     2**32 - 1, int64); vectorized where it is exact (finite, inside the position limit, |theta| < 2^20
     rad: ldexp and floor are exact on doubles), else row by row."""
-    if np.all(np.isfinite(zd)) and np.abs(np.ldexp(zd[:, :2], frac)).max() < fx.POS_LIMIT \
-            and np.abs(zd[:, 2]).max() < 2.0**20:
+    with np.errstate(over="ignore", invalid="ignore"):  # a pose out of range takes the row-by-row way
         xy = np.ldexp(zd[:, :2], frac)
+        exact = bool(np.all(np.isfinite(zd)) and np.abs(xy).max() < fx.POS_LIMIT and np.abs(zd[:, 2]).max() < 2.0**20)
+    if exact:
         n = np.floor(xy)
         n += (xy - n) >= 0.5
         bam = zd[:, 2] * fx.BAM_PER_RAD

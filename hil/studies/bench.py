@@ -99,7 +99,11 @@ def sim_speed(repeat: int) -> Section:
     sec.add("- **ddtrack**: `run_case` with the compiled plant (`plant='c'`, hil/sim/plant_c.c, bit-identical to "
             "the Python plant) and the firmware named in the column: firmware_py (float or fixed point, in Python) "
             "or the C firmware (c_export, fixed point, via ctypes; bit-identical to firmware_py fixed). "
-            "`python plant`: the same with `plant='python'`, the readable reference." +
+            "`python plant`: the same with `plant='python'`, the readable reference. firmware_py fixed point on "
+            "the C plant is driven as the C firmware's `ddt_tracker_step` is: integers across the boundary "
+            "(`Tracker.step_q`), the desired poses quantized once a run, the measurement quantized and the volts "
+            "dequantized inside the plant's C call a period (`ddp_period_q`; the conversions of firmware_py/fixed.py, "
+            "bit for bit, tests/test_plant.py); the firmware's own arithmetic runs in Python." +
             ("" if c_plant else f" (C plant unavailable here: {cplant.why()}; the Python plant ran)"))
     sec.add("  Why a C plant and not numba: the project already builds host C with its toolchain and binds it with "
             "ctypes (codegen/cbuild), so it adds no dependency and no JIT warm-up to every process (numba's import "
@@ -118,9 +122,10 @@ def sim_speed(repeat: int) -> Section:
             "blocks | ratio |")
     sec.add("|---|---|---|---|---|---|---|---|---|---|")
     fast = max(3, repeat)  # the cheap runs, repeated more: a busy machine's noise is in the minimum less
+    short: list[str] = []  # rows under the target against a fair peer
     for kind in CONTROLLERS:
         rows = [(f"firmware_py {a}", a, None) for a in _available_ariths()]
-        rows.append(("C (c_export) fixed", "fixed", "c"))
+        rows.append(("C (c_export) fixed", "c", "c"))  # arith "c": run_case steps it in one C call a run
 
         def ours(arith, fw, plant, kind=kind):
             tr = CTopTracker(lib, d.firmware, kind) if fw == "c" else None
@@ -150,22 +155,55 @@ def sim_speed(repeat: int) -> Section:
             for key in ("nlsys", "ivp", "blocks"):
                 if key in best:
                     r = best[key] / t_c
+                    if key != "blocks" and r < SIM_TARGET:
+                        short.append(f"{kind} {label} against {'nlsys' if key == 'nlsys' else 'solve_ivp'} ({r:.1f})")
                     cells += [f"{n / best[key]:,.0f}", f"**{r:.1f}**" if key == "nlsys" else f"{r:.1f}"]
                 else:
                     cells += ["- (no fuzzy block)" if key == "nlsys" else "-", "-"]
             sec.add(f"| {kind} | {label} | " + " | ".join(cells) + " |")
     sec.add("")
-    sec.add(f"Target (issue 16): ratio >= {SIM_TARGET:g} against the nlsys peer for float and fixed point. The fixed "
-            "point reaches it with the C firmware; firmware_py's fixed point spends its time in Python integer "
-            "arithmetic (the Python firmware mirrors the C op for op; it is the reference, not the fast path).")
+    sec.add(f"Target (issue 16): ratio >= {SIM_TARGET:g} against both fair peers (nlsys, solve_ivp), float and fixed "
+            "point; the FLC rows have no peer (python-control has no fuzzy block). This run: " +
+            ("every row with a peer meets it." if not short else "under it: " + "; ".join(short) + ". firmware_py's "
+             "fixed point mirrors the C op for op in Python integers (int64 products are multi-digit Python ints); "
+             "its remaining cost is that arithmetic (profile: hil/studies/bench.py docstring)."))
     return sec
 
 
 SWEEP_NS = (10, 100, 1000)
+SWEEP_TARGET = 1.8  # issue 16: 2 workers >= 1.8x on N >= 100 (two idle cores)
+
+
+def _spin(n: int) -> None:
+    x = 0
+    for i in range(n):
+        x += i * i
+
+
+def _spin_wall(procs: int, n: int) -> float:
+    """Wall time of `procs` forked processes each running `_spin(n)` at once."""
+    import multiprocessing
+
+    ctx = multiprocessing.get_context("fork")
+    ps = [ctx.Process(target=_spin, args=(n,)) for _ in range(procs)]
+    t0 = time.perf_counter()
+    for p in ps:
+        p.start()
+    for p in ps:
+        p.join()
+    return time.perf_counter() - t0
+
+
+def parallel_floor(n: int = 2_000_000) -> float:
+    """The speed-up this machine gives two processes of a pure CPU loop over one, now: 2 * T(1) / T(2),
+    T(p) the wall time of p processes each doing the same work (2.0 on two idle cores; another
+    process's load shows as less). What the sweep's wall speed-up can reach at this moment."""
+    return 2 * _spin_wall(1, n) / _spin_wall(2, n)
 
 
 def sweep_scaling(args) -> Section:
-    """Runs per second of `ddtrack sweep` over N, on 1 and 2 workers, wall and CPU time."""
+    """Runs per second of `ddtrack sweep` over N, on 1 and 2 workers, wall and CPU time, beside the
+    machine's parallel floor measured just before each sweep."""
     from ddtrack.hil.studies import sweep
 
     sec = Section("Sweep: cost against runs and workers (lqr, circle / Test 2, 3000 steps a run)")
@@ -180,25 +218,39 @@ def sweep_scaling(args) -> Section:
     one_wall, one_cpu = (time.perf_counter() - t0) / 10, (time.process_time() - c0) / 10
     sec.add(f"One scalar run (`run_case`, the reference for N = 10): {one_wall * 1e3:.1f} ms wall, "
             f"{one_cpu * 1e3:.1f} ms CPU. CPU time of a sweep = this process and its worker processes (getrusage); "
-            "wall time on this shared machine includes waiting for a core, so the CPU column is the cost and the "
-            "wall column what one sees.")
+            "wall time on a shared machine includes waiting for a core, so the CPU column is the cost and the "
+            "wall column what one sees. **Machine floor**: the wall speed-up two processes of a pure-Python CPU "
+            "loop get over one (`parallel_floor`: 2 T(1) / T(2)), measured just before each of the two sweeps of a "
+            "row and averaged: 2.0 on two idle cores, less when other processes hold a core. "
+            "**vs floor**: the sweep's speed-up divided by it, how much of the parallelism the machine offered at "
+            "that moment the sweep used.")
     sec.add("")
-    sec.add("| runs N | workers | wall s | runs/s (wall) | CPU s | CPU ms / run | speed-up (wall) vs 1 worker |")
-    sec.add("|---|---|---|---|---|---|---|")
+    sec.add("| runs N | workers | wall s | runs/s (wall) | CPU s | CPU ms / run | speed-up (wall) vs 1 worker | "
+            "machine floor | vs floor |")
+    sec.add("|---|---|---|---|---|---|---|---|---|")
+    worst = None
     for n in ns:
         spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
-        walls = {}
+        walls, floors = {}, []
         for jobs in (1, 2):
+            floors.append(parallel_floor())
             r = sweep.run_sweep(cfg, spec, jobs)
             walls[jobs] = r.wall_time
-            up = "" if jobs == 1 else f"{walls[1] / r.wall_time:.2f}"
+            cells = ["", "", ""]
+            if jobs == 2:
+                up, fl = walls[1] / r.wall_time, sum(floors) / 2
+                cells = [f"{up:.2f}", f"{fl:.2f}", f"{up / fl:.2f}"]
+                if n >= 100:
+                    worst = up if worst is None else min(worst, up)
             sec.add(f"| {n} | {r.jobs} ({r.backend}) | {r.wall_time:.2f} | {n / r.wall_time:.1f} | {r.cpu_time:.2f} | "
-                    f"{r.cpu_time / n * 1e3:.1f} | {up} |")
+                    f"{r.cpu_time / n * 1e3:.1f} | " + " | ".join(cells) + " |")
     sec.add("")
     sec.add(f"N = 10 against 10 scalar runs: {10 * one_wall:.2f} s wall, {10 * one_cpu:.2f} s CPU (the sweep adds the "
             "scenario builds, the metrics and, with 2 workers, starting them). Targets (issue 16): N = 10 no dearer "
-            "than 10 scalar runs plus start-up; 2 workers >= 1.8x on N >= 100, which needs two idle cores: compare "
-            "the CPU per run, which stays flat when the workers really run in parallel.")
+            f"than 10 scalar runs plus start-up; 2 workers >= {SWEEP_TARGET:g}x on N >= 100, which needs two idle "
+            "cores (a machine floor near 2.0)." + ("" if worst is None else
+            f" This run: {worst:.2f}x at worst on N >= 100 "
+            f"({'met' if worst >= SWEEP_TARGET else 'not met; see the machine floor beside it'})."))
     return sec
 
 

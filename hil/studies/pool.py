@@ -20,12 +20,14 @@ R = TypeVar("R")
 
 
 
-def _init_worker() -> None:
+def _init_worker(init: Callable[..., None] | None = None, init_args: tuple = ()) -> None:
     signal.setitimer(signal.ITIMER_REAL, 0.0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     signal.signal(signal.SIGALRM, signal.SIG_DFL)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, DEFERRED)
+    if init is not None:
+        init(*init_args)
 
 
 def _stop(pool: ProcessPoolExecutor) -> None:
@@ -52,11 +54,13 @@ def _spawning() -> Iterator[None]:
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
-def pool_map(fn: Callable[[T], R], work: Iterable[T], jobs: int, ordered: bool = True) -> Iterator[R]:
+def pool_map(fn: Callable[[T], R], work: Iterable[T], jobs: int, ordered: bool = True,
+             initializer: Callable[..., None] | None = None, initargs: tuple = ()) -> Iterator[R]:
     """`fn` over `work` on `jobs` processes: results in order (or as they complete, unordered as
-    (index, result)). Interrupting the consumer stops the pool at once."""
+    (index, result)). `initializer(*initargs)` runs once in each worker (what every task shares goes
+    there once, not into every task). Interrupting the consumer stops the pool at once."""
     items = list(work)
-    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker)
+    pool = ProcessPoolExecutor(max_workers=jobs, initializer=_init_worker, initargs=(initializer, initargs))
     try:
         with _spawning():
             futures = [pool.submit(fn, w) for w in items]

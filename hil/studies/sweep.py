@@ -27,7 +27,7 @@ from ddtrack.codegen.config import TRAJECTORIES, Config, RobotConfig
 from ddtrack.codegen.errors import ParamError
 from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.can.design import NodeDesign, node_design
-from ddtrack.hil.sim import loop, metrics, scenarios
+from ddtrack.hil.sim import cplant, loop, metrics, scenarios
 from ddtrack.hil.sim.loop import split_controller
 from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.pool import pool_map
@@ -107,6 +107,22 @@ def _chunk(args: tuple[NodeDesign, SweepSpec, Chunk]) -> list[tuple[str, int, fl
     return [(c, i, *run_one(d, spec, c, i)) for c, i in pairs]
 
 
+_SHARED: tuple[NodeDesign, SweepSpec] | None = None  # a pool worker's design and spec, set once per worker
+
+
+def _init_pool_worker(d: NodeDesign, spec: SweepSpec) -> None:
+    """A worker, once: the design and spec every chunk shares (a task then carries only its pairs) and
+    the compiled plant loaded (the parent loaded it before forking; a spawned worker loads it here)."""
+    global _SHARED
+    _SHARED = (d, spec)
+    cplant.lib()
+
+
+def _pool_chunk(pairs: Chunk):
+    assert _SHARED is not None, "_init_pool_worker has not run in this process"
+    return _chunk((*_SHARED, pairs))
+
+
 @dataclass
 class SweepResult:
     spec: SweepSpec
@@ -181,9 +197,10 @@ def run_sweep(cfg: Config, spec: SweepSpec, jobs: int | None = None,
             for n, w in enumerate(work, 1):
                 take(n, len(work), _chunk((d, spec, w)))
         else:
+            cplant.lib()  # built and loaded once, here: forked workers inherit it
             # workers ignore SIGINT; an interrupted sweep stops the pool at once (studies/pool.py)
-            for n, (_, result) in enumerate(pool_map(_chunk, [(d, spec, w) for w in work], workers,
-                                                     ordered=False), 1):
+            for n, (_, result) in enumerate(pool_map(_pool_chunk, work, workers, ordered=False,
+                                                     initializer=_init_pool_worker, initargs=(d, spec)), 1):
                 take(n, len(work), result)
     if len(seen) != n_runs:
         raise RuntimeError(f"sweep: {n_runs - len(seen)} of {n_runs} runs have no result")
