@@ -110,6 +110,8 @@ BAD_ARGS = [
     (["tune-flc", "--jobs", "x"], "--jobs"),
     (["bench", "--repeat", "0"], "--repeat"),
     (["bench", "--quick", "--repeat", "5"], "--repeat"),
+    (["bench", "--only", "sim,bogus"], "--only = 'sim,bogus'"),
+    (["bench", "--only", "sim", "--update-docs"], "--only = 'sim': cannot be combined with --update-docs"),
     (["hil", "run", "--cmd-timeout", "inf"], "argument --cmd-timeout"),
     (["hil", "run", "--peer-timeout", "nan"], "argument --peer-timeout"),
     (["hil", "run", "--steps", "0"], "argument --steps"),

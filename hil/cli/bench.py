@@ -41,11 +41,6 @@ def cmd_bench(args) -> int:
 
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
-    out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
-    check_file("--out", out)  # before minutes of measuring
-    if args.quick and args.repeat != 3:
-        raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
-    repeat = 1 if args.quick else args.repeat
     only = None if args.only is None else args.only.split(",")
     if only is not None:
         bad = [n for n in only if n not in SECTIONS]
@@ -53,6 +48,11 @@ def cmd_bench(args) -> int:
             raise ParamError("--only", args.only, f"must be a comma-separated subset of {', '.join(SECTIONS)}")
         if args.update_docs:
             raise ParamError("--only", args.only, f"cannot be combined with --update-docs ({DOCS} has every section)")
+    out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
+    check_file("--out", out)  # before minutes of measuring
+    if args.quick and args.repeat != 3:
+        raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
+    repeat = 1 if args.quick else args.repeat
     t0, load0 = time.perf_counter(), _load()
     steps = [("sim", "simulation speed", lambda: bench.sim_speed(repeat)),
              ("alloc", "allocations per step", bench.alloc_per_step),

@@ -3,6 +3,14 @@
 
 Timings are the best of `--repeat` runs (the least disturbed by other load on a shared
 machine); ratios are taken between numbers of the same run.
+
+Where firmware_py's fixed-point rows spend a step (CPU time, lqr and pid on circle / Test 2, the step
+of each part replaced in turn by a constant; shared 2-core machine at load 12, December 2026): the
+harness (the plant's C call, the loop) 3.9-4.2 us, the reference generator's step_q 4.9-5.2 us (its
+sin/cos alone about 2 us), the LQR's step_q 2.9 us, the PID's 5.4 us; the float row's whole step
+6.5 us; the nlsys peer about 100-150 us. What is left is the integer arithmetic itself: the int64
+products are multi-digit Python ints, each operation an allocation (cProfile and line_profiler: no
+call, conversion or attribute chain stands out any more).
 """
 from __future__ import annotations
 
@@ -166,7 +174,7 @@ def sim_speed(repeat: int) -> Section:
             "point; the FLC rows have no peer (python-control has no fuzzy block). This run: " +
             ("every row with a peer meets it." if not short else "under it: " + "; ".join(short) + ". firmware_py's "
              "fixed point mirrors the C op for op in Python integers (int64 products are multi-digit Python ints); "
-             "its remaining cost is that arithmetic (profile: hil/studies/bench.py docstring)."))
+             "its remaining cost is that arithmetic (the profile: hil/studies/bench.py docstring)."))
     return sec
 
 
