@@ -228,8 +228,9 @@ def sweep_scaling(args) -> Section:
             f"{one_cpu * 1e3:.1f} ms CPU. CPU time of a sweep = this process and its worker processes (getrusage); "
             "wall time on a shared machine includes waiting for a core, so the CPU column is the cost and the "
             "wall column what one sees. **Machine floor**: the wall speed-up two processes of a pure-Python CPU "
-            "loop get over one (`parallel_floor`: 2 T(1) / T(2)), measured just before each of the two sweeps of a "
-            "row and averaged: 2.0 on two idle cores, less when other processes hold a core. "
+            "loop get over one (`parallel_floor`: 2 T(1) / T(2), about a second), measured before, between and after "
+            "the two sweeps of a row and averaged: 2.0 on two idle cores, less when other processes hold a core; on a "
+            "machine whose load changes within the sweep's seconds it is a rough guide (vs floor can exceed 1). "
             "**vs floor**: the sweep's speed-up divided by it, how much of the parallelism the machine offered at "
             "that moment the sweep used.")
     sec.add("")
@@ -239,17 +240,15 @@ def sweep_scaling(args) -> Section:
     worst = None
     for n in ns:
         spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
-        walls, floors = {}, []
+        floors = [parallel_floor()]
+        res = []
         for jobs in (1, 2):
-            floors.append(parallel_floor())
-            r = sweep.run_sweep(cfg, spec, jobs)
-            walls[jobs] = r.wall_time
-            cells = ["", "", ""]
-            if jobs == 2:
-                up, fl = walls[1] / r.wall_time, sum(floors) / 2
-                cells = [f"{up:.2f}", f"{fl:.2f}", f"{up / fl:.2f}"]
-                if n >= 100:
-                    worst = up if worst is None else min(worst, up)
+            res.append(sweep.run_sweep(cfg, spec, jobs))
+            floors.append(parallel_floor())  # between the sweeps and after them: the floor brackets both
+        up, fl = res[0].wall_time / res[1].wall_time, sum(floors) / len(floors)
+        if n >= 100:
+            worst = up if worst is None else min(worst, up)
+        for r, cells in zip(res, (["", "", ""], [f"{up:.2f}", f"{fl:.2f}", f"{up / fl:.2f}"])):
             sec.add(f"| {n} | {r.jobs} ({r.backend}) | {r.wall_time:.2f} | {n / r.wall_time:.1f} | {r.cpu_time:.2f} | "
                     f"{r.cpu_time / n * 1e3:.1f} | " + " | ".join(cells) + " |")
     sec.add("")
