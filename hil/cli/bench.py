@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 
 from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.output import check_file, write_file
@@ -37,8 +36,6 @@ def _load() -> str:
 
 
 def cmd_bench(args) -> int:
-    from ddtrack.hil.studies import bench  # python-control and the peers: only when benchmarking
-
     if args.update_docs and args.out is not None:
         raise ParamError("--out", args.out, f"cannot be combined with --update-docs (which writes {DOCS})")
     only = None if args.only is None else args.only.split(",")
@@ -48,11 +45,12 @@ def cmd_bench(args) -> int:
             raise ParamError("--only", args.only, f"must be a comma-separated subset of {', '.join(SECTIONS)}")
         if args.update_docs:
             raise ParamError("--only", args.only, f"cannot be combined with --update-docs ({DOCS} has every section)")
-    out = Path(DOCS if args.update_docs else (args.out or DEFAULT_OUT))
-    check_file("--out", out)  # before minutes of measuring
+    out = check_file("--out", DOCS if args.update_docs else (DEFAULT_OUT if args.out is None else args.out))
     if args.quick and args.repeat != 3:
         raise ParamError("--repeat", args.repeat, "does not apply with --quick (which times once)")
     repeat = 1 if args.quick else args.repeat
+    from ddtrack.hil.studies import bench  # python-control and the peers: only when benchmarking, after the checks
+
     t0, load0 = time.perf_counter(), _load()
     steps = [("sim", "simulation speed", lambda: bench.sim_speed(repeat)),
              ("alloc", "allocations per step", bench.alloc_per_step),
