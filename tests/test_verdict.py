@@ -149,3 +149,69 @@ def test_hil_summary_has_the_verdict(tmp_path, capsys):
     assert v["peak_wheel_ref"] == pytest.approx(220.3, abs=0.1)
     assert "  CANNOT FOLLOW  EM 84.7" in cap.out and "verdict CANNOT FOLLOW" in cap.out
     assert "ddtrack: warning:" in cap.err
+
+
+# ---- every verdict in reproduce, sweep and the HIL summary ----------------------------------------------------
+# One parameter file gives all four: the 20 m circle in 3.14 s (CANNOT FOLLOW), the 8 in 1.5 s
+# (the LQR SATURATED, the FLC OK), the printed set's PID (DIVERGED).
+
+def _fast_toml(tmp_path):
+    text = open(_circle_toml(tmp_path, 3.14), encoding="utf-8").read()
+    text = text.replace("figure8_period = 30.0 ", "figure8_period = 1.5 ")
+    path = tmp_path / "fast.toml"
+    path.write_text(text, encoding="utf-8")
+    assert config.load(path).scenario.figure8_period == 1.5
+    return str(path)
+
+
+def test_reproduce_shows_every_verdict(tmp_path, capsys):
+    out = tmp_path / "r"
+    assert main(["reproduce", "--params", _fast_toml(tmp_path), "--no-studies", "--no-figures", "--jobs", "2",
+                 "--out", str(out), "-q"]) == 0
+    text = capsys.readouterr().out
+    rows = {(r["param_set"], r["trajectory"], r["controller"], r["test"]): r
+            for r in json.loads((out / "results.json").read_text())["results"]}
+    with open(out / "results.csv", encoding="utf-8") as f:
+        csv_v = {(r["param_set"], r["trajectory"], r["controller"], int(r["test"])): r["verdict"]
+                 for r in csv.DictReader(f)}
+    assert {k: r["verdict"] for k, r in rows.items()} == csv_v
+    cal = lambda tr, c: rows[("calibrated", tr, c, 1)]["verdict"]
+    assert cal("circle", "lqr") == "CANNOT FOLLOW" and cal("eight", "lqr") == "SATURATED"
+    assert cal("eight", "flc") == "OK" and rows[("printed", "s", "pid", 1)]["verdict"] == "DIVERGED"
+    table = text.split("Printed set")[0]
+    for v, row in (("CANNOT FOLLOW", "Circle        1 LQR"), ("SATURATED", "8-shape       1 LQR"),
+                   ("OK", "8-shape       1 FLC")):
+        assert next(ln for ln in table.splitlines() if ln.startswith(row)).split("|")[1].startswith(f" {v} ")
+    assert next(ln for ln in text.split("Printed set")[1].splitlines()
+                if ln.startswith("S-shape       1 PID")).split("|")[1].startswith(" DIVERGED ")
+
+
+def test_sweep_counts_every_verdict(tmp_path, capsys):
+    p = _fast_toml(tmp_path)
+    counts = {}
+    for name, extra in (("eight", ["--trajectory", "eight", "--controllers", "lqr,flc"]),
+                        ("circle", ["--trajectory", "circle", "--controllers", "lqr"]),
+                        ("printed", ["--trajectory", "eight", "--controllers", "pid", "--set", "printed"])):
+        out = tmp_path / name
+        assert main(["sweep", "--params", p, "--runs", "2", "--test", "1", "--jobs", "1", "--no-figure",
+                     "--out", str(out), "-q", *extra]) == 0
+        text = capsys.readouterr().out
+        for c, s in json.loads((out / "sweep.json").read_text())["summary"].items():
+            counts[(name, c)] = s["verdicts"]
+            line = next(ln for ln in text.splitlines() if ln.startswith(f"{c} "))
+            assert line.split("|")[-1].split() == [str(s["verdicts"][v]) for v in metrics.VERDICTS]
+    assert counts[("eight", "lqr")]["SATURATED"] == 2 and counts[("eight", "flc")]["OK"] == 2
+    assert counts[("circle", "lqr")]["CANNOT FOLLOW"] == 2
+    assert counts[("printed", "pid")]["DIVERGED"] >= 1  # not on every +-20 % plant: some are stable
+
+
+@pytest.mark.parametrize("extra, verdict", [(["--controller", "flc"], "OK"), (["--controller", "lqr"], "SATURATED"),
+                                            (["--controller", "pid", "--set", "printed"], "DIVERGED")])
+def test_hil_summary_shows_every_verdict(tmp_path, capsys, extra, verdict):
+    out = tmp_path / "hil"
+    code = main(["hil", "run", "--interface", "virtual", "--mode", "lockstep", "--params", _fast_toml(tmp_path),
+                 "--trajectory", "eight", "--out", str(out), "--strict", *extra])
+    cap = capsys.readouterr()
+    assert code == (0 if verdict == "OK" else 3)
+    assert json.loads((out / "summary.json").read_text())["plant"]["node"]["verdict"]["verdict"] == verdict
+    assert f"  {verdict}  EM " in cap.out and f"verdict {verdict}:" in cap.out
