@@ -1,11 +1,24 @@
 """End to end: the closed loop, the 18-case reproduction and its files, the conclusion checks."""
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 from PIL import Image
 from ddtrack.hil.cli.main import main
 from ddtrack.hil.sim import loop, scenarios
 from ddtrack.hil.studies import reproduce
+
+
+def docblocks_of(path: Path) -> dict[str, str]:
+    """The `<!-- ddtrack: NAME -->` code blocks of a committed doc, by name."""
+    return {m.group(1): m.group(2) for m in re.finditer(r"<!-- ddtrack: ([\w:.-]+) -->\n```[^\n]*\n(.*?)^```$",
+                                                          path.read_text(encoding="utf-8"), re.DOTALL | re.M)}
+
+
+def _shape(line: str) -> str:
+    """A table line without its numbers and column padding."""
+    return " ".join(re.sub(r"[-+]?\d+(\.\d+)?(e[-+]?\d+)?", "#", line).split())
 
 
 def test_closed_loop_without_noise_tracks_closely(cal_design):
@@ -70,6 +83,16 @@ def test_reproduce_writes_table_checks_and_files(tmp_path, capsys):
     head = (tmp_path / "results.csv").read_text().splitlines()[0].split(",")
     assert {"EM [m s]", "REM [N^2 m^2 s]", "LEM [N^2 m^2 s]", "paper_EM [m s]"} <= set(head)
     assert doc["units"]["REM"] == "N^2 m^2 s"
+    # The committed docs/reproduction.md has this run's layout (`reproduce --update-docs` writes it): every
+    # block but the studies (not run here) is, numbers aside, the printed text line for line.
+    committed = docblocks_of(Path(__file__).resolve().parents[1] / "docs" / "reproduction.md")
+    lines = out.splitlines()
+    for name, block in committed.items():
+        if name == "reproduce:studies":
+            continue
+        want = block.splitlines()
+        start = lines.index(want[0])
+        assert [_shape(ln) for ln in lines[start:start + len(want)]] == [_shape(ln) for ln in want], name
 
 
 def test_checks_detect_a_violated_claim(cfg):
