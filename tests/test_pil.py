@@ -167,31 +167,36 @@ def test_pil_conformance_vectors(cal_design, elfs, py, core):
 
 # ---- counting and stack ------------------------------------------------------------------------------
 
-def _it_covered(flash: bytes, block: tuple[int, int], address: int) -> bool:
-    """Is `address` inside the IT block of an IT instruction earlier in the same translation block?"""
-    start, _ = block
-    a = start
-    while a < address:
+def _width(flash: bytes, a: int) -> int:
+    hw = flash[a] | (flash[a + 1] << 8)
+    return 4 if (hw >> 11) in (0b11101, 0b11110, 0b11111) else 2
+
+
+def _it_covered_stream(flash: bytes, stream: list[int]) -> Counter:
+    """The executed instructions (in order, across translation blocks) that an IT instruction executed
+    just before them covers. Followed through the stream, not within one block: unicorn (QEMU) ends a
+    translation block at a 1 KiB target page, so a block can begin inside an IT block whose IT
+    instruction ended the previous block (the CPU carries the IT state over)."""
+    covered: Counter = Counter()
+    pending: list[int] = []  # the addresses the last IT still covers, in order
+    for a in stream:
+        if pending and pending[0] == a:
+            covered[a] += 1
+            pending.pop(0)
+        else:
+            pending = []
         hw = flash[a] | (flash[a + 1] << 8)
         if hw & 0xFF00 == 0xBF00 and hw & 0x000F:  # IT{x{y{z}}} <cond>: mask != 0 (0 is a hint: NOP, ...)
             mask = hw & 0xF
             length = 4 - (mask & -mask).bit_length() + 1  # instructions the IT covers: 1..4
-            b, covered = a + 2, []
+            b = a + 2
             for _ in range(length):
-                covered.append(b)
-                h = flash[b] | (flash[b + 1] << 8)
-                b += 4 if (h >> 11) in (0b11101, 0b11110, 0b11111) else 2
-            if address in covered:
-                return True
-        a += 4 if (hw >> 11) in (0b11101, 0b11110, 0b11111) else 2
-    return False
+                pending.append(b)
+                b += _width(flash, b)
+    return covered
 
 
-@pytest.mark.parametrize("core", [
-    pytest.param(c, marks=pytest.mark.xfail(strict=True, reason="since the ACLE/LQG merge the M4 build has code-hook "
-                                                                "skips outside an IT block: the M4 count's faithfulness "
-                                                                "is unproven (issue 12 open)"))
-    if c == "m4" else c for c in pil.CORES])
+@pytest.mark.parametrize("core", pil.CORES)
 def test_block_count_is_the_instruction_count(cal_design, elfs, core):
     """Both hooks on one engine, over 30 closed-loop steps of every controller with the outer loop:
     the instructions the code hook saw are the blocks' instructions; the only ones it missed are
@@ -218,14 +223,12 @@ def test_block_count_is_the_instruction_count(cal_design, elfs, core):
             for b in blocks:
                 a = b[0]
                 while a < b[0] + b[1]:
-                    expanded.append((a, b))
-                    hw = engine._flash[a] | (engine._flash[a + 1] << 8)
-                    a += 4 if (hw >> 11) in (0b11101, 0b11110, 0b11111) else 2
-            ran, hooked = Counter(a for a, _ in expanded), Counter(code)
+                    expanded.append(a)
+                    a += _width(engine._flash, a)
+            ran, hooked = Counter(expanded), Counter(code)
             assert not hooked - ran  # the code hook saw nothing the blocks do not hold
-            block_of = dict(expanded)
             skipped = ran - hooked
-            assert all(_it_covered(engine._flash, block_of[a], a) for a in skipped)
+            assert not skipped - _it_covered_stream(engine._flash, expanded)  # only IT-covered ones missed
             assert counted == len(expanded) == len(code) + sum(skipped.values())
             missed += sum(skipped.values())
     st = lib.stats["ddt_tracker_step"]

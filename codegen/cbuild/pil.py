@@ -17,7 +17,11 @@ ARM code with no second implementation of the bindings.
 Counting: a block hook adds the number of Thumb instructions of each executed translation block
 (decoded once per block from the flash image: a halfword whose top five bits are 0b11101, 0b11110
 or 0b11111 starts a 32-bit instruction); `count="code"` uses an instruction hook instead (slower,
-the reference the tests compare the block count with). Stack: before each call the region below the
+the reference the tests compare the block count with). The block count is the instructions issued:
+an IT-block instruction whose condition fails is issued as a NOP (it takes its slot on the core) and
+counted; the instruction hook does not fire for it, so on the M4F the code count is lower by exactly
+those (tests/test_pil.py follows the IT state through the executed stream, since unicorn also ends a
+translation block at each 1 KiB page and a block can then begin inside an IT block). Stack: before each call the region below the
 stack pointer is painted with a pattern; after it, the lowest changed word gives the deepest use.
 """
 from __future__ import annotations
