@@ -121,9 +121,7 @@ def _size_rows(out: str) -> dict[tuple[str, str], tuple[int, int, int, bool]]:
 @needs_arm
 @pytest.mark.parametrize("lut,limits", [
     (1, {"cm4f": 12 * 1024, "cm0": 14 * 1024}),
-    # Missed since the LQG joined the tracker: 8,268 B on the M4F (make -C c_export size TRACKER_LUT=0); issue 12 open.
-    pytest.param(0, {"cm4f": 8 * 1024, "cm0": 10 * 1024},
-                 marks=pytest.mark.xfail(strict=True, reason="exact-FLC tracker with the LQG: 8,268 B > 8 KB on the M4F"))])
+    (0, {"cm4f": 8 * 1024, "cm0": 10 * 1024})])
 def test_tracker_fits_the_parts(gen_dir, tmp_path, lut, limits):
     res = _make(["size"], gen_dir, tmp_path, TRACKER_LUT=lut)
     assert res.returncode == 0, res.stderr

@@ -60,24 +60,30 @@ void ddt_lqg_init(ddt_lqg_t *s)
     ddt_lqg_reset(s);
 }
 
-static int32_t est_row(const lqg_coefs_t *c, int j, int32_t w, int32_t i, int32_t t, int32_t u, int32_t yw,
-                       int32_t yi)
+/* sum_j a[j] x[j] in int64 (the order of exact integer sums does not change the bits). A loop, not six
+ * unrolled products: the estimator rows and both output rows share it (flash, issue 12). */
+static int64_t dot6(const int32_t *a, const int32_t *x)
 {
-    const int32_t *e = &c->est[6 * j];
-    int64_t acc = (int64_t)e[0] * w + (int64_t)e[1] * i + (int64_t)e[2] * t + (int64_t)e[3] * u
-                  + (int64_t)e[4] * yw + (int64_t)e[5] * yi;
-    return ddt_sat32(ddt_rshift_round(acc, c->est_shift[j]));
+    int64_t acc = 0;
+    int j;
+    for (j = 0; j < 6; j++) {
+        acc += (int64_t)a[j] * x[j];
+    }
+    return acc;
 }
 
-/* Every row reads the old state: the three new values are computed before any is stored. */
+static int32_t est_row(const lqg_coefs_t *c, int j, const int32_t *x)
+{
+    return ddt_sat32(ddt_rshift_round(dot6(&c->est[6 * j], x), c->est_shift[j]));
+}
+
+/* Every row reads the old state (copied to x before any is stored). */
 static void estimate(const lqg_coefs_t *c, int32_t *w, int32_t *i, int32_t *t, int32_t u, int32_t yw, int32_t yi)
 {
-    int32_t nw = est_row(c, 0, *w, *i, *t, u, yw, yi);
-    int32_t ni = est_row(c, 1, *w, *i, *t, u, yw, yi);
-    int32_t nt = est_row(c, 2, *w, *i, *t, u, yw, yi);
-    *w = nw;
-    *i = ni;
-    *t = nt;
+    const int32_t x[6] = {*w, *i, *t, u, yw, yi};
+    *w = est_row(c, 0, x);
+    *i = est_row(c, 1, x);
+    *t = est_row(c, 2, x);
 }
 
 /* sat * k * ds > 0 by signs (sat in {-1, 0, 1}): hold the integral. */
@@ -115,38 +121,49 @@ static int64_t clamp_out(int64_t u, int32_t lim, int *sat)
     return u;
 }
 
+/* One wheel's current error sat32(I_d - I^), I_d = sat32(rnd((I_PER_W w_d + I_PER_TAU tau^) >> ID_SHIFT)). */
+static int32_t current_error(const lqg_coefs_t *c, int32_t w_d, int32_t t, int32_t i)
+{
+    return ddt_sub_sat(ddt_sat32(ddt_rshift_round((int64_t)c->i_per_w * w_d + (int64_t)c->i_per_tau * t, c->id_shift)),
+                       i);
+}
+
+/* One wheel's output clamp(rnd((C_FF w_d + C_TAU tau^ + K_row v) >> ACC_SHIFT)). */
+static int64_t output(const lqg_coefs_t *c, const int32_t *k_row, const int32_t *v, int32_t w_d, int32_t t, int *sat)
+{
+    int64_t acc = (int64_t)c->c_ff * w_d + (int64_t)c->c_tau * t + dot6(k_row, v);
+    return clamp_out(ddt_rshift_round(acc, c->acc_shift), c->u_max, sat);
+}
+
+/* One wheel's integral (LQI): s + rnd(TS e_w >> TS_SHIFT), held while its output is clamped and it
+ * would push further (clamping anti-windup). */
+static void integral(const lqg_coefs_t *c, int32_t *s, int sat, int32_t k, int32_t e)
+{
+    int64_t ds = ddt_rshift_round((int64_t)c->ts * e, c->ts_shift);
+    if (!holds(sat, k, ds)) {
+        *s = integrate(*s, ds, c->s_max);
+    }
+}
+
 static const ddt_volt_q_t *step(ddt_lqg_t *s, const lqg_coefs_t *c, const ddt_meas_q_t *m, const ddt_wheel_ref_q_t *r)
 {
     const int32_t *k = c->k;
-    int32_t e0, e1, e2, e3;
-    int64_t ff_r, ff_l, acc_r, acc_l, u_r, u_l;
+    int64_t u_r, u_l;
     int sat_r, sat_l;
+    int32_t v[6];
     estimate(c, &s->w_r, &s->i_r, &s->t_r, s->out.v_r, m->w_r, m->i_r);
     estimate(c, &s->w_l, &s->i_l, &s->t_l, s->out.v_l, m->w_l, m->i_l);
-    e0 = ddt_sub_sat(r->w_r, s->w_r);
-    e1 = ddt_sub_sat(r->w_l, s->w_l);
-    e2 = ddt_sub_sat(ddt_sat32(ddt_rshift_round((int64_t)c->i_per_w * r->w_r + (int64_t)c->i_per_tau * s->t_r,
-                                                c->id_shift)), s->i_r);
-    e3 = ddt_sub_sat(ddt_sat32(ddt_rshift_round((int64_t)c->i_per_w * r->w_l + (int64_t)c->i_per_tau * s->t_l,
-                                                c->id_shift)), s->i_l);
-    ff_r = (int64_t)c->c_ff * r->w_r + (int64_t)c->c_tau * s->t_r;
-    ff_l = (int64_t)c->c_ff * r->w_l + (int64_t)c->c_tau * s->t_l;
-    acc_r = ff_r + (int64_t)k[0] * e0 + (int64_t)k[1] * e1 + (int64_t)k[2] * e2 + (int64_t)k[3] * e3
-            + (int64_t)k[4] * s->s_r + (int64_t)k[5] * s->s_l;
-    acc_l = ff_l + (int64_t)k[6] * e0 + (int64_t)k[7] * e1 + (int64_t)k[8] * e2 + (int64_t)k[9] * e3
-            + (int64_t)k[10] * s->s_r + (int64_t)k[11] * s->s_l;
-    u_r = clamp_out(ddt_rshift_round(acc_r, c->acc_shift), c->u_max, &sat_r);
-    u_l = clamp_out(ddt_rshift_round(acc_l, c->acc_shift), c->u_max, &sat_l);
+    v[0] = ddt_sub_sat(r->w_r, s->w_r);
+    v[1] = ddt_sub_sat(r->w_l, s->w_l);
+    v[2] = current_error(c, r->w_r, s->t_r, s->i_r);
+    v[3] = current_error(c, r->w_l, s->t_l, s->i_l);
+    v[4] = s->s_r;
+    v[5] = s->s_l;
+    u_r = output(c, &k[0], v, r->w_r, s->t_r, &sat_r);
+    u_l = output(c, &k[6], v, r->w_l, s->t_l, &sat_l);
     if (c->integral) {
-        int64_t ds_r = ddt_rshift_round((int64_t)c->ts * e0, c->ts_shift);
-        int64_t ds_l = ddt_rshift_round((int64_t)c->ts * e1, c->ts_shift);
-        /* Clamping anti-windup: hold s while its output is clamped and it would push further. */
-        if (!holds(sat_r, k[4], ds_r)) {
-            s->s_r = integrate(s->s_r, ds_r, c->s_max);
-        }
-        if (!holds(sat_l, k[11], ds_l)) {
-            s->s_l = integrate(s->s_l, ds_l, c->s_max);
-        }
+        integral(c, &s->s_r, sat_r, k[4], v[0]);
+        integral(c, &s->s_l, sat_l, k[11], v[1]);
     }
     s->out.v_r = (int32_t)u_r;
     s->out.v_l = (int32_t)u_l;
