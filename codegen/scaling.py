@@ -213,7 +213,8 @@ def design_trig(bits: int) -> Trig:
     h2 = rnd(h, 1) (+e), h3 = rnd(h third) (+e + h_max |third_q - 1/3|); the three Horner
     roundings e each, the innermost scaled by h_max^2 / 2, the middle by h_max. Each input error
     moves the result by at most its size times the partial derivative's bound (1 for s0, c0 and h,
-    h_max for h2, h_max^2 for h3, all <= 1 + h_max); plus the series' truncation h_max^4 / 24."""
+    h_max for h2, h_max^2 for h3, all <= 1 + h_max); plus the series' truncation h_max^4 / 24.
+    Every intermediate of the step fits int32 (checked below; the C relies on it)."""
     if not 2 <= bits <= 16:
         raise DesignError(f"fixed-point scaling: trig_bits = {bits} must lie in 2..16")
     sh = 30 - bits
@@ -231,6 +232,16 @@ def design_trig(bits: int) -> Trig:
     err = (2.0 * e * k + d_h * k + d_h2 * hm * k + d_h3 * hm * hm * k
            + e * hm * hm / 2.0 + e * hm + e + trunc)
     max_abs = (1 << TRIG_FRAC) + math.ceil(err * 2.0 ** TRIG_FRAC)
+    # No int32 overflow in the Taylor step, so the C holds h, h2, h3 and t in int32 (ddt_refgen.c: each
+    # product one 32 x 32 -> 64 multiply): table entries <= 2^30, |h| <= h_max 2^30 + 1, each Horner
+    # stage |t| <= 2^30 + |h_k| |t_prev| 2^-30 + 1 (one rounding), the last one bounded by max_abs.
+    one = float(1 << TRIG_FRAC)
+    h_q = hm * one + 1.0
+    t1 = one + (h_q / 3.0 + 1.0) + 1.0
+    t2 = one + (h_q / 2.0 + 1.0) * t1 / one + 1.0
+    t_last = one + h_q * t2 / one + 1.0
+    if max(h_q, t1, t2, t_last, max_abs) >= 2.0 ** 31:
+        raise DesignError(f"fixed-point scaling: trig_bits = {bits}: the Taylor step would overflow int32")
     return Trig(bits=bits, table=sine_table(bits), h=h, h_shift=h_shift, third=third, third_shift=third_shift,
                 truncation=trunc, error=err, max_abs=max_abs)
 

@@ -30,12 +30,21 @@
 #define DDT_SAT_BUILTIN 1
 #endif
 
+/* The helpers are inlined wherever they are used, at -Os too: their shifts are constants at every call,
+ * so inlined each is a few instructions, and an outlined copy (gcc -Os makes one when a function
+ * uses a helper often) costs a call and a generic variable shift per use. */
+#if defined(__GNUC__)
+#define DDT_INLINE static inline __attribute__((always_inline))
+#else
+#define DDT_INLINE static inline
+#endif
+
 /* Compile-time check: >> on negative int32/int64 is arithmetic (a negative size is an error). */
 typedef char ddt_check_arithmetic_right_shift[(((int64_t)-5 >> 1) == -3 && ((int32_t)-5 >> 1) == -3) ? 1 : -1];
 
 /* int64 -> int32, saturating. One unsigned compare decides "out of range" (x + 2^31 outside
  * [0, 2^32 - 1], modulo 2^64: exactly x < INT32_MIN or x > INT32_MAX), the sign which limit. */
-static inline int32_t ddt_sat32(int64_t x)
+DDT_INLINE int32_t ddt_sat32(int64_t x)
 {
     if (((uint64_t)x + UINT64_C(0x80000000)) > UINT64_C(0xFFFFFFFF)) {
         return (x < 0) ? INT32_MIN : INT32_MAX;
@@ -45,7 +54,7 @@ static inline int32_t ddt_sat32(int64_t x)
 
 /* x clamped to [lo, hi] (lo <= hi); *clamped set to 1 when it was outside. One unsigned compare
  * decides "outside" (x - lo > hi - lo modulo 2^64), the rare branch which limit. */
-static inline int64_t ddt_clamp64(int64_t x, int64_t lo, int64_t hi, uint8_t *clamped)
+DDT_INLINE int64_t ddt_clamp64(int64_t x, int64_t lo, int64_t hi, uint8_t *clamped)
 {
     if (((uint64_t)x - (uint64_t)lo) > ((uint64_t)hi - (uint64_t)lo)) {
         *clamped = 1u;
@@ -55,7 +64,7 @@ static inline int64_t ddt_clamp64(int64_t x, int64_t lo, int64_t hi, uint8_t *cl
 }
 
 /* x * 2^-s rounded 'Nearest' (ties toward +inf), 0 <= s <= 62; x + 2^(s-1) must fit int64. */
-static inline int64_t ddt_rshift_round(int64_t x, int s)
+DDT_INLINE int64_t ddt_rshift_round(int64_t x, int s)
 {
     if (s == 0) {
         return x;
@@ -64,13 +73,13 @@ static inline int64_t ddt_rshift_round(int64_t x, int s)
 }
 
 /* sat32(round(a * b * 2^-s)): int32 x int32 -> int64 product -> rounded -> int32. */
-static inline int32_t ddt_mul_shift(int32_t a, int32_t b, int s)
+DDT_INLINE int32_t ddt_mul_shift(int32_t a, int32_t b, int s)
 {
     return ddt_sat32(ddt_rshift_round((int64_t)a * b, s));
 }
 
 /* sat32(a + b), sat32(a - b). An int32 sum or difference overflows only towards the sign of a. */
-static inline int32_t ddt_add_sat(int32_t a, int32_t b)
+DDT_INLINE int32_t ddt_add_sat(int32_t a, int32_t b)
 {
 #if defined(DDT_SAT_ACLE)
     return __qadd(a, b);
@@ -85,7 +94,7 @@ static inline int32_t ddt_add_sat(int32_t a, int32_t b)
 #endif
 }
 
-static inline int32_t ddt_sub_sat(int32_t a, int32_t b)
+DDT_INLINE int32_t ddt_sub_sat(int32_t a, int32_t b)
 {
 #if defined(DDT_SAT_ACLE)
     return __qsub(a, b);
@@ -101,14 +110,14 @@ static inline int32_t ddt_sub_sat(int32_t a, int32_t b)
 }
 
 /* x * 2^s without shifting a negative value; the product must fit int64. */
-static inline int64_t ddt_lshift(int64_t x, int s)
+DDT_INLINE int64_t ddt_lshift(int64_t x, int s)
 {
     return x * ((int64_t)1 << s);
 }
 
 /* floor(n / d + 1/2) for d > 0 ('Nearest', ties toward +inf); n + d/2 must fit int64.
  * C's / truncates toward zero, so a negative remainder means one less. */
-static inline int64_t ddt_div_nearest(int64_t n, int64_t d)
+DDT_INLINE int64_t ddt_div_nearest(int64_t n, int64_t d)
 {
     int64_t t = n + (d >> 1);
     int64_t q = t / d;
@@ -120,7 +129,7 @@ static inline int64_t ddt_div_nearest(int64_t n, int64_t d)
 
 /* A binary angle (or a modular difference of two) as a signed int32, without relying on
  * the implementation-defined conversion of out-of-range unsigned values. */
-static inline int32_t ddt_wrap_bam(uint32_t b)
+DDT_INLINE int32_t ddt_wrap_bam(uint32_t b)
 {
     if (b >= UINT32_C(0x80000000)) {
         return (int32_t)((int64_t)b - INT64_C(4294967296));

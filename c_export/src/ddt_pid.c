@@ -25,8 +25,9 @@ void ddt_pid_init(ddt_pid_t *s)
     ddt_pid_reset(s);
 }
 
-/* Inlined into ddt_pid_step (no call per wheel); ddt_pid_wheel_step is the exported form. */
-static inline int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
+/* Inlined into ddt_pid_step (no call per wheel: gcc -Os would call it; the attribute makes it inline there
+ * too, about 10 instructions less per step on the Cortex-M4); ddt_pid_wheel_step is the exported form. */
+DDT_INLINE int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
 {
     int32_t x = ddt_mul_shift(DDT_PID_KD, e, DDT_PID_KD_SHIFT);
     int32_t dx = ddt_sub_sat(x, w->filt);

@@ -17,15 +17,28 @@ typedef char ddt_check_sin_table[(sizeof ddt_sin_table / sizeof ddt_sin_table[0]
  * (Q1.30, |h| <= pi / 2^(TRIG_BITS + 2)), then the third-order Taylor step
  *   sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0)).
  * |sin|, |cos| <= 2^30 + 4 (codegen/scaling.py design_trig). */
+/* Every intermediate of the Taylor step fits int32 (codegen/scaling.py design_trig proves |h| < 2^30 and
+ * |t| < 2^31), so it is held in the register width: int32 on a 32-bit core (each product one SMULL,
+ * not an int64 x int64 multiply), int64 on a 64-bit host (no sign extensions). The bits are the same. */
+#if UINTPTR_MAX > UINT32_MAX
+typedef int64_t trig_t;
+#define TRIG_HALF(h) ((trig_t)ddt_rshift_round((h), 1))
+#else
+typedef int32_t trig_t;
+/* rnd(h, 1) = floor((h + 1) / 2) = (h >> 1) + (h & 1), in int32: through ddt_rshift_round gcc -Os keeps an
+ * int64 form of h2 and multiplies it as int64 x int64 */
+#define TRIG_HALF(h) (((h) >> 1) + ((h) & 1))
+#endif
+
 static inline void sincos_q(uint32_t b, int32_t *s, int32_t *c)
 {
     uint32_t u = b + HALF_SUB; /* modulo 2^32 */
     uint32_t k = u >> SUB_SHIFT;
-    int64_t r = (int64_t)(u & ((UINT32_C(1) << SUB_SHIFT) - 1u)) - (int64_t)HALF_SUB;
+    trig_t r = (trig_t)(u & ((UINT32_C(1) << SUB_SHIFT) - 1u)) - (trig_t)HALF_SUB;
     uint32_t j = k & (TABLE_N - 1u);
-    int64_t a = ddt_sin_table[j];
-    int64_t bb = ddt_sin_table[TABLE_N - j];
-    int64_t s0, c0, h, h2, h3, t;
+    trig_t a = ddt_sin_table[j];
+    trig_t bb = ddt_sin_table[TABLE_N - j];
+    trig_t s0, c0, h, h2, h3, t;
     switch (k >> DDT_RG_TRIG_BITS) {
     case 0u:
         s0 = a;
@@ -44,15 +57,15 @@ static inline void sincos_q(uint32_t b, int32_t *s, int32_t *c)
         c0 = a;
         break;
     }
-    h = ddt_rshift_round(r * DDT_RG_TRIG_H, DDT_RG_TRIG_H_SHIFT);
-    h2 = ddt_rshift_round(h, 1);
-    h3 = ddt_rshift_round(h * DDT_RG_TRIG_THIRD, DDT_RG_TRIG_THIRD_SHIFT);
-    t = s0 + ddt_rshift_round(h3 * c0, DDT_RG_TRIG_FRAC);
-    t = c0 - ddt_rshift_round(h2 * t, DDT_RG_TRIG_FRAC);
-    *s = (int32_t)(s0 + ddt_rshift_round(h * t, DDT_RG_TRIG_FRAC));
-    t = c0 - ddt_rshift_round(h3 * s0, DDT_RG_TRIG_FRAC);
-    t = s0 + ddt_rshift_round(h2 * t, DDT_RG_TRIG_FRAC);
-    *c = (int32_t)(c0 - ddt_rshift_round(h * t, DDT_RG_TRIG_FRAC));
+    h = (trig_t)ddt_rshift_round((int64_t)r * DDT_RG_TRIG_H, DDT_RG_TRIG_H_SHIFT);
+    h2 = TRIG_HALF(h);
+    h3 = (trig_t)ddt_rshift_round((int64_t)h * DDT_RG_TRIG_THIRD, DDT_RG_TRIG_THIRD_SHIFT);
+    t = s0 + (trig_t)ddt_rshift_round((int64_t)h3 * c0, DDT_RG_TRIG_FRAC);
+    t = c0 - (trig_t)ddt_rshift_round((int64_t)h2 * t, DDT_RG_TRIG_FRAC);
+    *s = (int32_t)(s0 + (trig_t)ddt_rshift_round((int64_t)h * t, DDT_RG_TRIG_FRAC));
+    t = c0 - (trig_t)ddt_rshift_round((int64_t)h3 * s0, DDT_RG_TRIG_FRAC);
+    t = s0 + (trig_t)ddt_rshift_round((int64_t)h2 * t, DDT_RG_TRIG_FRAC);
+    *c = (int32_t)(c0 - (trig_t)ddt_rshift_round((int64_t)h * t, DDT_RG_TRIG_FRAC));
 }
 
 int32_t ddt_sin_bam(uint32_t b)
