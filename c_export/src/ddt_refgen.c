@@ -20,7 +20,7 @@ typedef char ddt_check_sin_table[(sizeof ddt_sin_table / sizeof ddt_sin_table[0]
 /* Every intermediate of the Taylor step fits int32 (codegen/scaling.py design_trig proves |h| < 2^30 and
  * |t| < 2^31), so it is held in the register width: int32 on a 32-bit core (each product one SMULL,
  * not an int64 x int64 multiply), int64 on a 64-bit host (no sign extensions). The bits are the same. */
-#if UINTPTR_MAX > UINT32_MAX
+#if defined(UINTPTR_MAX) && defined(UINT32_MAX) && (UINTPTR_MAX > UINT32_MAX)
 typedef int64_t trig_t;
 #define TRIG_HALF(h) ((trig_t)ddt_rshift_round((h), 1))
 #else
