@@ -240,7 +240,10 @@ def design_trig(bits: int) -> Trig:
     t1 = one + (h_q / 3.0 + 1.0) + 1.0
     t2 = one + (h_q / 2.0 + 1.0) * t1 / one + 1.0
     t_last = one + h_q * t2 / one + 1.0
-    if max(h_q, t1, t2, t_last, max_abs) >= 2.0 ** 31:
+    # On 32-bit cores each product rnd(a b >> f) is computed as rnd((a 2^(32 - f)) b >> 32), a one of
+    # r (f = h_shift, |r| <= 2^(29 - bits)), h, h/2, h/3 (f = TRIG_FRAC): the scaled a must fit int32 too.
+    scaled = max(2.0 ** (29 - bits) * 2.0 ** (32 - h_shift), h_q * 2.0 ** (32 - TRIG_FRAC))
+    if h_shift > 32 or max(h_q, t1, t2, t_last, max_abs, scaled) >= 2.0 ** 31:
         raise DesignError(f"fixed-point scaling: trig_bits = {bits}: the Taylor step would overflow int32")
     return Trig(bits=bits, table=sine_table(bits), h=h, h_shift=h_shift, third=third, third_shift=third_shift,
                 truncation=trunc, error=err, max_abs=max_abs)

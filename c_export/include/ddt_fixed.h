@@ -109,6 +109,21 @@ DDT_INLINE int32_t ddt_sub_sat(int32_t a, int32_t b)
 #endif
 }
 
+/* rnd(a * b * 2^-32) ('Nearest', ties toward +inf): the high word of a * b + 2^31, always in int32. On a
+ * core with the DSP extension one SMMULR (ACLE has no intrinsic for it: inline assembly, MISRA Dir 4.3:
+ * encapsulated here); elsewhere, and with DDT_PORTABLE, the int64 expression (the reference; both give
+ * the same bits, tests/test_c_mcu.py runs both Cortex-M4 builds). */
+DDT_INLINE int32_t ddt_mulhi_round(int32_t a, int32_t b)
+{
+#if defined(DDT_SAT_ACLE) && defined(__GNUC__)
+    int32_t r;
+    __asm__("smmulr %0, %1, %2" : "=r"(r) : "r"(a), "r"(b));
+    return r;
+#else
+    return (int32_t)ddt_rshift_round((int64_t)a * b, 32);
+#endif
+}
+
 /* x * 2^s without shifting a negative value; the product must fit int64. */
 DDT_INLINE int64_t ddt_lshift(int64_t x, int s)
 {

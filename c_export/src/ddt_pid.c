@@ -42,7 +42,13 @@ DDT_INLINE int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
     if (sat == 0u || !((di > 0 && u_raw > 0) || (di < 0 && u_raw < 0))) {
         w->integ = ddt_add_sat(w->integ, di);
     }
+#if DDT_PID_N_TS == (INT32_C(1) << DDT_PID_N_TS_SHIFT)
+    /* N Ts = 1 exactly (the default design): sat32(rnd(2^s dx >> s)) = dx. gcc -O2 on x86 sees it, gcc -Os
+     * on the Cortex-M does not (six instructions a wheel). */
+    w->filt = ddt_add_sat(w->filt, dx);
+#else
     w->filt = ddt_add_sat(w->filt, ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT));
+#endif
     return (int32_t)u;
 }
 
