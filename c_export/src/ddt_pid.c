@@ -25,6 +25,14 @@ void ddt_pid_init(ddt_pid_t *s)
     ddt_pid_reset(s);
 }
 
+/* sat32(rnd(N_TS dx >> N_TS_SHIFT)), which is dx when N Ts = 1 exactly (the default design): gcc -O2 on
+ * x86 sees that, gcc -Os on the Cortex-M keeps the multiply and the shift (six instructions a wheel).
+ * The test is on design constants, decided at compile time. */
+DDT_INLINE int32_t filter_increment(int32_t dx)
+{
+    return (DDT_PID_N_TS == (INT32_C(1) << DDT_PID_N_TS_SHIFT)) ? dx : ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT);
+}
+
 /* Inlined into ddt_pid_step (no call per wheel: gcc -Os would call it; the attribute makes it inline there
  * too, about 10 instructions less per step on the Cortex-M4); ddt_pid_wheel_step is the exported form. */
 DDT_INLINE int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
@@ -42,13 +50,7 @@ DDT_INLINE int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
     if (sat == 0u || !((di > 0 && u_raw > 0) || (di < 0 && u_raw < 0))) {
         w->integ = ddt_add_sat(w->integ, di);
     }
-#if DDT_PID_N_TS == (INT32_C(1) << DDT_PID_N_TS_SHIFT)
-    /* N Ts = 1 exactly (the default design): sat32(rnd(2^s dx >> s)) = dx. gcc -O2 on x86 sees it, gcc -Os
-     * on the Cortex-M does not (six instructions a wheel). */
-    w->filt = ddt_add_sat(w->filt, dx);
-#else
-    w->filt = ddt_add_sat(w->filt, ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT));
-#endif
+    w->filt = ddt_add_sat(w->filt, filter_increment(dx));
     return (int32_t)u;
 }
 
