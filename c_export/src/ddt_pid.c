@@ -25,8 +25,17 @@ void ddt_pid_init(ddt_pid_t *s)
     ddt_pid_reset(s);
 }
 
-/* Inlined into ddt_pid_step (no call per wheel); ddt_pid_wheel_step is the exported form. */
-static inline int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
+/* sat32(rnd(N_TS dx >> N_TS_SHIFT)), which is dx when N Ts = 1 exactly (the default design): gcc -O2 on
+ * x86 sees that, gcc -Os on the Cortex-M keeps the multiply and the shift (six instructions a wheel).
+ * The test is on design constants, decided at compile time. */
+DDT_INLINE int32_t filter_increment(int32_t dx)
+{
+    return (DDT_PID_N_TS == (INT32_C(1) << DDT_PID_N_TS_SHIFT)) ? dx : ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT);
+}
+
+/* Inlined into ddt_pid_step (no call per wheel: gcc -Os would call it; the attribute makes it inline there
+ * too, about 10 instructions less per step on the Cortex-M4); ddt_pid_wheel_step is the exported form. */
+DDT_INLINE int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
 {
     int32_t x = ddt_mul_shift(DDT_PID_KD, e, DDT_PID_KD_SHIFT);
     int32_t dx = ddt_sub_sat(x, w->filt);
@@ -41,7 +50,7 @@ static inline int32_t wheel_step(ddt_pid_wheel_t *w, int32_t e)
     if (sat == 0u || !((di > 0 && u_raw > 0) || (di < 0 && u_raw < 0))) {
         w->integ = ddt_add_sat(w->integ, di);
     }
-    w->filt = ddt_add_sat(w->filt, ddt_mul_shift(DDT_PID_N_TS, dx, DDT_PID_N_TS_SHIFT));
+    w->filt = ddt_add_sat(w->filt, filter_increment(dx));
     return (int32_t)u;
 }
 
