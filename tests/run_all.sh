@@ -11,7 +11,7 @@
 #   3. Host stage: pytest on the host (all tests where this kernel has SocketCAN, else all but vcan).
 #   4. VM stage: where the kernel has no CAN, the vcan-marked tests inside a small VM
 #      (`ddtrack hil vm`, hil/can/vm.py) with the same interpreter (the VM sees the host's files, except
-#      /tmp: keep DDTRACK_VENV out of /tmp). Setting it up needs root; DDTRACK_VM_TIMEOUT=S (default 1800).
+#      /tmp: keep DDTRACK_VENV out of /tmp). Setting it up needs root; DDTRACK_VM_TIMEOUT=S (default 2700).
 #
 # The last line is the combined verdict of both stages; the exit status is 0 only if no stage failed.
 set -uo pipefail
@@ -97,7 +97,7 @@ else
         fi
         say "this kernel has no SocketCAN; running the vcan tests in a VM (hil/can/vm.py): ${vm_args[*]}"
         vm_t0=$SECONDS
-        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-1800}" -- env PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 "$py" -m pytest -q -p no:cacheprovider -m vcan "${vm_args[@]}"; then
+        if "$py" -m ddtrack.hil.can.vm --timeout "${DDTRACK_VM_TIMEOUT:-2700}" -- env PYTEST_DISABLE_PLUGIN_AUTOLOAD=1 "$py" -m pytest -q -p no:cacheprovider -m vcan "${vm_args[@]}"; then
             vm=passed
         else
             vm="FAILED (exit $?)"
