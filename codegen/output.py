@@ -128,6 +128,7 @@ class Terminated(BaseException):
 # which would eat the KeyboardInterrupt of a Ctrl-C. The signal is remembered and raised again every
 # REPEAT_S until the command's top level has caught it (`clear_pending`).
 REPEAT_S = 0.25
+RETRY_S = 0.01  # a signal that arrived inside importlib's own frames: raised again this soon
 _PENDING: list[int] = []
 
 
@@ -137,15 +138,27 @@ def _raise_for(signum: int) -> None:
     raise Terminated
 
 
+def _in_importlib(frame) -> bool:
+    # importlib's own lock bookkeeping cannot take an exception cleanly (CPython prints it and carries on):
+    # the signal waits a moment and is raised in the importing module's code or after the import instead.
+    return frame is not None and frame.f_code.co_filename.startswith("<frozen importlib")
+
+
 def _on_signal(signum, frame) -> None:
     if not _PENDING:
         _PENDING.append(signum)
         signal.setitimer(signal.ITIMER_REAL, REPEAT_S, REPEAT_S)
+    if _in_importlib(frame):
+        signal.setitimer(signal.ITIMER_REAL, RETRY_S, REPEAT_S)
+        return
     _raise_for(_PENDING[0])
 
 
 def _on_alarm(signum, frame) -> None:
     if _PENDING:
+        if _in_importlib(frame):
+            signal.setitimer(signal.ITIMER_REAL, RETRY_S, REPEAT_S)
+            return
         _raise_for(_PENDING[0])
 
 

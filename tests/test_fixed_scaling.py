@@ -139,7 +139,7 @@ def test_cli_simulate_fixed(capsys):
 
 
 def test_compare_text_summarises_each_family_apart():
-    from ddtrack.hil.cli.fixed import compare_text
+    from ddtrack.hil.studies.fixed import compare_text
 
     def row(c, f, q, **kw):
         return {"trajectory": "s", "test": 1, "controller": c, "float": f, "fixed": q, **kw}
