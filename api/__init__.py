@@ -65,7 +65,7 @@ def __getattr__(name: str):
 PARAM_SETS = ("calibrated", "printed")
 
 __all__ = [
-    "__version__", "load_params", "design", "scenario", "run", "controllers",
+    "__version__", "load_params", "design", "scenario", "run", "controllers", "figure",
     "Config", "Measurement", "Pose", "Voltages", "WheelRef",
     "DdtrackError", "ParamError", "DesignError",
     "CONTROLLERS", "TRAJECTORIES", "TESTS", "ARITHMETICS", "PARAM_SETS",
@@ -186,9 +186,38 @@ def run(design: Design, scenario: Scenario, controller: str, arith: str = "float
     Returns
     -------
     CaseResult
-        ``.metrics`` (EM, REM, LEM), ``.record`` (pose, wheel speeds, references, voltages, torques
-        per sample) and ``.scenario``.
+        ``.metrics`` (EM, REM, LEM), ``.verdict`` (OK, SATURATED, CANNOT FOLLOW or DIVERGED, with its
+        figures), ``.record`` (pose, wheel speeds, references, voltages, torques per sample) and
+        ``.scenario``.
     """
     from ddtrack.hil.sim.loop import run_case
 
     return run_case(design, scenario, controller, arith, flc_path=flc_path)
+
+
+def figure(result: CaseResult, path: str | Path | None = None):
+    """The figure of one run, as ``ddtrack simulate --out`` draws it.
+
+    Parameters
+    ----------
+    result : CaseResult
+        From `run`.
+    path : str or Path, optional
+        Also write it there (PNG, 150 dpi).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+        Desired and actual path with heading arrows, wheel speeds and their references, motor torques.
+    """
+    from ddtrack.codegen.config import TESTS
+    from ddtrack.hil.studies import report, reproduce
+
+    sc = result.scenario
+    task = reproduce.Task("", sc.trajectory, sc.test, result.controller, result.arith, keep_record=True)
+    row = reproduce.row_from_result(task, result)
+    fig = report.case_fig([row if te == sc.test else None for te in TESTS],
+                          f"{result.controller}, {sc.name} ({result.arith})")
+    if path is not None:
+        fig.savefig(path, dpi=report.DPI)
+    return fig

@@ -106,6 +106,11 @@ class Design:
     def pid_stable(self) -> bool:
         return bool(np.max(np.abs(self.pid_poles)) < 1.0)
 
+    def __repr__(self) -> str:  # a summary: the full record (config, firmware, scaling) is tens of kB
+        rb = self.config.robot
+        return (f"Design(robot: J={rb.J:g}, B={rb.B:g}, Ra={rb.Ra:g}, La={rb.La:g}, km={rb.km:g}, kb={rb.kb:g}; Ts={self.config.control.Ts:g}; LQR K={np.round(self.k, 4).tolist()}, "
+                f"max |z| {np.max(np.abs(self.lqr_poles)):.4f}; PID max |z| {np.max(np.abs(self.pid_poles)):.4f})")
+
     @property
     def wheel_model(self) -> control.StateSpace:
         """The discrete wheel pair (ZOH, Ts): states w_r, w_l, I_r, I_l; inputs V_r, V_l; outputs the states."""

@@ -146,3 +146,23 @@ def test_a_regular_install_is_one_package_and_works(tmp_path):
     assert out.stdout.split()[0] == ddtrack.__version__
     ver = subprocess.run([str(venv / "bin" / "ddtrack"), "--version"], capture_output=True, text=True, cwd=tmp_path)
     assert ver.stdout.strip() == f"ddtrack {ddtrack.__version__}"
+
+
+def test_what_a_script_prints_is_one_readable_line():
+    """The design, a scenario and a run print as a summary, not tens of kB of arrays (issue 13)."""
+    d = ddtrack.design()
+    sc = ddtrack.scenario("circle", test=2)
+    res = ddtrack.run(d, sc, "lqr")
+    for obj in (d, sc, res):
+        text = repr(obj)
+        assert "\n" not in text and len(text) < 600, (type(obj).__name__, len(text), text[:200])
+    assert f"La={d.config.robot.La:g}" in repr(d) and "2.7816" in repr(d)  # the calibrated set's LQR gain
+    assert repr(sc).startswith("Scenario('circle', test=2, ts=0.01, n_steps=")
+    assert f"em={res.metrics.em!r}" in repr(res) and "verdict='OK'" in repr(res)
+
+
+def test_figure_of_a_run(tmp_path):
+    res = ddtrack.run(ddtrack.design(), ddtrack.scenario("s", test=1), "pid")
+    fig = ddtrack.figure(res, tmp_path / "f.png")
+    assert len(fig.axes) == 3 and fig.axes[0].get_title().startswith("Test 1: EM ")
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -345,3 +345,18 @@ def test_committed_headers_are_one_set():
     sets = {re.search(r"^#define DDT_GEN_SET (0x[0-9a-f]+)$", h.read_text(), re.MULTILINE).group(1)
             for h in gen.glob("ddtrack_*.h")}
     assert len(sets) == 1
+
+
+@pytest.mark.parametrize("missing", ["unicorn", "elftools"])
+def test_pil_without_the_pil_extra_is_one_line(capfd, monkeypatch, missing):
+    """A regular `pip install ddtrack` has no unicorn / pyelftools (the `pil` extra): --arith pil-m4 says so."""
+    import sys
+
+    from ddtrack.codegen.cbuild import pil
+
+    if missing == "unicorn":
+        monkeypatch.setattr(pil, "unicorn", None)
+    else:
+        monkeypatch.setitem(sys.modules, "elftools", None)  # `import elftools` raises ImportError
+    rc, _, err, _ = run_cli(capfd, ["simulate", "--controller", "lqr", "--trajectory", "circle", "--test", "1", "--arith", "pil-m4"])
+    one_line(rc, err, "pip install 'ddtrack[pil]'")

@@ -66,8 +66,18 @@ try:
 
     _ARG_REGS = (_arm.UC_ARM_REG_R0, _arm.UC_ARM_REG_R1, _arm.UC_ARM_REG_R2, _arm.UC_ARM_REG_R3)
     _RESULT_REGS = (_arm.UC_ARM_REG_R0, _arm.UC_ARM_REG_R1, _arm.UC_ARM_REG_PC, _arm.UC_ARM_REG_SP)
-except ImportError:  # a dependency (pyproject); without it PIL says so at use
+except ImportError:  # the optional `pil` extra (pyproject); without it PIL says so at use
     unicorn = None
+
+
+def _require() -> None:
+    """A one-line PilError when the `pil` extra (unicorn, pyelftools) is missing, before anything is built."""
+    try:
+        import elftools  # noqa: F401
+    except ImportError:
+        elftools = None
+    if unicorn is None or elftools is None:
+        raise PilError("--arith pil-m4 / pil-m0 need unicorn and pyelftools: pip install 'ddtrack[pil]'")
 
 
 # ---- build ------------------------------------------------------------------------------------------
@@ -128,6 +138,7 @@ def load(params: FirmwareParams, core: str, count: str = "block") -> PilLib:
     """The firmware for `params` on the emulated `core` ('m4' or 'm0')."""
     if core not in CORES:
         raise PilError(f"core = {core!r}: must be one of {', '.join(CORES)}")
+    _require()
     return PilLib(build_elfs(params)[core], core, expect_sha256=cgen.provenance(params), count=count)
 
 
@@ -170,9 +181,8 @@ class Core:
     """One unicorn Cortex-M engine with an ELF loaded: `call(name, regs, stack_words)` -> R0, R1."""
 
     def __init__(self, elf: Path, core: str, count: str = "block") -> None:
+        _require()
         from elftools.elf.elffile import ELFFile
-        if unicorn is None:
-            raise PilError("the unicorn package is not installed (pip install unicorn pyelftools)")
         arm = _arm
         if count not in ("block", "code"):
             raise PilError(f"count = {count!r}: 'block' or 'code'")

@@ -218,7 +218,7 @@ class CaseResult:
     controller: str
     arith: str
     scenario: Scenario
-    record: Record
+    record: Record = field(repr=False)  # per-sample arrays: the repr stays one readable line
     metrics: metrics.Metrics
     verdict: metrics.Verdict | None = None
 

@@ -261,6 +261,11 @@ class Scenario:
     def t(self) -> np.ndarray:
         return np.arange(self.n_steps) * self.ts
 
+    def __repr__(self) -> str:  # one line: the arrays (poses, noise) are its fields, not its name
+        start = ", ".join(f"{v:.4g}" for v in self.start)
+        return (f"Scenario({self.trajectory!r}, test={self.test}, ts={self.ts:g}, n_steps={self.n_steps}, "
+                f"start=({start}))")
+
 
 def start_pose(spec: str | tuple[float, float, float], zd0: np.ndarray) -> tuple[float, float, float]:
     if spec == "path":
@@ -412,7 +417,7 @@ def export_csv(cfg: Config, trajectory: str) -> str:
               "(docs/trajectories.md)\n")
     out.write("t,x,y,theta\n")
     for tk, (x, y, th) in zip(t, zd):
-        out.write(f"{tk!r},{x!r},{y!r},{th!r}\n")
+        out.write(f"{float(tk)!r},{float(x)!r},{float(y)!r},{float(th)!r}\n")  # numpy 2 reprs np.float64(...)
     return out.getvalue()
 
 

@@ -224,9 +224,12 @@ def case_figure(by_test: list[Row | None], title: str, path: Path) -> Path:
 
 def case_fig(by_test: list[Row | None], title: str):
     """Path with heading arrows, wheel speeds, torques; one column per test, every row on one scale."""
+    import sys
+
     import matplotlib
 
-    matplotlib.use("Agg")
+    if "matplotlib.pyplot" not in sys.modules:  # headless for the commands; a script's own backend stays
+        matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     cols = [(te, r) for te, r in zip(TESTS, by_test) if r is not None]
