@@ -101,3 +101,26 @@ def test_layout_table_matches_the_folders():
         assert f"`{sub}`" in readme, sub
         assert (ROOT / sub).is_dir()
     assert not list((ROOT / "hil").glob("*.py")) == [] and {p.name for p in (ROOT / "hil").glob("*.py")} == {"__init__.py"}
+
+
+def test_layout_table_names_only_what_is_there_and_every_package_folder():
+    """Each file or folder a layout row names (`design.py`, `generated/`) exists in that row's folder, and every
+    folder holding modules of the package has its row."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    section = readme.split("## Layout", 1)[1].split("\n## ", 1)[0]
+    rows = re.findall(r"^\| `([\w/]+/)` \|[^|]*\| (.*) \|$", section, re.M)
+    assert len(rows) >= 10, rows
+    for folder, what in rows:
+        for name in re.findall(r"`([\w.*]+(?:\.(?:py|c|toml|dbc|md|sh)|/)|Makefile)`", what):
+            if "*" in name:
+                assert list((ROOT / folder).glob(name)), (folder, name)
+            else:
+                assert (ROOT / folder / name).exists(), f"README layout: {folder}{name} does not exist"
+    listed = {f for f, _ in rows}
+    for top in ("api", "firmware_py", "codegen", "hil"):
+        for init in (ROOT / top).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT).as_posix() + "/"
+            if rel != "hil/":  # the namespace of its four rooms: no modules of its own
+                assert rel in listed, f"README layout has no row for {rel}"

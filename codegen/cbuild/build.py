@@ -1,7 +1,7 @@
 """Build the C firmware for the host (through `c_export/Makefile`) and run it under sanitizers.
 
     build_host_lib(params, sanitize="undefined")   headers for `params` + `make host-test` -> .so
-    load(params, sanitize="undefined")             ... built (cached) and loaded: a `cfirmware.CLib`
+    load(params, sanitize="undefined")             ... built (cached) and loaded: a `bindings.CLib`
     sanitizer_env(sanitize)                        what a process needs to load an ASan build
 
 The UndefinedBehaviorSanitizer build loads into any Python process (its runtime is an

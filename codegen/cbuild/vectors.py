@@ -1,6 +1,6 @@
 """Conformance vectors for the fixed-point firmware: the cases where implementations differ first.
 
-Every vector is plain integers (see `cfirmware.replay`): the same set runs through the
+Every vector is plain integers (see `bindings.replay`): the same set runs through the
 Python fixed-point firmware, the C library in-process (UBSan) and the C library under
 AddressSanitizer in a subprocess. The edge cases are *found* with the Python firmware
 (the oracle), never typed in:
