@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 import math
 from dataclasses import replace
 
@@ -140,6 +141,10 @@ def test_reproduce_beyond_end_to_end(tmp_path, capsys, arith):
                  "--jobs", "2", "--arith", arith]) == 0
     body = capsys.readouterr().out
     assert "Beyond the paper" in body and "Which rows make the target" in body and "LQI (augmented" in body
+    for c in beyond.BEYOND_CONTROLLERS:  # every controller, the LQG ones included, has its line in the targets table
+        assert re.search(rf"(?m)^  {re.escape(c)} +\| ", body), c
+    missed = [line for line in body.splitlines() if "[MISSED]" in line]
+    assert all("is made in the first" in line for line in missed), missed  # the start share, --no-figures or not
     paper = json.loads((out / "results.json").read_text())
     assert {r["controller"] for r in paper["results"]} == {"lqr", "pid", "flc"}
     doc = json.loads((out / "beyond.json").read_text())

@@ -66,7 +66,8 @@ def cmd_reproduce(args) -> int:
     if not args.no_studies:
         tasks += reproduce.study_tasks(args.arith)
     if args.beyond:
-        tasks += beyond.beyond_tasks(args.arith, keep_record=not args.no_figures)
+        # Records kept with --no-figures too: a missed row's summary gives the EM of its first 2 s from them.
+        tasks += beyond.beyond_tasks(args.arith, keep_record=True)
         if not args.no_studies:
             tasks += beyond.evidence_tasks(args.arith)
     note(args, f"ddtrack reproduce: {len(tasks)} runs ({args.arith} firmware)")
