@@ -44,7 +44,9 @@ pytestmark = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or pil
 CASES = [("lqr", "exact", "circle", 2), ("pid", "exact", "s", 1), ("flc", "exact", "eight", 2),
          ("flc", "lut", "circle", 1), ("lqi", "exact", "s", 2), ("lqr+pose", "exact", "eight", 1),
          ("pid+pose+ext", "exact", "circle", 2), ("flc+pose", "exact", "s", 2), ("flc+pose+ext", "lut", "s", 1),
-         ("lqi+pose+ext", "exact", "eight", 2), ("lqi+pose+odo", "exact", "circle", 1)]
+         ("lqi+pose+ext", "exact", "eight", 2), ("lqi+pose+odo", "exact", "circle", 1),
+         ("lqg", "exact", "eight", 2), ("lqgi", "exact", "s", 1), ("lqg+pose", "exact", "circle", 2),
+         ("lqgi+pose+ext", "exact", "circle", 1)]
 
 
 @pytest.fixture(scope="module")
@@ -138,7 +140,7 @@ def _edge_vectors(params):
     """The edge-case sets of cbuild.vectors (not its random sequences). The sine/cosine table walk
     (56,000 points) and the FLC inference grid (11,600) run every 8th point here; everything else whole."""
     vecs = (cvectors.flc_vectors(params) + cvectors.controller_vectors(params) + cvectors.refgen_vectors(params)
-            + cvectors.outer_vectors(params) + cvectors.helper_vectors())
+            + cvectors.outer_vectors(params) + cvectors.lqg_vectors(params) + cvectors.helper_vectors())
     out = []
     for v in vecs:
         if v["unit"] in ("sin", "cos", "infer_exact", "infer_lut"):
@@ -150,13 +152,15 @@ def _edge_vectors(params):
 @pytest.mark.parametrize("core", pil.CORES)
 def test_pil_conformance_vectors(cal_design, elfs, py, core):
     vecs = _edge_vectors(cal_design.firmware)
-    assert {v["unit"] for v in vecs} >= {"lqr", "pid", "flc_exact", "flc_lut", "lqi", "refgen", "sin", "infer_lut",
-                                         "pose_est_odo", "pose_est_ext", "pose_law", "sat32", "div_nearest"}
+    assert {v["unit"] for v in vecs} >= {"lqr", "pid", "flc_exact", "flc_lut", "lqi", "lqg", "lqgi", "refgen", "sin",
+                                         "infer_lut", "pose_est_odo", "pose_est_ext", "pose_law", "sat32",
+                                         "div_nearest"}
     lib = _lib(elfs, cal_design, core)
     assert_conform(vecs, py, CBackend(lib))
     # the deepest stack painted and scanned, against gcc's call-graph bound (-fstack-usage, -fcallgraph-info)
     for unit, fn in (("lqr", "ddt_lqr_step"), ("pid", "ddt_pid_step"), ("flc_exact", "ddt_flc_step_exact"),
-                     ("flc_lut", "ddt_flc_step_lut"), ("lqi", "ddt_lqi_step"), ("refgen", "ddt_refgen_step")):
+                     ("flc_lut", "ddt_flc_step_lut"), ("lqi", "ddt_lqi_step"), ("lqg", "ddt_lqg_step"),
+                     ("lqgi", "ddt_lqgi_step"), ("refgen", "ddt_refgen_step")):
         static = _static_stack(elfs[core], unit)
         measured = lib.stats[fn].stack
         assert measured > 0
@@ -207,7 +211,8 @@ def test_block_count_is_the_instruction_count(cal_design, elfs, core):
     engine.uc.hook_add(pil.unicorn.UC_HOOK_BLOCK, lambda uc, a, s, _: blocks.append((a, s)))
     missed = 0
     sc = truncate(scenarios.build(cal_design.config, "eight", 2), 30)
-    for kind, path in (("lqr", "exact"), ("pid", "exact"), ("flc", "exact"), ("flc", "lut"), ("lqi", "exact")):
+    for kind, path in (("lqr", "exact"), ("pid", "exact"), ("flc", "exact"), ("flc", "lut"), ("lqi", "exact"),
+                       ("lqg", "exact"), ("lqgi", "exact")):
         top = CTopTracker(lib, cal_design.firmware, kind, path, outer=True)
         ctl = ControllerSide(cal_design, sc, kind + "+pose", tracker=top)
         sim = PlantSide(cal_design, sc)
@@ -231,7 +236,7 @@ def test_block_count_is_the_instruction_count(cal_design, elfs, core):
             assert counted == len(expanded) == len(code) + sum(skipped.values())
             missed += sum(skipped.values())
     st = lib.stats["ddt_tracker_step"]
-    assert st.calls == 150
+    assert st.calls == 210
     if core == "m0":
         assert missed == 0
     else:

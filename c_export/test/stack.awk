@@ -25,13 +25,14 @@ function worst(f, depth,   i, best, w) {
 END {
     roots["refgen"] = "ddt_refgen_step"; roots["lqr"] = "ddt_lqr_step"; roots["pid"] = "ddt_pid_step"
     roots["flc_exact"] = "ddt_flc_step_exact"; roots["flc_lut"] = "ddt_flc_step_lut"
-    roots["lqi"] = "ddt_lqi_step"
+    roots["lqi"] = "ddt_lqi_step"; roots["lqg"] = "ddt_lqg_step"; roots["lqgi"] = "ddt_lqgi_step"
     roots["pose_est"] = "ddt_pose_est_step"; roots["pose_law"] = "ddt_pose_law_step"
     roots["tracker"] = "ddt_tracker_step"
     ext = 0
     if (p == "all") {
         best = 0
-        for (r in roots) if (r != "tracker") { w = worst(roots[r], 0); if (w > best) best = w }
+        # the `all` size program's units (the LQG is not in it: it is in the tracker's)
+        for (r in roots) if (r != "tracker" && r != "lqg" && r != "lqgi") { w = worst(roots[r], 0); if (w > best) best = w }
     } else if (p == "outer") {
         best = worst(roots["pose_est"], 0); w = worst(roots["pose_law"], 0); if (w > best) best = w
     } else {
