@@ -308,7 +308,7 @@ def test_closed_loop_fixed_within_2_percent(d, kind):
         a = run_case(d, sc, kind, "float").metrics
         b = run_case(d, sc, kind, "fixed").metrics
         assert abs(b.em / a.em - 1.0) < 0.02, (tr, te, a.em, b.em)
-        assert abs(b.em / a.em - 1.0) < 1e-4  # measured: below 2e-6 everywhere
+        assert abs(b.em / a.em - 1.0) < 1e-4  # measured: 3.7e-6 at most (lqg, circle / Test 1)
 
 
 def test_steps_do_not_allocate(d):
