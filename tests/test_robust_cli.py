@@ -360,3 +360,14 @@ def test_pil_without_the_pil_extra_is_one_line(capfd, monkeypatch, missing):
         monkeypatch.setitem(sys.modules, "elftools", None)  # `import elftools` raises ImportError
     rc, _, err, _ = run_cli(capfd, ["simulate", "--controller", "lqr", "--trajectory", "circle", "--test", "1", "--arith", "pil-m4"])
     one_line(rc, err, "pip install 'ddtrack[pil]'")
+
+
+def test_codegen_names_the_sources_the_user_can_build(capfd, monkeypatch, tmp_path):
+    """Outside a clone (a regular install, another folder) `make -C c_export` would find nothing: the tip
+    names the C sources' real folder; inside the clone, the short relative one."""
+    monkeypatch.chdir(tmp_path)
+    rc, _, err, _ = run_cli(capfd, ["codegen", "--out", str(tmp_path / "gen")])
+    assert rc == 0 and f"make -C {C_ROOT.resolve()} GEN={(tmp_path / 'gen').resolve()}" in err, err
+    monkeypatch.chdir(C_ROOT.parent)
+    rc, _, err, _ = run_cli(capfd, ["codegen", "--out", str(tmp_path / "gen")])
+    assert rc == 0 and "make -C c_export GEN=" in err, err

@@ -49,5 +49,9 @@ def cmd_codegen(args) -> int:
     for path in write_outputs(files, out):
         print(f"wrote {path}")
     if not args.update_committed:
-        note(args, f"build the C firmware with them: make -C c_export GEN={Path(out).resolve()}")
+        try:  # the sources' folder as the user can type it: c_export in a clone, site-packages otherwise
+            src = C_EXPORT.resolve().relative_to(Path.cwd().resolve())
+        except ValueError:
+            src = C_EXPORT.resolve()
+        note(args, f"build the C firmware with them: make -C {src} GEN={Path(out).resolve()}")
     return 0
