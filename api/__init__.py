@@ -157,7 +157,7 @@ def controllers() -> tuple[str, ...]:
     Returns
     -------
     tuple of str
-        The paper's three ('lqr', 'pid', 'flc'), then the project's own (LQI, pose-tracking outer loop).
+        The paper's three ('lqr', 'pid', 'flc'), then the project's own (LQI, LQG, pose-tracking outer loop).
     """
     from ddtrack.codegen.config import CONTROLLERS
     from ddtrack.hil.studies.beyond import BEYOND_CONTROLLERS
