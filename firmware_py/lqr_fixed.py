@@ -31,26 +31,47 @@ class LqrControllerQ(StateFeedbackQ):
         # The design's constants as locals of step_q (attribute lookups cost more than the arithmetic
         # in Python); (x + x_r) >> x_sh is rshift_round(x, x_sh), its rounding constant precomputed.
         self._c = (q.c_ff, *q.k, q.i_per_w, q.i_per_w_shift, rnd_const(q.i_per_w_shift), q.acc_shift,
-                   rnd_const(q.acc_shift), q.u_max)
+                   rnd_const(q.acc_shift), q.u_max, LO, HI)
 
     def reset(self) -> None:
         reset_outputs(self.out, self.out_q)
         reset_inputs(self._m, self._r)
 
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
-        c_ff, k0, k1, k2, k3, k4, k5, k6, k7, ipw, ipw_sh, ipw_r, acc_sh, acc_r, lim = self._c
+        c_ff, k0, k1, k2, k3, k4, k5, k6, k7, ipw, ipw_sh, ipw_r, acc_sh, acc_r, lim, lo, hi = self._c
         w_r, w_l = r.w_r, r.w_l
-        # sat32 inline (a call costs more than the test): x if LO <= x <= HI else (HI if x > 0 else LO)
+        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
+        # costs more than the two tests)
         e0 = w_r - m.w_r
-        e0 = e0 if LO <= e0 <= HI else (HI if e0 > 0 else LO)
+        if e0 > hi:
+            e0 = hi
+        elif e0 < lo:
+            e0 = lo
         e1 = w_l - m.w_l
-        e1 = e1 if LO <= e1 <= HI else (HI if e1 > 0 else LO)
-        e2 = (ipw * w_r + ipw_r) >> ipw_sh
-        e2 = (e2 if LO <= e2 <= HI else (HI if e2 > 0 else LO)) - m.i_r
-        e2 = e2 if LO <= e2 <= HI else (HI if e2 > 0 else LO)
-        e3 = (ipw * w_l + ipw_r) >> ipw_sh
-        e3 = (e3 if LO <= e3 <= HI else (HI if e3 > 0 else LO)) - m.i_l
-        e3 = e3 if LO <= e3 <= HI else (HI if e3 > 0 else LO)
+        if e1 > hi:
+            e1 = hi
+        elif e1 < lo:
+            e1 = lo
+        e2 = (ipw * w_r + ipw_r) >> ipw_sh  # I_d,r
+        if e2 > hi:
+            e2 = hi
+        elif e2 < lo:
+            e2 = lo
+        e2 -= m.i_r
+        if e2 > hi:
+            e2 = hi
+        elif e2 < lo:
+            e2 = lo
+        e3 = (ipw * w_l + ipw_r) >> ipw_sh  # I_d,l
+        if e3 > hi:
+            e3 = hi
+        elif e3 < lo:
+            e3 = lo
+        e3 -= m.i_l
+        if e3 > hi:
+            e3 = hi
+        elif e3 < lo:
+            e3 = lo
         u_r = (c_ff * w_r + k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + acc_r) >> acc_sh
         u_l = (c_ff * w_l + k4 * e0 + k5 * e1 + k6 * e2 + k7 * e3 + acc_r) >> acc_sh
         status = STATUS_OK

@@ -37,7 +37,7 @@ class PidWheelQ:
         # Python); (x + x_r) >> x_sh is rshift_round(x, x_sh), its rounding constant precomputed.
         self._c = (q.kd, q.kd_shift, rnd_const(q.kd_shift), q.kp, q.integ_lshift, q.n, q.acc_shift,
                    rnd_const(q.acc_shift), q.u_max, q.u_min, q.ki_ts, q.ki_ts_shift, rnd_const(q.ki_ts_shift),
-                   q.n_ts, q.n_ts_shift, rnd_const(q.n_ts_shift))
+                   q.n_ts, q.n_ts_shift, rnd_const(q.n_ts_shift), LO, HI)
         self.integ = 0
         self.filt = 0
         self.saturated = False
@@ -49,24 +49,48 @@ class PidWheelQ:
 
     def step(self, e: int) -> int:
         """e: speed error (speed format) -> voltage (volt format)."""
-        kd, kd_sh, kd_r, kp, i_lsh, n, acc_sh, acc_r, u_max, u_min, ki_ts, ki_sh, ki_r, n_ts, nts_sh, nts_r = self._c
+        kd, kd_sh, kd_r, kp, i_lsh, n, acc_sh, acc_r, u_max, u_min, ki_ts, ki_sh, ki_r, n_ts, nts_sh, nts_r, lo, hi = \
+            self._c
         integ, filt = self.integ, self.filt
+        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
+        # costs more than the two tests)
         x = (kd * e + kd_r) >> kd_sh
-        x = x if LO <= x <= HI else (HI if x > 0 else LO)  # sat32, inline: a call costs more than the test
+        if x > hi:
+            x = hi
+        elif x < lo:
+            x = lo
         dx = x - filt
-        dx = dx if LO <= dx <= HI else (HI if dx > 0 else LO)
+        if dx > hi:
+            dx = hi
+        elif dx < lo:
+            dx = lo
         u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
         u = u_max if u_raw > u_max else (u_min if u_raw < u_min else u_raw)
         sat = u != u_raw
         self.saturated = sat
         di = (ki_ts * e + ki_r) >> ki_sh
-        di = di if LO <= di <= HI else (HI if di > 0 else LO)
+        if di > hi:
+            di = hi
+        elif di < lo:
+            di = lo
         if not (sat and ((di > 0 and u_raw > 0) or (di < 0 and u_raw < 0))):
             x = integ + di
-            self.integ = x if LO <= x <= HI else (HI if x > 0 else LO)
+            if x > hi:
+                x = hi
+            elif x < lo:
+                x = lo
+            self.integ = x
         x = (n_ts * dx + nts_r) >> nts_sh
-        x = filt + (x if LO <= x <= HI else (HI if x > 0 else LO))
-        self.filt = x if LO <= x <= HI else (HI if x > 0 else LO)
+        if x > hi:
+            x = hi
+        elif x < lo:
+            x = lo
+        x += filt
+        if x > hi:
+            x = hi
+        elif x < lo:
+            x = lo
+        self.filt = x
         return u
 
 

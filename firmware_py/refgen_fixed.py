@@ -40,36 +40,47 @@ def trig_constants(q) -> tuple:
             rnd_const(q.trig_frac))
 
 
-def sincos_bam(b: int, tc: tuple) -> tuple[int, int]:
-    """(sin, cos) of the binary angle b (0 .. 2**32 - 1), Q1.30 (c_export sincos_q op for op), `tc` from
-    `trig_constants`: the nearest node of a quarter-wave table of 2**trig_bits intervals, its sin s0
-    and cos c0, h = the offset from it in rad, then Taylor to third order,
+def sincos_fn(tc: tuple):
+    """The function b -> (sin, cos) of the binary angle b (0 .. 2**32 - 1), Q1.30 (c_export sincos_q op for
+    op), `tc` from `trig_constants` bound once as its locals (a step then unpacks no constants): the nearest
+    node of a quarter-wave table of 2**trig_bits intervals, its sin s0 and cos c0, h = the offset from it in
+    rad, then Taylor to third order,
         sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0))."""
     t, bits, sh, half, off_mask, j_mask, th, th_sh, th_r, third, third_sh, third_r, f, f_r = tc
-    u = (b + half) & 0xFFFFFFFF
-    k = u >> sh  # node 0 .. 4 2**bits - 1
-    r = (u & off_mask) - half  # -half <= r < half
-    j = k & j_mask
-    a = t[j]
-    bb = t[(1 << bits) - j]
-    quad = k >> bits
-    if quad == 0:
-        s0, c0 = a, bb
-    elif quad == 1:
-        s0, c0 = bb, -a
-    elif quad == 2:
-        s0, c0 = -a, -bb
-    else:
-        s0, c0 = -bb, a
-    h = (r * th + th_r) >> th_sh
-    h2 = (h + 1) >> 1
-    h3 = (h * third + third_r) >> third_sh
-    x = s0 + ((h3 * c0 + f_r) >> f)
-    x = c0 - ((h2 * x + f_r) >> f)
-    sn = s0 + ((h * x + f_r) >> f)
-    x = c0 - ((h3 * s0 + f_r) >> f)
-    x = s0 + ((h2 * x + f_r) >> f)
-    return sn, c0 - ((h * x + f_r) >> f)
+    top = 1 << bits
+
+    def sincos(b: int) -> tuple[int, int]:
+        u = (b + half) & 0xFFFFFFFF
+        k = u >> sh  # node 0 .. 4 2**bits - 1
+        r = (u & off_mask) - half  # -half <= r < half
+        j = k & j_mask
+        a = t[j]
+        bb = t[top - j]
+        quad = k >> bits
+        if quad == 0:
+            s0, c0 = a, bb
+        elif quad == 1:
+            s0, c0 = bb, -a
+        elif quad == 2:
+            s0, c0 = -a, -bb
+        else:
+            s0, c0 = -bb, a
+        h = (r * th + th_r) >> th_sh
+        h2 = (h + 1) >> 1
+        h3 = (h * third + third_r) >> third_sh
+        x = s0 + ((h3 * c0 + f_r) >> f)
+        x = c0 - ((h2 * x + f_r) >> f)
+        sn = s0 + ((h * x + f_r) >> f)
+        x = c0 - ((h3 * s0 + f_r) >> f)
+        x = s0 + ((h2 * x + f_r) >> f)
+        return sn, c0 - ((h * x + f_r) >> f)
+
+    return sincos
+
+
+def sincos_bam(b: int, tc: tuple) -> tuple[int, int]:
+    """(sin, cos) of the binary angle b, Q1.30: `sincos_fn(tc)(b)`."""
+    return sincos_fn(tc)(b)
 
 
 def sin_bam(b: int, q) -> int:
@@ -83,15 +94,15 @@ def cos_bam(b: int, q) -> int:
 
 
 class RefGenQ:
-    __slots__ = ("q", "out", "out_q", "_p0", "_p1", "_c", "_trig")
+    __slots__ = ("q", "out", "out_q", "_p0", "_p1", "_c", "_sincos")
 
     def __init__(self, q: RefGenQParams) -> None:
         self.q = q
         # The design's constants as locals of step_q (attribute lookups cost more than the arithmetic
         # in Python): shifts with their rounding constants, (x + x_r) >> x_sh == rshift_round(x, x_sh).
         self._c = (q.d_shift, rnd_const(q.d_shift), q.trig_frac, rnd_const(q.trig_frac), q.a_lin, q.a_lin_shift,
-                   rnd_const(q.a_lin_shift), q.a_rot, q.a_rot_shift, rnd_const(q.a_rot_shift))
-        self._trig = trig_constants(q)
+                   rnd_const(q.a_lin_shift), q.a_rot, q.a_rot_shift, rnd_const(q.a_rot_shift), LO, HI)
+        self._sincos = sincos_fn(trig_constants(q))
         self.out = WheelRef()
         self.out_q = WheelRefQ()
         self._p0 = PoseQ()
@@ -108,25 +119,41 @@ class RefGenQ:
             p.theta = 0
 
     def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
-        d_sh, d_r, f, f_r, a_lin, lin_sh, lin_r, a_rot, rot_sh, rot_r = self._c
-        # sat32 inline (a call costs more than the test): x if LO <= x <= HI else (HI if x > 0 else LO)
+        d_sh, d_r, f, f_r, a_lin, lin_sh, lin_r, a_rot, rot_sh, rot_r, lo, hi = self._c
+        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
+        # costs more than the two tests)
         dx = (p1.x - p0.x + d_r) >> d_sh
-        dx = dx if LO <= dx <= HI else (HI if dx > 0 else LO)
+        if dx > hi:
+            dx = hi
+        elif dx < lo:
+            dx = lo
         dy = (p1.y - p0.y + d_r) >> d_sh
-        dy = dy if LO <= dy <= HI else (HI if dy > 0 else LO)
-        s, c = sincos_bam(p0.theta, self._trig)
+        if dy > hi:
+            dy = hi
+        elif dy < lo:
+            dy = lo
+        s, c = self._sincos(p0.theta)
         disp = (c * dx + s * dy + f_r) >> f
-        disp = disp if LO <= disp <= HI else (HI if disp > 0 else LO)
+        if disp > hi:
+            disp = hi
+        elif disp < lo:
+            disp = lo
         lin = (a_lin * disp + lin_r) >> lin_sh
-        lin = lin if LO <= lin <= HI else (HI if lin > 0 else LO)
+        if lin > hi:
+            lin = hi
+        elif lin < lo:
+            lin = lo
         dth = ((p1.theta - p0.theta + HALF_TURN) & 0xFFFFFFFF) - HALF_TURN  # wrap_bam
         rot = (a_rot * dth + rot_r) >> rot_sh
-        rot = rot if LO <= rot <= HI else (HI if rot > 0 else LO)
+        if rot > hi:
+            rot = hi
+        elif rot < lo:
+            rot = lo
         out = self.out_q
         w = lin + rot
-        out.w_r = w if LO <= w <= HI else (HI if w > 0 else LO)
+        out.w_r = hi if w > hi else (lo if w < lo else w)
         w = lin - rot
-        out.w_l = w if LO <= w <= HI else (HI if w > 0 else LO)
+        out.w_l = hi if w > hi else (lo if w < lo else w)
         return out
 
     def step(self, zd_now: Pose, zd_next: Pose) -> WheelRef:

@@ -210,3 +210,22 @@ def test_pose_quantization_columns_equal_quantize_pose():
         want = [fx.quantize_pose(PoseQ(), *z, frac) for z in rows.tolist()]
         cols = loop._quantize_pose_columns(rows, frac, fx)
         assert [c.tolist() for c in cols] == [[getattr(p, f) for p in want] for f in ("x", "y", "theta")]
+
+
+def test_the_plant_extension_and_ctypes_calls_give_the_same_record(cal_design, monkeypatch):
+    """The per-period calls through the extension module (where this Python has headers, it must be built)
+    and through ctypes (its fallback): equal records, float and fixed point."""
+    cplant = _c_plant_or_skip()
+    from ddtrack.hil.sim import loop, scenarios
+
+    dll = cplant.lib()
+    assert (dll.ext is not None) == bool(cplant._py_flags())
+    sc = scenarios.build(cal_design.config, "circle", 2)
+    fields = ("pose", "wheel", "wheel_ref", "torque", "volt")
+    runs = {}
+    for ext in (dll.ext, None):
+        monkeypatch.setattr(dll, "ext", ext)
+        runs[ext is None] = [loop.run_case(cal_design, sc, c, a, plant="c").record
+                             for c, a in (("lqr", "float"), ("lqr", "fixed"), ("pid", "fixed"))]
+    for a, b in zip(runs[False], runs[True]):
+        assert all(np.array_equal(getattr(a, f), getattr(b, f)) for f in fields)

@@ -20,7 +20,10 @@ import hashlib
 import os
 import shutil
 import subprocess
+import sysconfig
 import tempfile
+from importlib.machinery import ExtensionFileLoader
+from importlib.util import module_from_spec, spec_from_loader
 from ctypes import POINTER, Structure, byref, c_bool, c_double, c_int32, c_int64, c_void_p
 from pathlib import Path
 
@@ -68,12 +71,23 @@ _TRIED = False
 _WHY = ""
 
 
+def _py_flags() -> tuple[str, ...]:
+    """The flags that also make the library this Python's extension module `_ddtrack_plant` (the per-period
+    calls without ctypes, plant_c.c's end), or () where this Python has no headers."""
+    inc = sysconfig.get_paths().get("include")
+    return ("-DDDP_PYTHON_MODULE", f"-I{inc}") if inc and (Path(inc) / "Python.h").is_file() else ()
+
+
 def _build(dest: Path, cc: str) -> None:
     dest.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".plant-", suffix=".so", dir=dest.parent)
     os.close(fd)
     try:
-        subprocess.run([cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"], check=True, capture_output=True, text=True)
+        cmd = [cc, *CFLAGS, "-o", tmp, str(SOURCE), "-lm"]
+        try:
+            subprocess.run([*cmd, *_py_flags()], check=True, capture_output=True, text=True)
+        except subprocess.CalledProcessError:  # headers unusable: the plain library (ctypes calls only)
+            subprocess.run(cmd, check=True, capture_output=True, text=True)
         os.replace(tmp, dest)  # atomic: concurrent builders of the same key all end with a whole file
     finally:
         if os.path.exists(tmp):
@@ -94,7 +108,8 @@ def lib() -> ctypes.CDLL | None:
         _WHY = f"no C compiler ({cc})"
         return None
     try:
-        key = hashlib.sha256(SOURCE.read_bytes() + repr(CFLAGS).encode() + compiler_id(cc).encode()).hexdigest()[:20]
+        abi = repr((_py_flags(), sysconfig.get_config_var("EXT_SUFFIX"))).encode()  # the extension is per Python
+        key = hashlib.sha256(SOURCE.read_bytes() + repr(CFLAGS).encode() + compiler_id(cc).encode() + abi).hexdigest()[:20]
         for base in (cache_root(), Path(tempfile.gettempdir()) / "ddtrack-cbuild"):
             path = base / "plant" / f"ddtrack_plant_{key}.so"
             try:
@@ -122,8 +137,21 @@ def lib() -> ctypes.CDLL | None:
     period_q = ctypes.CDLL(str(path)).ddp_period_q
     period_q.restype = None
     dll.period_q = period_q
+    dll.ext = _extension(path)
     _LIB = dll
     return _LIB
+
+
+def _extension(path: Path):
+    """The library as the extension module `_ddtrack_plant` (its `period`, `period_q`), or None where it
+    was built without (no Python headers) or cannot be loaded as one."""
+    try:
+        loader = ExtensionFileLoader("_ddtrack_plant", str(path))
+        mod = module_from_spec(spec_from_loader("_ddtrack_plant", loader))
+        loader.exec_module(mod)
+        return mod
+    except ImportError:
+        return None
 
 
 def why() -> str:
@@ -219,3 +247,16 @@ class Recorder:
         self.r = RecordS(ctypes.pointer(plant.p), ctypes.pointer(plant.s), n, _dptr(pose), _dptr(wheel),
                          _dptr(torque), _dptr(volt), _dptr(wheel_ref), _dptr(self.noise), _dptr(self.pose_noise))
         self.ref = byref(self.r)
+        # The per-period calls, `period(arg, v_r, v_l, wd_r, wd_l)` (floats) and `period_q(arg, ...)` (the
+        # firmware's integers): the extension module's where there is one (arg: the record's address), else
+        # ctypes' (arg: byref of the record). The same C either way.
+        ext = plant.lib.ext
+        if ext is not None:
+            self.arg, self.period, self.period_q = ctypes.addressof(self.r), ext.period, ext.period_q
+        else:
+            self.arg, self.period, self.period_q = self.ref, self._period_ctypes, plant.lib.period_q
+
+    def _period_ctypes(self, ref, v_r: float, v_l: float, wd_r: float, wd_l: float) -> None:
+        cmd = self.r.cmd
+        cmd[0], cmd[1], cmd[2], cmd[3] = v_r, v_l, wd_r, wd_l
+        self.plant.lib.period(ref)

@@ -282,18 +282,16 @@ def _run_c_plant(ctl: ControllerSide, sim: PlantSide) -> None:
     record the firmware reads is the C plant's (a CMeas, Measurement's fields in C memory)."""
     sc = sim.scenario
     cr = _recorder(sim)
-    pr, dll = cr.ref, sim.plant.lib
-    dll.ddp_sample(pr, 0)
-    period, cmd = dll.period, cr.r.cmd
+    sim.plant.lib.ddp_sample(cr.ref, 0)
+    period, arg = cr.period, cr.arg
     cr.r.k = 0
     m = cr.r.meas
     tracker = ctl.tracker
     step, ref = tracker.step, tracker.ref
     zd = list(map(Pose, *sim.scenario.zd.T.tolist()))  # N+1 records made once: no per-step copies
-    for k in range(sc.n_steps):
-        out = step(m, zd[k], zd[k + 1])
-        cmd[0], cmd[1], cmd[2], cmd[3] = out.v_r, out.v_l, ref.w_r, ref.w_l
-        period(pr)
+    for z0, z1 in zip(zd, zd[1:]):
+        out = step(m, z0, z1)
+        period(arg, out.v_r, out.v_l, ref.w_r, ref.w_l)
     sim.k = sc.n_steps
 
 
@@ -313,14 +311,18 @@ def _run_c_plant_q(ctl: ControllerSide, sim: PlantSide) -> None:
     dll.ddp_sample(pr, 0)
     dll.ddp_quantize_meas(pr, _field_address(r, "meas_q"), _field_address(r, "frac"))
     r.k = 0
-    m, period_q = r.meas_q, dll.period_q
-    step, ref = tr.step_q, tr.ref_q
-    z0, z1 = PoseQ(xs[0], ys[0], ths[0]), PoseQ()  # Z_d(k) and Z_d(k+1), as the MCU's receive buffers
-    for x, y, th in zip(xs[1:], ys[1:], ths[1:]):
-        z1.x, z1.y, z1.theta = x, y, th
-        out = step(m, None, z0, z1)
-        period_q(pr, out.v_r, out.v_l, ref.w_r, ref.w_l)
-        z0, z1 = z1, z0
+    m, period_q, arg, ref = r.meas_q, cr.period_q, cr.arg, tr.ref_q
+    zq = list(map(PoseQ, xs, ys, ths))  # N+1 records made once, as in _run_c_plant: no per-step stores
+    if tr.law is None:  # Tracker.step_q without the outer loop is refgen, then controller: one call fewer
+        ref_step, ctl_step = tr.refgen.step_q, tr.ctl.step_q
+        for z0, z1 in zip(zq, zq[1:]):
+            out = ctl_step(m, ref_step(z0, z1))
+            period_q(arg, out.v_r, out.v_l, ref.w_r, ref.w_l)
+    else:
+        step = tr.step_q
+        for z0, z1 in zip(zq, zq[1:]):
+            out = step(m, None, z0, z1)
+            period_q(arg, out.v_r, out.v_l, ref.w_r, ref.w_l)
     sim.k = sc.n_steps
 
 

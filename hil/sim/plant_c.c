@@ -14,6 +14,10 @@
  * ddp_run_fw        a whole run with the C fixed-point firmware's top level (a function pointer to
  *                   ddt_tracker_step: this file does not link the firmware), no Python in the loop
  */
+#ifdef DDP_PYTHON_MODULE /* first, as the C API asks: see the end of this file */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#endif
 #include <math.h>
 #include <stdint.h>
 
@@ -69,6 +73,13 @@ static double saturate(double v, double lim) {
     return v > lim ? lim : (v < -lim ? -lim : v);
 }
 
+/* One wheel's rates (hil/sim/plant.py): dw = km/J i - B/J w - load/J, di = u - kb/L w - Ra/L i, u = v/L */
+static inline void wheel_rates(double km_j, double b_j, double inv_j, double kb_l, double ra_l, double u, double w,
+                               double i, double load, double *dw, double *di) {
+    *dw = km_j * i - b_j * w - inv_j * load;
+    *di = u - kb_l * w - ra_l * i;
+}
+
 void ddp_step(const ddp_params *p, ddp_state *s, double v_r, double v_l) {
     v_r = saturate(v_r, p->v_sat);
     v_l = saturate(v_l, p->v_sat);
@@ -89,23 +100,27 @@ void ddp_step(const ddp_params *p, ddp_state *s, double v_r, double v_l) {
         load_at(p->load, t + h, &lr2, &ll2);
         const double v1 = r2 * (wr + wl);
         const double a1 = v1 * cos(th), b1 = v1 * sin(th), c1 = rd * (wr - wl);
-        const double d1 = km_j * ir - b_j * wr - inv_j * lr0, e1 = km_j * il - b_j * wl - inv_j * ll0;
-        const double f1 = ur - kb_l * wr - ra_l * ir, g1 = ul - kb_l * wl - ra_l * il;
+        double d1, e1, f1, g1;
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ur, wr, ir, lr0, &d1, &f1);
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ul, wl, il, ll0, &e1, &g1);
         const double th2 = th + h2 * c1, wr2 = wr + h2 * d1, wl2 = wl + h2 * e1, ir2 = ir + h2 * f1, il2 = il + h2 * g1;
         const double v2 = r2 * (wr2 + wl2);
         const double a2 = v2 * cos(th2), b2 = v2 * sin(th2), c2 = rd * (wr2 - wl2);
-        const double d2 = km_j * ir2 - b_j * wr2 - inv_j * lr1, e2 = km_j * il2 - b_j * wl2 - inv_j * ll1;
-        const double f2 = ur - kb_l * wr2 - ra_l * ir2, g2 = ul - kb_l * wl2 - ra_l * il2;
+        double d2, e2, f2, g2;
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ur, wr2, ir2, lr1, &d2, &f2);
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ul, wl2, il2, ll1, &e2, &g2);
         const double th3 = th + h2 * c2, wr3 = wr + h2 * d2, wl3 = wl + h2 * e2, ir3 = ir + h2 * f2, il3 = il + h2 * g2;
         const double v3 = r2 * (wr3 + wl3);
         const double a3 = v3 * cos(th3), b3 = v3 * sin(th3), c3 = rd * (wr3 - wl3);
-        const double d3 = km_j * ir3 - b_j * wr3 - inv_j * lr1, e3 = km_j * il3 - b_j * wl3 - inv_j * ll1;
-        const double f3 = ur - kb_l * wr3 - ra_l * ir3, g3 = ul - kb_l * wl3 - ra_l * il3;
+        double d3, e3, f3, g3;
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ur, wr3, ir3, lr1, &d3, &f3);
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ul, wl3, il3, ll1, &e3, &g3);
         const double th4 = th + h * c3, wr4 = wr + h * d3, wl4 = wl + h * e3, ir4 = ir + h * f3, il4 = il + h * g3;
         const double v4 = r2 * (wr4 + wl4);
         const double a4 = v4 * cos(th4), b4 = v4 * sin(th4), c4 = rd * (wr4 - wl4);
-        const double d4 = km_j * ir4 - b_j * wr4 - inv_j * lr2, e4 = km_j * il4 - b_j * wl4 - inv_j * ll2;
-        const double f4 = ur - kb_l * wr4 - ra_l * ir4, g4 = ul - kb_l * wl4 - ra_l * il4;
+        double d4, e4, f4, g4;
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ur, wr4, ir4, lr2, &d4, &f4);
+        wheel_rates(km_j, b_j, inv_j, kb_l, ra_l, ul, wl4, il4, ll2, &e4, &g4);
         x += h6 * (a1 + 2.0 * (a2 + a3) + a4);
         y += h6 * (b1 + 2.0 * (b2 + b3) + b4);
         th += h6 * (c1 + 2.0 * (c2 + c3) + c4);
@@ -210,3 +225,66 @@ void ddp_run_fw(ddp_record *r, ddp_fw_step fw, void *fw_state, const int32_t *re
         ddp_quantize_meas(r, meas_q, frac);
     }
 }
+
+#ifdef DDP_PYTHON_MODULE
+/* The same .so as a CPython extension module `_ddtrack_plant` (built so when Python.h is at hand,
+ * hil/sim/cplant.py): the two calls made once a period, without ctypes' per-call argument conversion,
+ * libffi set-up and GIL release, which cost more than the firmware step they follow. The first
+ * argument is the record's address (ctypes.addressof); the rest as ddp_period_q / ddp_advance take them. */
+static int int32_arg(PyObject *o, int32_t *v) {
+    const long x = PyLong_AsLong(o);
+    if (x == -1 && PyErr_Occurred()) return -1;
+    if (x < INT32_MIN || x > INT32_MAX) {
+        PyErr_SetString(PyExc_OverflowError, "int out of int32 range");
+        return -1;
+    }
+    *v = (int32_t)x;
+    return 0;
+}
+
+static PyObject *py_period_q(PyObject *self, PyObject *const *args, Py_ssize_t n) {
+    (void)self;
+    int32_t v[4];
+    if (n != 5) {
+        PyErr_SetString(PyExc_TypeError, "period_q(record_address, v_r, v_l, wd_r, wd_l)");
+        return NULL;
+    }
+    ddp_record *r = (ddp_record *)PyLong_AsVoidPtr(args[0]);
+    if (r == NULL && PyErr_Occurred()) return NULL;
+    for (int i = 0; i < 4; i++)
+        if (int32_arg(args[i + 1], &v[i]) < 0) return NULL;
+    ddp_period_q(r, v[0], v[1], v[2], v[3]);
+    Py_RETURN_NONE;
+}
+
+/* ddp_period with the command as arguments (v_r, v_l, wd_r, wd_l as floats) rather than in r->cmd */
+static PyObject *py_period(PyObject *self, PyObject *const *args, Py_ssize_t n) {
+    (void)self;
+    double v[4];
+    if (n != 5) {
+        PyErr_SetString(PyExc_TypeError, "period(record_address, v_r, v_l, wd_r, wd_l)");
+        return NULL;
+    }
+    ddp_record *r = (ddp_record *)PyLong_AsVoidPtr(args[0]);
+    if (r == NULL && PyErr_Occurred()) return NULL;
+    for (int i = 0; i < 4; i++) {
+        v[i] = PyFloat_AsDouble(args[i + 1]);
+        if (v[i] == -1.0 && PyErr_Occurred()) return NULL;
+    }
+    ddp_advance(r, r->k, v[0], v[1], v[2], v[3]);
+    r->k++;
+    Py_RETURN_NONE;
+}
+
+static PyMethodDef py_methods[] = {
+    {"period_q", (PyCFunction)(void (*)(void))py_period_q, METH_FASTCALL, "ddp_period_q(*record, ...)"},
+    {"period", (PyCFunction)(void (*)(void))py_period, METH_FASTCALL, "ddp_period with the command as arguments"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef py_module = {PyModuleDef_HEAD_INIT, "_ddtrack_plant", NULL, -1, py_methods,
+                                       NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC PyInit__ddtrack_plant(void);
+PyMODINIT_FUNC PyInit__ddtrack_plant(void) { return PyModule_Create(&py_module); }
+#endif
