@@ -118,14 +118,18 @@ def test_plan_follows_runs_and_workers():
         workers, work = sweep.plan(replace(SPEC, runs=runs, controllers=ctls), jobs)
         flat = [p for w in work for p in w]
         assert flat == [(c, i) for c in ctls for i in range(runs)]  # every run once, in order
-        return workers, len(work), max(map(len, work))
+        sizes = [len(w) for w in work]
+        if workers > 1:  # guided: non-increasing, down to one run at the end (the workers finish together)
+            assert sizes == sorted(sizes, reverse=True) and sizes[-1] == 1
+        return workers, len(work), max(sizes)
 
     assert plan(3, 2)[0] == 1  # too few runs to repay a second process
-    assert plan(10, 2) == (2, 5, 2)  # 2 workers, chunks of 2 runs
-    assert plan(100, 2) == (2, 8, 13)
-    assert plan(1000, 2) == (2, 20, sweep.MAX_CHUNK)
-    assert plan(1000, 8)[:2] == (8, 32)
-    assert plan(100, 1)[0] == 1
+    # 2 workers: each chunk a quarter of the runs not yet planned (3, 2, 2, 1, 1, 1 for 10 runs)
+    assert plan(10, 2) == (2, 6, 3)
+    assert plan(100, 2) == (2, 14, 25)
+    assert plan(1000, 2) == (2, 32, sweep.MAX_CHUNK)
+    assert plan(1000, 8)[:2] == (8, 75)
+    assert plan(100, 1) == (1, 20, 5)  # in this process: 20 equal chunks, for the progress bar
 
 
 def test_dask_local_cluster_equals_the_process_pool():

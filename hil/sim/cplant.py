@@ -11,7 +11,10 @@ checks the compiled plant against solve_ivp as it checks the Python one).
 
 `lib()` builds once per source and compiler into the ddtrack build cache (as codegen.cbuild.build
 does) and returns None when there is no compiler or the build fails: callers fall back to the
-Python plant. `DDTRACK_PLANT=python` forces the fallback.
+Python plant. `DDTRACK_PLANT=python` forces the fallback. Where this Python's headers are at hand the
+same .so is also the extension module `_ddtrack_plant` (plant_c.c's end): the two calls a fast run makes
+once a period go through it (`Recorder.period`, `Recorder.period_q`), since ctypes' argument conversion
+and libffi set-up per call cost more than the firmware step between them; everything else uses ctypes.
 """
 from __future__ import annotations
 

@@ -312,17 +312,21 @@ def _run_c_plant_q(ctl: ControllerSide, sim: PlantSide) -> None:
     dll.ddp_quantize_meas(pr, _field_address(r, "meas_q"), _field_address(r, "frac"))
     r.k = 0
     m, period_q, arg, ref = r.meas_q, cr.period_q, cr.arg, tr.ref_q
-    zq = list(map(PoseQ, xs, ys, ths))  # N+1 records made once, as in _run_c_plant: no per-step stores
+    z0, z1 = PoseQ(xs[0], ys[0], ths[0]), PoseQ()  # Z_d(k) and Z_d(k+1), as the MCU's receive buffers
     if tr.law is None:  # Tracker.step_q without the outer loop is refgen, then controller: one call fewer
         ref_step, ctl_step = tr.refgen.step_q, tr.ctl.step_q
-        for z0, z1 in zip(zq, zq[1:]):
+        for x, y, th in zip(xs[1:], ys[1:], ths[1:]):
+            z1.x, z1.y, z1.theta = x, y, th
             out = ctl_step(m, ref_step(z0, z1))
             period_q(arg, out.v_r, out.v_l, ref.w_r, ref.w_l)
+            z0, z1 = z1, z0
     else:
         step = tr.step_q
-        for z0, z1 in zip(zq, zq[1:]):
+        for x, y, th in zip(xs[1:], ys[1:], ths[1:]):
+            z1.x, z1.y, z1.theta = x, y, th
             out = step(m, None, z0, z1)
             period_q(arg, out.v_r, out.v_l, ref.w_r, ref.w_l)
+            z0, z1 = z1, z0
     sim.k = sc.n_steps
 
 

@@ -111,7 +111,10 @@ def sim_speed(repeat: int) -> Section:
             "the C plant is driven as the C firmware's `ddt_tracker_step` is: integers across the boundary "
             "(`Tracker.step_q`), the desired poses quantized once a run, the measurement quantized and the volts "
             "dequantized inside the plant's C call a period (`ddp_period_q`; the conversions of firmware_py/fixed.py, "
-            "bit for bit, tests/test_plant.py); the firmware's own arithmetic runs in Python." +
+            "bit for bit, tests/test_plant.py); the firmware's own arithmetic runs in Python. The plant's per-period "
+            "call goes through the plant library's own CPython extension entry (built into the same .so where "
+            "Python's headers are at hand; ctypes otherwise, the same C, tests/test_plant.py): ctypes' argument "
+            "conversion and libffi set-up cost more than the firmware's LQR step." +
             ("" if c_plant else f" (C plant unavailable here: {cplant.why()}; the Python plant ran)"))
     sec.add("  Why a C plant and not numba: the project already builds host C with its toolchain and binds it with "
             "ctypes (codegen/cbuild), so it adds no dependency and no JIT warm-up to every process (numba's import "
@@ -179,6 +182,7 @@ def sim_speed(repeat: int) -> Section:
 
 
 SWEEP_NS = (10, 100, 1000)
+SWEEP_REPEAT_MAX_N = 100  # the sweeps up to this size are repeated (--repeat) and the fastest kept
 SWEEP_TARGET = 1.8  # issue 16: 2 workers >= 1.8x on N >= 100 (two idle cores)
 
 
@@ -232,19 +236,26 @@ def sweep_scaling(args) -> Section:
             "the two sweeps of a row and averaged: 2.0 on two idle cores, less when other processes hold a core; on a "
             "machine whose load changes within the sweep's seconds it is a rough guide (vs floor can exceed 1). "
             "**vs floor**: the sweep's speed-up divided by it, how much of the parallelism the machine offered at "
-            "that moment the sweep used.")
+            "that moment the sweep used. " +
+            (f"Each sweep of N <= {SWEEP_REPEAT_MAX_N} ran {reps} times, 1 and 2 workers in turn, and the row is "
+             "its fastest run (wall time; timeit's convention: the least disturbed run), the floor the mean over "
+             "all of them; N = 1000 ran once each." if reps > 1 else "Each sweep ran once."))
     sec.add("")
     sec.add("| runs N | workers | wall s | runs/s (wall) | CPU s | CPU ms / run | speed-up (wall) vs 1 worker | "
             "machine floor | vs floor |")
     sec.add("|---|---|---|---|---|---|---|---|---|")
     worst = None
+    reps = 1 if getattr(args, "quick", False) else max(1, getattr(args, "repeat", 1))
     for n in ns:
         spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
         floors = [parallel_floor()]
-        res = []
-        for jobs in (1, 2):
-            res.append(sweep.run_sweep(cfg, spec, jobs))
-            floors.append(parallel_floor())  # between the sweeps and after them: the floor brackets both
+        res: list = [None, None]
+        for _ in range(reps if n <= SWEEP_REPEAT_MAX_N else 1):
+            for j, jobs in enumerate((1, 2)):  # 1 and 2 workers in turn, each repeat: both see the same load
+                r = sweep.run_sweep(cfg, spec, jobs)
+                if res[j] is None or r.wall_time < res[j].wall_time:
+                    res[j] = r
+                floors.append(parallel_floor())  # between the sweeps and after them: the floor brackets both
         up, fl = res[0].wall_time / res[1].wall_time, sum(floors) / len(floors)
         if n >= 100:
             worst = up if worst is None else min(worst, up)

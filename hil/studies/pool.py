@@ -8,6 +8,7 @@ the executor's atexit join (which waits for a worker blocked in its queue) is le
 from __future__ import annotations
 
 import contextlib
+import gc
 import signal
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -46,11 +47,15 @@ def _stop(pool: ProcessPoolExecutor) -> None:
 
 @contextlib.contextmanager
 def _spawning() -> Iterator[None]:
-    """A worker forked here starts with SIGINT/SIGTERM blocked until its initializer has set them."""
+    """A worker forked here starts with SIGINT/SIGTERM blocked until its initializer has set them, and
+    with the parent's objects frozen (gc.freeze, as the gc docs advise before a fork): a worker's
+    collections then neither walk the inherited heap nor, by touching it, copy its pages."""
     old = signal.pthread_sigmask(signal.SIG_BLOCK, DEFERRED)
+    gc.freeze()
     try:
         yield
     finally:
+        gc.unfreeze()
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 

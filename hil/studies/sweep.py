@@ -35,7 +35,7 @@ from ddtrack.hil.studies.pool import pool_map
 SWEPT = ("J", "B", "Ra", "La", "km", "kb")
 QUANTILES = (0.0, 0.05, 0.25, 0.5, 0.75, 0.95, 1.0)
 MAX_CHUNK = 50  # runs per task at most: a lost worker loses little, progress stays live
-CHUNKS_PER_WORKER = 4  # tasks per worker: the workers finish together even when one is slowed
+GUIDED = 2  # with workers, a chunk is 1/(GUIDED workers) of the runs not yet planned: large first, 1 run last
 MIN_RUNS_PER_WORKER = 4  # a worker is started only for at least this many runs (a run: ~10-30 ms)
 
 
@@ -143,13 +143,22 @@ class SweepResult:
 
 
 def plan(spec: SweepSpec, jobs: int) -> tuple[int, list[Chunk]]:
-    """(workers, chunks): no more workers than the runs repay, about CHUNKS_PER_WORKER chunks each
-    (in this process, about 20 chunks: they only pace the progress bar)."""
+    """(workers, chunks): no more workers than the runs repay. In this process, about 20 equal chunks
+    (they only pace the progress bar). With workers, guided chunks: each 1/(GUIDED workers) of the runs
+    still unplanned (at most MAX_CHUNK), so they shrink to single runs at the end and the workers finish
+    within about one run of each other, however unevenly a shared machine slows them."""
     pairs = [(c, i) for c in spec.controllers for i in range(spec.runs)]
-    workers = max(1, min(jobs, len(pairs) // MIN_RUNS_PER_WORKER))
-    per = CHUNKS_PER_WORKER * workers if workers > 1 else 20
-    size = max(1, min(MAX_CHUNK, math.ceil(len(pairs) / per)))
-    return workers, [pairs[a:a + size] for a in range(0, len(pairs), size)]
+    n = len(pairs)
+    workers = max(1, min(jobs, n // MIN_RUNS_PER_WORKER))
+    if workers == 1:
+        size = max(1, min(MAX_CHUNK, math.ceil(n / 20)))
+        return workers, [pairs[a:a + size] for a in range(0, n, size)]
+    chunks, a = [], 0
+    while a < n:
+        size = max(1, min(MAX_CHUNK, math.ceil((n - a) / (GUIDED * workers))))
+        chunks.append(pairs[a:a + size])
+        a += size
+    return workers, chunks
 
 
 def _cpu_seconds() -> float:
