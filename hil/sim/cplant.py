@@ -78,7 +78,8 @@ def _py_flags() -> tuple[str, ...]:
     """The flags that also make the library this Python's extension module `_ddtrack_plant` (the per-period
     calls without ctypes, plant_c.c's end), or () where this Python has no headers."""
     inc = sysconfig.get_paths().get("include")
-    return ("-DDDP_PYTHON_MODULE", f"-I{inc}") if inc and (Path(inc) / "Python.h").is_file() else ()
+    ok = inc and (Path(inc) / "Python.h").is_file()
+    return ("-std=c11", "-DDDP_PYTHON_MODULE", f"-I{inc}") if ok else ()  # newer Python headers want C11
 
 
 def _build(dest: Path, cc: str) -> None:

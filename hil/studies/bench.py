@@ -11,6 +11,14 @@ sin/cos alone about 2 us), the LQR's step_q 2.9 us, the PID's 5.4 us; the float 
 6.5 us; the nlsys peer about 100-150 us. What is left is the integer arithmetic itself: the int64
 products are multi-digit Python ints, each operation an allocation (cProfile and line_profiler: no
 call, conversion or attribute chain stands out any more).
+
+Instructions a period (valgrind callgrind over one run_case, circle / Test 2, 3000 periods; load-independent,
+December 2026, issue 16): lqr fixed 62.7k before, 59.0k after the plant's per-period call left ctypes
+(ctypes' argument conversion and libffi: 3.3k a call, the extension entry 0.24k; the C plant itself
+14.7k, a quarter of the period, most of it libm's sin and cos); pid fixed 70.6k -> 65.0k. What is
+left is the interpreter on integer arithmetic: allocating and freeing the multi-digit results
+(obmalloc about 6k a period) and comparisons against the int32 bounds, which are two-digit ints and
+so never take the interpreter's small-int fast path.
 """
 from __future__ import annotations
 
