@@ -231,6 +231,7 @@ def sweep_scaling(args) -> Section:
     ns = SWEEP_NS[:2] if args.quick else SWEEP_NS
     c = cfg.robot_set("calibrated")
     d = design(c)
+    reps = 1 if getattr(args, "quick", False) else max(1, getattr(args, "repeat", 1))
     sc = scenarios.build(c, "circle", 2)
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(10):
@@ -253,7 +254,6 @@ def sweep_scaling(args) -> Section:
             "machine floor | vs floor |")
     sec.add("|---|---|---|---|---|---|---|---|---|")
     worst = None
-    reps = 1 if getattr(args, "quick", False) else max(1, getattr(args, "repeat", 1))
     for n in ns:
         spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
         floors = [parallel_floor()]
