@@ -40,38 +40,18 @@ class LqrControllerQ(StateFeedbackQ):
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         c_ff, k0, k1, k2, k3, k4, k5, k6, k7, ipw, ipw_sh, ipw_r, acc_sh, acc_r, lim, lo, hi = self._c
         w_r, w_l = r.w_r, r.w_l
-        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
-        # costs more than the two tests)
+        # sat32 inline (a call costs more than the test), its bounds as locals (cheaper than globals):
+        # x if lo <= x <= hi else (hi if x > 0 else lo)
         e0 = w_r - m.w_r
-        if e0 > hi:
-            e0 = hi
-        elif e0 < lo:
-            e0 = lo
+        e0 = e0 if lo <= e0 <= hi else (hi if e0 > 0 else lo)
         e1 = w_l - m.w_l
-        if e1 > hi:
-            e1 = hi
-        elif e1 < lo:
-            e1 = lo
-        e2 = (ipw * w_r + ipw_r) >> ipw_sh  # I_d,r
-        if e2 > hi:
-            e2 = hi
-        elif e2 < lo:
-            e2 = lo
-        e2 -= m.i_r
-        if e2 > hi:
-            e2 = hi
-        elif e2 < lo:
-            e2 = lo
-        e3 = (ipw * w_l + ipw_r) >> ipw_sh  # I_d,l
-        if e3 > hi:
-            e3 = hi
-        elif e3 < lo:
-            e3 = lo
-        e3 -= m.i_l
-        if e3 > hi:
-            e3 = hi
-        elif e3 < lo:
-            e3 = lo
+        e1 = e1 if lo <= e1 <= hi else (hi if e1 > 0 else lo)
+        e2 = (ipw * w_r + ipw_r) >> ipw_sh
+        e2 = (e2 if lo <= e2 <= hi else (hi if e2 > 0 else lo)) - m.i_r
+        e2 = e2 if lo <= e2 <= hi else (hi if e2 > 0 else lo)
+        e3 = (ipw * w_l + ipw_r) >> ipw_sh
+        e3 = (e3 if lo <= e3 <= hi else (hi if e3 > 0 else lo)) - m.i_l
+        e3 = e3 if lo <= e3 <= hi else (hi if e3 > 0 else lo)
         u_r = (c_ff * w_r + k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + acc_r) >> acc_sh
         u_l = (c_ff * w_l + k4 * e0 + k5 * e1 + k6 * e2 + k7 * e3 + acc_r) >> acc_sh
         status = STATUS_OK

@@ -52,45 +52,24 @@ class PidWheelQ:
         kd, kd_sh, kd_r, kp, i_lsh, n, acc_sh, acc_r, u_max, u_min, ki_ts, ki_sh, ki_r, n_ts, nts_sh, nts_r, lo, hi = \
             self._c
         integ, filt = self.integ, self.filt
-        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
-        # costs more than the two tests)
+        # sat32 inline (a call costs more than the test), its bounds as locals (cheaper than globals):
+        # x if lo <= x <= hi else (hi if x > 0 else lo)
         x = (kd * e + kd_r) >> kd_sh
-        if x > hi:
-            x = hi
-        elif x < lo:
-            x = lo
+        x = x if lo <= x <= hi else (hi if x > 0 else lo)
         dx = x - filt
-        if dx > hi:
-            dx = hi
-        elif dx < lo:
-            dx = lo
+        dx = dx if lo <= dx <= hi else (hi if dx > 0 else lo)
         u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
         u = u_max if u_raw > u_max else (u_min if u_raw < u_min else u_raw)
         sat = u != u_raw
         self.saturated = sat
         di = (ki_ts * e + ki_r) >> ki_sh
-        if di > hi:
-            di = hi
-        elif di < lo:
-            di = lo
+        di = di if lo <= di <= hi else (hi if di > 0 else lo)
         if not (sat and ((di > 0 and u_raw > 0) or (di < 0 and u_raw < 0))):
             x = integ + di
-            if x > hi:
-                x = hi
-            elif x < lo:
-                x = lo
-            self.integ = x
+            self.integ = x if lo <= x <= hi else (hi if x > 0 else lo)
         x = (n_ts * dx + nts_r) >> nts_sh
-        if x > hi:
-            x = hi
-        elif x < lo:
-            x = lo
-        x += filt
-        if x > hi:
-            x = hi
-        elif x < lo:
-            x = lo
-        self.filt = x
+        x = filt + (x if lo <= x <= hi else (hi if x > 0 else lo))
+        self.filt = x if lo <= x <= hi else (hi if x > 0 else lo)
         return u
 
 

@@ -120,40 +120,25 @@ class RefGenQ:
 
     def step_q(self, p0: PoseQ, p1: PoseQ) -> WheelRefQ:
         d_sh, d_r, f, f_r, a_lin, lin_sh, lin_r, a_rot, rot_sh, rot_r, lo, hi = self._c
-        # sat32 inline, as `if x > hi: x = hi elif x < lo: x = lo` (a call, or a conditional expression,
-        # costs more than the two tests)
+        # sat32 inline (a call costs more than the test), its bounds as locals (cheaper than globals):
+        # x if lo <= x <= hi else (hi if x > 0 else lo)
         dx = (p1.x - p0.x + d_r) >> d_sh
-        if dx > hi:
-            dx = hi
-        elif dx < lo:
-            dx = lo
+        dx = dx if lo <= dx <= hi else (hi if dx > 0 else lo)
         dy = (p1.y - p0.y + d_r) >> d_sh
-        if dy > hi:
-            dy = hi
-        elif dy < lo:
-            dy = lo
+        dy = dy if lo <= dy <= hi else (hi if dy > 0 else lo)
         s, c = self._sincos(p0.theta)
         disp = (c * dx + s * dy + f_r) >> f
-        if disp > hi:
-            disp = hi
-        elif disp < lo:
-            disp = lo
+        disp = disp if lo <= disp <= hi else (hi if disp > 0 else lo)
         lin = (a_lin * disp + lin_r) >> lin_sh
-        if lin > hi:
-            lin = hi
-        elif lin < lo:
-            lin = lo
+        lin = lin if lo <= lin <= hi else (hi if lin > 0 else lo)
         dth = ((p1.theta - p0.theta + HALF_TURN) & 0xFFFFFFFF) - HALF_TURN  # wrap_bam
         rot = (a_rot * dth + rot_r) >> rot_sh
-        if rot > hi:
-            rot = hi
-        elif rot < lo:
-            rot = lo
+        rot = rot if lo <= rot <= hi else (hi if rot > 0 else lo)
         out = self.out_q
         w = lin + rot
-        out.w_r = hi if w > hi else (lo if w < lo else w)
+        out.w_r = w if lo <= w <= hi else (hi if w > 0 else lo)
         w = lin - rot
-        out.w_l = hi if w > hi else (lo if w < lo else w)
+        out.w_l = w if lo <= w <= hi else (hi if w > 0 else lo)
         return out
 
     def step(self, zd_now: Pose, zd_next: Pose) -> WheelRef:

@@ -61,17 +61,10 @@ class WheelPairQ:
     def step_q(self, m: MeasurementQ, r: WheelRefQ) -> VoltagesQ:
         out, right, left = self.out_q, self.right, self.left
         e_r = r.w_r - m.w_r
-        if e_r > HI:  # sat32 inline (a call costs more than the test)
-            e_r = HI
-        elif e_r < LO:
-            e_r = LO
         e_l = r.w_l - m.w_l
-        if e_l > HI:
-            e_l = HI
-        elif e_l < LO:
-            e_l = LO
-        out.v_r = right.step(e_r)
-        out.v_l = left.step(e_l)
+        # sat32 inline (a call costs more than the test)
+        out.v_r = right.step(e_r if LO <= e_r <= HI else (HI if e_r > 0 else LO))
+        out.v_l = left.step(e_l if LO <= e_l <= HI else (HI if e_l > 0 else LO))
         out.status = STATUS_SATURATED if (right.saturated or left.saturated) else STATUS_OK
         return out
 
