@@ -132,37 +132,61 @@ def _lut_seed_case(task: tuple) -> tuple:
     return traj, test, seed, ex, lu
 
 
-def lut_seeds(cfg, param_set: str, n: int, jobs: int | None) -> list[dict]:
-    """The FLC LUT path against the exact path on the six paper cases over n noise realisations
-    (seeds noise_seed + 1 .. noise_seed + n): the spread of the exact path's EM itself, and the
-    paired LUT/exact ratio per seed (mean, its standard error, range)."""
+BOOT = 10_000  # bootstrap resamples for the seed study's confidence intervals
+
+
+def seed_stats(ex, lu, boot: int = BOOT, rng_seed: int = 0) -> dict:
+    """Paired LUT/exact statistics over noise realisations: mean +- standard error of the ratio, and the
+    heavy-tail-safe ones: the median of the paired log ratios and the ratio of the mean EMs, each with a
+    95 % percentile-bootstrap interval (seeds resampled in pairs, a fixed generator: reproducible)."""
+    ex, lu = np.asarray(ex, float), np.asarray(lu, float)
+    ratio = lu / ex - 1
+    lr = np.log(lu / ex)
+    n = ex.size
+    b = np.random.default_rng(rng_seed).integers(0, n, (boot, n))
+    med = np.expm1(np.percentile(np.median(lr[b], axis=1), [2.5, 97.5]))
+    rom = np.percentile(lu[b].mean(axis=1) / ex[b].mean(axis=1) - 1, [2.5, 97.5])
+    return {"n": int(n), "exact_mean": float(ex.mean()),
+            "exact_rel_sd": float(ex.std(ddof=1) / ex.mean()) if n > 1 else 0.0,
+            "ratio_mean": float(ratio.mean()),
+            "ratio_se": float(ratio.std(ddof=1) / np.sqrt(n)) if n > 1 else 0.0,
+            "ratio_median": float(np.median(ratio)),
+            "log_median": float(np.expm1(np.median(lr))), "log_median_ci": [float(med[0]), float(med[1])],
+            "mean_ratio": float(lu.mean() / ex.mean() - 1), "mean_ratio_ci": [float(rom[0]), float(rom[1])],
+            "ratio_min": float(ratio.min()), "ratio_max": float(ratio.max()),
+            "within_2pct": int(np.sum(np.abs(ratio) <= 0.02))}
+
+
+def lut_seeds(cfg, param_set: str, n: int, jobs: int | None, start: int = 1, cases=None) -> list[dict]:
+    """The FLC LUT path against the exact path on the six paper cases (or `cases`, (trajectory, test)
+    pairs) over n noise realisations (seeds noise_seed + start .. noise_seed + start + n - 1): the spread
+    of the exact path's EM itself, and the paired LUT/exact statistics of `seed_stats`."""
     base = cfg.scenario.noise_seed
-    tasks = [(cfg, param_set, tr, te, base + 1 + k) for tr in TRAJECTORIES for te in TESTS for k in range(n)]
+    cases = list(cases) if cases is not None else [(tr, te) for tr in TRAJECTORIES for te in TESTS]
+    tasks = [(cfg, param_set, tr, te, base + start + k) for tr, te in cases for k in range(n)]
     jobs = jobs or os.cpu_count() or 1
     res = list(map(_lut_seed_case, tasks)) if jobs <= 1 else list(pool_map(_lut_seed_case, tasks, jobs))
     rows = []
-    for tr in TRAJECTORIES:
-        for te in TESTS:
-            ex = np.array([r[3] for r in res if r[:2] == (tr, te)])
-            lu = np.array([r[4] for r in res if r[:2] == (tr, te)])
-            ratio = lu / ex - 1
-            rows.append({"trajectory": tr, "test": te, "n": int(ex.size), "exact_mean": float(ex.mean()),
-                         "exact_rel_sd": float(ex.std(ddof=1) / ex.mean()) if ex.size > 1 else 0.0,
-                         "ratio_mean": float(ratio.mean()),
-                         "ratio_se": float(ratio.std(ddof=1) / np.sqrt(ratio.size)) if ratio.size > 1 else 0.0,
-                         "ratio_min": float(ratio.min()), "ratio_max": float(ratio.max()),
-                         "within_2pct": int(np.sum(np.abs(ratio) <= 0.02))})
+    for tr, te in cases:
+        ex = [r[3] for r in res if r[:2] == (tr, te)]
+        lu = [r[4] for r in res if r[:2] == (tr, te)]
+        rows.append({"trajectory": tr, "test": te, **seed_stats(ex, lu)})
     return rows
 
 
 def lut_seeds_text(rows: list[dict]) -> str:
-    out = ["FLC LUT vs exact path (fixed point), closed-loop EM over noise realisations:", "",
+    out = ["FLC LUT vs exact path (fixed point), closed-loop EM over noise realisations (paired per seed;",
+           "[a, b]: 95 % bootstrap intervals):", "",
            f"{'trajectory':10s} {'test':>4s} {'seeds':>5s} {'EM exact':>9s} {'sd/mean':>8s} "
-           f"{'LUT/exact-1':>12s} {'+-se':>7s} {'min':>8s} {'max':>8s} {'|.|<=2%':>8s}"]
+           f"{'LUT/exact-1':>12s} {'+-se':>7s} {'median':>8s} {'median log ratio':>24s} "
+           f"{'ratio of mean EMs':>25s} {'min':>8s} {'max':>8s} {'|.|<=2%':>8s}"]
     for r in rows:
+        lo, hi = r["log_median_ci"]
+        mlo, mhi = r["mean_ratio_ci"]
         out.append(f"{r['trajectory']:10s} {r['test']:4d} {r['n']:5d} {r['exact_mean']:9.4g} {r['exact_rel_sd']:8.1%} "
-                   f"{r['ratio_mean']:+12.2%} {r['ratio_se']:7.2%} {r['ratio_min']:+8.1%} {r['ratio_max']:+8.1%} "
-                   f"{r['within_2pct']:5d}/{r['n']}")
+                   f"{r['ratio_mean']:+12.2%} {r['ratio_se']:7.2%} {r['ratio_median']:+8.2%} "
+                   f"{r['log_median']:+7.2%} [{lo:+6.2%}, {hi:+6.2%}] {r['mean_ratio']:+7.2%} [{mlo:+6.2%}, {mhi:+6.2%}] "
+                   f"{r['ratio_min']:+8.1%} {r['ratio_max']:+8.1%} {r['within_2pct']:5d}/{r['n']}")
     return "\n".join(out)
 
 
