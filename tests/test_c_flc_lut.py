@@ -4,6 +4,7 @@ bounds re-checked cell by cell), the table budget, and the closed-loop EM agains
 """
 from __future__ import annotations
 
+import math
 import shutil
 
 import numpy as np
@@ -107,3 +108,42 @@ def test_fixed_lut_seeds_command(capsys, cfg, cal_design):
         lu = run_case(cal_design, sc, "flc", "fixed", flc_path="lut").metrics.em
     r = next(r for r in rows if (r["trajectory"], r["test"]) == ("s", 2))
     assert r["n"] == 1 and r["exact_mean"] == ex and r["ratio_mean"] == r["ratio_min"] == lu / ex - 1
+
+
+def test_seed_stats_against_independent_oracles():
+    """`seed_stats`: the point statistics against the standard library, the bootstrap intervals against
+    scipy.stats.bootstrap (paired percentile intervals; both resample, so they agree to a part of the width)."""
+    import statistics
+
+    from ddtrack.hil.studies.fixed import seed_stats
+    from scipy import stats
+
+    rng = np.random.default_rng(7)
+    ex = rng.lognormal(2.0, 0.5, 80)
+    lu = ex * np.exp(rng.standard_t(2, 80) * 0.05 + 0.01)  # heavy-tailed paired ratios
+    r = seed_stats(ex, lu)
+    assert r["n"] == 80
+    assert r["log_median"] == pytest.approx(math.expm1(statistics.median([math.log(b / a) for a, b in zip(ex, lu)])))
+    assert r["ratio_median"] == pytest.approx(statistics.median([b / a - 1 for a, b in zip(ex, lu)]))
+    assert r["mean_ratio"] == pytest.approx(math.fsum(lu) / math.fsum(ex) - 1)
+    assert r["ratio_se"] == pytest.approx(statistics.stdev([b / a - 1 for a, b in zip(ex, lu)]) / math.sqrt(80))
+    med = stats.bootstrap((np.log(lu / ex),), np.median, n_resamples=10_000, method="percentile",
+                          random_state=1).confidence_interval
+    rom = stats.bootstrap((ex, lu), lambda a, b: np.mean(b) / np.mean(a) - 1, paired=True, vectorized=False,
+                          n_resamples=4000, method="percentile", random_state=1).confidence_interval
+    for got, want in ((r["log_median_ci"], np.expm1([med.low, med.high])), (r["mean_ratio_ci"], [rom.low, rom.high])):
+        width = want[1] - want[0]
+        assert got[0] < got[1] and abs(got[0] - want[0]) < 0.15 * width and abs(got[1] - want[1]) < 0.15 * width
+
+
+def test_lut_seed_distribution_on_the_s_shape(cfg):
+    """Where the closed loop is not chaotic (the S-shape: the exact path's EM varies 16 to 31 % over seeds, not
+    50 %), the LUT path matches the exact path per realisation and in distribution over 20 seeds. A LUT with a
+    3 % gain error fails all three (1 and 3 of 20 within 2 %, median +5.0 %: docs/c_export.md)."""
+    from ddtrack.hil.studies.fixed import lut_seeds
+
+    for r in lut_seeds(cfg, "calibrated", 20, 1, cases=[("s", 1), ("s", 2)]):
+        assert r["n"] == 20
+        assert r["within_2pct"] >= 18, r
+        assert abs(r["log_median"]) <= 0.01, r
+        assert abs(r["mean_ratio"]) <= 0.02, r
