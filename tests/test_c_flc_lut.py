@@ -139,7 +139,7 @@ def test_seed_stats_against_independent_oracles():
 def test_lut_seed_distribution_on_the_s_shape(cfg):
     """Where the closed loop is not chaotic (the S-shape: the exact path's EM varies 16 to 31 % over seeds, not
     50 %), the LUT path matches the exact path per realisation and in distribution over 20 seeds. A LUT with a
-    3 % gain error fails all three (1 and 3 of 20 within 2 %, median +5.0 %: docs/c_export.md)."""
+    3 % gain error fails (1 and 3 of 20 within 2 %, median +5.0 % on S 1: docs/c_export.md)."""
     from ddtrack.hil.studies.fixed import lut_seeds
 
     for r in lut_seeds(cfg, "calibrated", 20, 1, cases=[("s", 1), ("s", 2)]):

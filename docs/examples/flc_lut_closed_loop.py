@@ -13,11 +13,13 @@ Over noise realisations (paired with the exact path on the same seed; `seed_stat
   (the LUT step's roundings, the int16 node quantization, the bilinear interpolation, the exact path's own error);
 - visited CASES START N: the LUT path with a 37 x 37 int16 table fitted by least squares to the exact path's
   output on the states of `decompose` (seeds 1..4), evaluated on other seeds (a weak pull to the surface's node
-  values where no state falls).
+  values where no state falls);
+- lut-gain G: the LUT path with its output x G on the S-shape, seeds 1..20 (what tests/test_c_flc_lut.py's S-shape
+  check sees for a LUT with a gain error).
 
 Run: python docs/examples/flc_lut_closed_loop.py [where] [perturb] [grids]   (all three without arguments)
      python docs/examples/flc_lut_closed_loop.py seeds circle:2,eight:1 101 100 | perturb-seeds circle:2 1 100
-     python docs/examples/flc_lut_closed_loop.py decompose | visited circle:2,eight:1 101 100
+     python docs/examples/flc_lut_closed_loop.py decompose | visited circle:2,eight:1 101 100 | lut-gain 0.97
 The seed study over the six cases is a command: ddtrack fixed --no-lut-bound --lut-seeds 100 --jobs 2
 """
 import bisect
@@ -284,15 +286,27 @@ def visited(cases, start, n):
                   f"mean EMs {r['mean_ratio']:+.2%} {_ci(r['mean_ratio_ci'])}, within 2 %: {r['within_2pct']}/{r['n']}")
 
 
+def lut_gain(g):
+    orig = flc_fixed.FlcWheelQ.infer_lut
+    flc_fixed.FlcWheelQ.infer_lut = lambda self, e, de: int(round(orig(self, e, de) * float(g)))
+    try:
+        print(f"LUT output x {g}:")
+        print(lut_seeds_text(lut_seeds(config.load(), "calibrated", 20, 1, cases=[("s", 1), ("s", 2)])))
+    finally:
+        flc_fixed.FlcWheelQ.infer_lut = orig
+
+
 if __name__ == "__main__":
     args = sys.argv[1:] or ["where", "perturb", "grids"]
     print("cases: " + " ".join(f"{tr}/{te}" for tr, te in CASES))
     parts = {"where": where, "perturb": perturb, "grids": grids, "decompose": decompose}
-    with_args = {"seeds": seeds, "perturb-seeds": perturb_seeds, "visited": visited}
+    with_args = {"seeds": (seeds, 3), "perturb-seeds": (perturb_seeds, 3), "visited": (visited, 3),
+                 "lut-gain": (lut_gain, 1)}
     while args:
         a = args.pop(0)
         if a in with_args:
-            with_args[a](*args[:3])
-            args = args[3:]
+            f, k = with_args[a]
+            f(*args[:k])
+            args = args[k:]
         else:
             parts[a]()
