@@ -77,7 +77,9 @@ def test_table_budget(cal_design):
 
 
 @pytest.mark.xfail(strict=True, reason="issue 12: on one noise realisation the closed-loop EM of this FLC is "
-                                       "chaotic (docs/c_export.md): circle/Test 2 -5.65 %, eight/Test 1 -3.60 %")
+                                       "chaotic (docs/c_export.md: any per-step perturbation of the LUT's size puts "
+                                       "about 3/4 of the realisations outside 2 %): circle/Test 2 -5.65 %, "
+                                       "eight/Test 1 -3.60 %")
 def test_closed_loop_em_within_2_percent_of_exact(cal_design):
     d = cal_design
     worst = 0.0
