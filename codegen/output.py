@@ -145,11 +145,13 @@ def _in_importlib(frame) -> bool:
 
 
 def _on_signal(signum, frame) -> None:
-    if not _PENDING:
+    in_import = _in_importlib(frame)
+    first = not _PENDING
+    if first:
         _PENDING.append(signum)
-        signal.setitimer(signal.ITIMER_REAL, REPEAT_S, REPEAT_S)
-    if _in_importlib(frame):
-        signal.setitimer(signal.ITIMER_REAL, RETRY_S, REPEAT_S)
+    if first or in_import:  # one timer setting; inside importlib the raise waits only RETRY_S
+        signal.setitimer(signal.ITIMER_REAL, RETRY_S if in_import else REPEAT_S, REPEAT_S)
+    if in_import:
         return
     _raise_for(_PENDING[0])
 
