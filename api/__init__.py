@@ -35,6 +35,7 @@ if "ddtrack.hil.cli" in _sys.orig_argv[1:3] or _os.path.basename(_sys.orig_argv[
     _signal.signal(_signal.SIGINT, _early_exit)
     _signal.signal(_signal.SIGTERM, _early_exit)
 
+import importlib as _importlib  # noqa: E402
 from pathlib import Path  # noqa: E402
 from typing import TYPE_CHECKING  # noqa: E402
 
@@ -43,6 +44,11 @@ from ddtrack.codegen.cbuild import SIM_ARITHMETICS as ARITHMETICS  # noqa: E402 
 from ddtrack.firmware.signals import Measurement, Pose, Voltages, WheelRef  # noqa: E402
 from ddtrack.hil.cli.main import package_version  # noqa: E402
 
+# Name -> module, loaded on first use (PEP 562): the parameter file's module is more than `ddtrack --help` needs.
+_LAZY = {
+    "CONTROLLERS": "ddtrack.codegen.config", "TESTS": "ddtrack.codegen.config",
+    "TRAJECTORIES": "ddtrack.codegen.config", "Config": "ddtrack.codegen.config",
+}
 if TYPE_CHECKING:
     from ddtrack.codegen.config import CONTROLLERS, TESTS, TRAJECTORIES, Config
     from ddtrack.codegen.design import Design
@@ -51,19 +57,21 @@ if TYPE_CHECKING:
 
 
 def __getattr__(name: str):
-    # `__version__` on first use: importlib.metadata costs a tenth of a second that every command would pay.
-    if name == "__version__":
+    if name == "__version__":  # asked for each time: importlib.metadata costs a tenth of a second
         return package_version()
-    if name in ("CONTROLLERS", "TESTS", "TRAJECTORIES", "Config"):  # the parameter file's module: on first use
-        from ddtrack.codegen import config
-        value = getattr(config, name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'ddtrack' has no attribute {name!r}")
+    if name not in _LAZY:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    globals()[name] = value = getattr(_importlib.import_module(_LAZY[name]), name)  # later lookups skip this
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_LAZY, "__version__"})
 
 
 PARAM_SETS = ("calibrated", "printed")
 
+# Every public name, the lazy ones of _LAZY included (tests/test_startup.py checks the two agree with __dir__).
 __all__ = [
     "__version__", "load_params", "design", "scenario", "run", "controllers",
     "Config", "Measurement", "Pose", "Voltages", "WheelRef",

@@ -42,3 +42,56 @@ def test_simulate_and_hil_node_skip_python_control_when_the_design_is_cached(env
     node, mods = _imported(["hil", "controller", "--interface", "virtual", "--trajectory", "s"], env)
     assert node.returncode == 2 and node.stderr.strip().splitlines()[-1].startswith("ddtrack: error: ")
     assert "control" not in mods
+
+
+LAZY_PACKAGES = ("ddtrack", "ddtrack.firmware")
+
+
+@pytest.mark.parametrize("package", LAZY_PACKAGES)
+def test_lazy_names_are_listed_and_agree_with_all(package):
+    # Before any lazy name is used: dir() already lists them, __all__ names only what dir() lists, and every
+    # name of _LAZY is public; then each one resolves to the object of the module the table names.
+    code = f"""
+import importlib, sys
+pkg = importlib.import_module({package!r})
+lazy = dict(pkg._LAZY)
+assert not [m for m in set(lazy.values()) if m in sys.modules and m != "ddtrack.firmware.params"], "loaded early"
+assert set(lazy) <= set(dir(pkg)) and set(pkg.__all__) <= set(dir(pkg)) and set(lazy) <= set(pkg.__all__)
+for name, module in lazy.items():
+    assert getattr(pkg, name) is getattr(sys.modules[module] if module in sys.modules else
+                                         importlib.import_module(module), name), name
+assert all(getattr(pkg, n) is not None for n in pkg.__all__)
+try:
+    pkg.no_such_name
+except AttributeError as exc:
+    assert {package!r} in str(exc)
+else:
+    raise AssertionError("no AttributeError")
+print("ok")
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert res.returncode == 0 and res.stdout.strip() == "ok", res.stderr
+
+
+@pytest.mark.parametrize("kind, arith, cls, module", [
+    ("lqr", "fixed", "LqrControllerQ", "lqr_fixed"), ("pid", "float", "PidController", "pid"),
+    ("flc", "fixed", "FlcControllerQ", "flc_fixed"), ("lqgi", "float", "LqgController", "lqg")])
+def test_make_controller_loads_only_the_module_of_its_kind(cal_design, tmp_path, kind, arith, cls, module):
+    import pickle
+
+    frozen = tmp_path / "firmware.pickle"
+    frozen.write_bytes(pickle.dumps(cal_design.firmware))
+    code = f"""
+import pickle, sys
+from ddtrack.firmware import _LAZY, make_controller, make_refgen
+params = pickle.loads(open({str(frozen)!r}, "rb").read())
+before = set(sys.modules)
+ctrl = make_controller({kind!r}, params, {arith!r})
+ref = make_refgen(params, {arith!r})
+controllers = {{m for n, m in _LAZY.items() if n.endswith(("Controller", "ControllerQ"))}}
+print(type(ctrl).__name__, type(ref).__name__, ",".join(sorted(controllers & (set(sys.modules) - before))))
+"""
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert res.returncode == 0, res.stderr
+    q = "Q" if arith == "fixed" else ""
+    assert res.stdout.split() == [cls, "RefGen" + q, "ddtrack.firmware." + module]
