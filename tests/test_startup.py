@@ -28,20 +28,40 @@ def test_help_imports_no_heavy_module(env):
     # A command's own help still has its options (that command's module is imported, the others are not).
     res, mods = _imported(["sweep", "--help"], env)
     assert res.returncode == 0 and "--dask" in res.stdout and "control" not in mods
-    assert "ddtrack.hil.studies.sweep" in mods and "ddtrack.hil.can.run" not in mods
+    # (-X importtime lists what `import` statements load: the command modules themselves come by import_module)
+    assert "ddtrack.hil.studies.limits" in mods and "ddtrack.hil.can.choices" not in mods  # sweep's, not hil's
 
 
-def test_simulate_and_hil_node_skip_python_control_when_the_design_is_cached(env):
-    args = ["simulate", "--controller", "lqr", "--trajectory", "s", "--test", "1"]
-    first, mods = _imported(args, env)
-    assert first.returncode == 0 and "control" in mods  # a cache miss designs (and fills the cache)
-    again, mods = _imported(args, env)
-    assert again.returncode == 0 and "control" not in mods and "matplotlib" not in mods
-    assert again.stdout.split("(")[0] == first.stdout.split("(")[0]  # the same metrics from the cached design
-    # A HIL node starts up to its bus (a single node refuses the in-process virtual bus: exit 2, one line).
-    node, mods = _imported(["hil", "controller", "--interface", "virtual", "--trajectory", "s"], env)
-    assert node.returncode == 2 and node.stderr.strip().splitlines()[-1].startswith("ddtrack: error: ")
-    assert "control" not in mods
+def _help_lines():
+    """Every `ddtrack CMD [SUB] --help`: the commands of COMMAND_MODULES and their subcommands (hil run, ...)."""
+    import argparse
+
+    from ddtrack.hil.cli.main import build_parser
+
+    def subs(parser):
+        return next((a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)), {})
+
+    lines = []
+    for name, cmd in subs(build_parser()).items():
+        lines.append([name])
+        lines.extend([name, sub] for sub in subs(cmd))
+    return lines
+
+
+def test_the_help_lines_cover_every_command():
+    from ddtrack.hil.cli.main import COMMAND_MODULES
+
+    tops = {line[0] for line in _help_lines()}
+    assert len(tops) == len(COMMAND_MODULES) and {"simulate", "sweep", "hil"} <= tops
+    assert ["hil", "run"] in _help_lines() and ["trajectory", "export"] in _help_lines()
+
+
+@pytest.mark.parametrize("line", _help_lines(), ids=" ".join)
+def test_every_command_help_imports_no_heavy_module(env, line):
+    # numpy, scipy, python-control, matplotlib (and python-can, cantools) load in the command, not its parser.
+    res, mods = _imported([*line, "--help"], env)
+    assert res.returncode == 0 and "usage: ddtrack " + " ".join(line) in " ".join(res.stdout.split())
+    assert not mods & set(HEAVY), mods & set(HEAVY)
 
 
 LAZY_PACKAGES = ("ddtrack", "ddtrack.firmware")

@@ -62,13 +62,12 @@ from ddtrack.firmware import Measurement
 from ddtrack.firmware.signals import STATUS_FAULT, STATUS_SATURATED
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can.bus import LinkError, Port
+from ddtrack.hil.can.choices import LOCKSTEP, MODES, REALTIME
 from ddtrack.hil.can.e2e import Receiver, RxClass
 from ddtrack.hil.can.timing import PeriodMonitor, Samples
 from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import ControllerSide, PlantSide
 
-REALTIME, LOCKSTEP = "realtime", "lockstep"
-MODES = (REALTIME, LOCKSTEP)
 FEEDBACK = (cc.SPEED, cc.CURRENT)
 TICK_MASK = 0xFFFF
 MAX_DRAIN = 256  # frames a late plant reads before its next tick regardless

@@ -27,10 +27,10 @@ from pathlib import Path
 import can
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.errors import DdtrackError, ParamError
-from ddtrack.firmware import ARITHMETICS
 from ddtrack.firmware.params import ESTIMATOR_EXTERNAL
 from ddtrack.hil.can import codec as cc
 from ddtrack.hil.can.bus import LOG_FORMATS, LinkError, Port, bus_config, open_bus
+from ddtrack.hil.can.choices import HIL_ARITHMETICS
 from ddtrack.hil.can.design import node_design
 from ddtrack.hil.can.faults import FaultInjector, parse_fault
 from ddtrack.hil.can.nodes import (
@@ -47,9 +47,6 @@ from ddtrack.hil.sim import scenarios
 from ddtrack.hil.sim.loop import firmware_for, run_case, split_controller
 
 PARAM_SETS = ("calibrated", "printed")
-# The firmware a controller node runs: Python float, Python fixed point, or the C firmware (fixed point,
-# bit-exact with the Python fixed point: its in-process reference is the Python fixed-point run).
-HIL_ARITHMETICS = ARITHMETICS + ("c",)
 MAX_BATCH = 1024  # frames one controller step takes off its queue at most (a backlog after a stall)
 IN_VM_ENV = "DDTRACK_IN_VM"
 

@@ -7,16 +7,13 @@ import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.output import check_dir, read_input
-from ddtrack.hil.can import codec as cc
-from ddtrack.hil.can import run as can_run
 from ddtrack.hil.can import vm
-from ddtrack.hil.can.bus import LinkError, bus_config
-from ddtrack.hil.can.nodes import LOCKSTEP, MODES, REALTIME
-from ddtrack.hil.can.run import RunSpec
+from ddtrack.hil.can.choices import HIL_ARITHMETICS, LOCKSTEP, MODES, REALTIME
 from ddtrack.hil.cli.common import (
     CONTROLLER_HELP,
     MAX_STEPS,
@@ -26,7 +23,11 @@ from ddtrack.hil.cli.common import (
     finite_float,
     live_line,
 )
-from ddtrack.hil.sim import scenarios
+
+# The link itself (ddtrack.hil.can.run: python-can, cantools, numpy) is imported by the commands, not with the
+# parser: `ddtrack hil ... --help` stays light.
+if TYPE_CHECKING:
+    from ddtrack.hil.can.run import RunSpec
 
 
 def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
@@ -35,7 +36,7 @@ def _scenario_args(p: argparse.ArgumentParser, defaults: bool = True) -> None:
     g.add_argument("--params", metavar="FILE", help="parameter file (TOML); see `ddtrack params`")
     g.add_argument("--set", dest="param_set", default=d("calibrated"), help="'calibrated' (default) or 'printed'")
     g.add_argument("--controller", default=d("lqr"), help=CONTROLLER_HELP + " (default lqr)")
-    g.add_argument("--arith", choices=can_run.HIL_ARITHMETICS, default=d("float"),
+    g.add_argument("--arith", choices=HIL_ARITHMETICS, default=d("float"),
                    help="the controller's firmware: Python float (default), Python fixed point, or c: the C firmware "
                         "of c_export/ built for this design (gcc) and run through ctypes")
     g.add_argument("--trajectory", help=f"one of {', '.join(TRAJECTORIES)} or a CSV path file (header t,x,y[,theta]; "
@@ -117,6 +118,8 @@ def register(sub) -> None:
 # -- helpers ----------------------------------------------------------------------------------------------------
 
 def _spec(args) -> RunSpec:
+    from ddtrack.hil.can.run import RunSpec
+
     check_controller("--controller", args.controller)
     try:
         test = int(args.test)
@@ -139,6 +142,8 @@ def _check_options(args) -> None:
 def _faults(option: str, texts: list[str], ctx, own) -> None:
     """Parse every fault now, reporting it under the option the user typed. A fault that starts past the run's
     last frame would never apply (every message is sent at most once a period): an error, not a no-op."""
+    from ddtrack.hil.can import run as can_run
+
     n = ctx.scenario.n_steps
     for f in texts:
         try:
@@ -156,11 +161,15 @@ def _timing_kw(args) -> dict:
 
 
 def _context(args):
+    from ddtrack.hil.can import run as can_run
+
     _check_options(args)
     return can_run.build_context(_spec(args), args.mode, rt_priority=args.rt_priority, **_timing_kw(args))
 
 
 def _bus(args) -> dict:
+    from ddtrack.hil.can.bus import bus_config
+
     return bus_config(args.interface, args.channel, args.can_config, args.can_context)
 
 
@@ -212,6 +221,8 @@ def _live(args, role: str):
     if getattr(args, "quiet", False):
         yield
         return
+    from ddtrack.hil.can import run as can_run
+
     fd = os.dup(2)  # the forked node processes send their own stderr to a console file
     can_run.watch = lambda r, node: live_line(lambda: _status(r, node), fd) if r == role else (lambda: None)
     try:
@@ -225,6 +236,10 @@ def _live(args, role: str):
 
 def _one_node(args, role: str, process) -> int:
     """Run one node (`plant` or `controller`) in this process and report it."""
+    from ddtrack.hil.can import codec as cc
+    from ddtrack.hil.can import run as can_run
+    from ddtrack.hil.can.bus import LinkError
+
     check_dir("--out", args.out)
     ctx = _context(args)
     _faults("--fault", args.fault, ctx, cc.PLANT_TX if role == "plant" else cc.CTRL_TX)
@@ -241,10 +256,14 @@ def _one_node(args, role: str, process) -> int:
 
 
 def cmd_plant(args) -> int:
+    from ddtrack.hil.can import run as can_run
+
     return _one_node(args, "plant", can_run.plant_process)
 
 
 def cmd_controller(args) -> int:
+    from ddtrack.hil.can import run as can_run
+
     return _one_node(args, "controller", can_run.controller_process)
 
 
@@ -254,6 +273,11 @@ EXIT_DEGRADED = 3
 def cmd_run(args) -> int:
     check_dir("--out", args.out)  # before the run, not after it
     import signal
+
+    from ddtrack.hil.can import codec as cc
+    from ddtrack.hil.can import run as can_run
+    from ddtrack.hil.can.bus import LinkError
+    from ddtrack.hil.sim import scenarios
 
     ctx = _context(args)
     scenarios.check_reachable(ctx.design.config, ctx.scenario, args.strict, lambda m: print(m, file=sys.stderr))
@@ -368,6 +392,9 @@ def _read_summary(path: Path, what: str) -> dict:
 
 
 def cmd_replay(args) -> int:
+    from ddtrack.hil.can import run as can_run
+    from ddtrack.hil.can.run import RunSpec
+
     log = Path(args.log)
     if not log.is_file():
         raise ParamError("LOG", str(log), "is not a regular file" if log.exists() else "no such file")

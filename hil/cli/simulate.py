@@ -6,13 +6,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.hil.cli.common import CONTROLLER_HELP, check_choice, check_controller, common_options, parse_start
-from ddtrack.hil.sim import metrics, scenarios
-from ddtrack.hil.studies import beyond, report, reproduce
 
 STRICT_EXIT = 3  # --strict: a run whose verdict is not OK
 
@@ -44,6 +41,11 @@ def register(sub) -> None:
 
 
 def cmd_simulate(args) -> int:
+    # numpy, the loop and the studies load here, not with the parser: `simulate --help` stays light.
+    import numpy as np
+    from ddtrack.hil.sim import metrics, scenarios
+    from ddtrack.hil.studies import beyond, report, reproduce
+
     if args.out is not None:
         check_dir("--out", args.out)
     cfg = config_mod.load(args.params)

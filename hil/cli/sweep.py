@@ -13,8 +13,7 @@ from ddtrack.codegen.errors import ParamError
 from ddtrack.codegen.output import OutputDir, check_dir
 from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.cli.common import CONTROLLER_HELP, bounded_int, check_controller, finite_float, jobs_option, note
-from ddtrack.hil.sim import metrics, scenarios
-from ddtrack.hil.studies import report, sweep
+from ddtrack.hil.studies.limits import MAX_RUNS, MAX_SEED
 
 DEFAULT_CONTROLLERS = "lqr,pid,flc,lqi,lqi+pose,lqi+pose+ext,lqg+pose+ext,lqgi+pose+ext"
 
@@ -23,9 +22,9 @@ def register(sub) -> None:
     p = sub.add_parser("sweep", help="Monte Carlo over +-spread on J, B, Ra, La, km, kb and noise seeds: "
                                      "EM distribution per controller (table, box plot, JSON, CSV)")
     p.add_argument("--params", metavar="FILE", help="parameter file (TOML) replacing the defaults")
-    p.add_argument("--runs", type=bounded_int("--runs", 1, sweep.MAX_RUNS), default=100, metavar="N",
-                   help=f"Monte Carlo runs per controller, 1..{sweep.MAX_RUNS} (default 100)")
-    p.add_argument("--seed", type=bounded_int("--seed", 0, sweep.MAX_SEED), default=0, metavar="N",
+    p.add_argument("--runs", type=bounded_int("--runs", 1, MAX_RUNS), default=100, metavar="N",
+                   help=f"Monte Carlo runs per controller, 1..{MAX_RUNS} (default 100)")
+    p.add_argument("--seed", type=bounded_int("--seed", 0, MAX_SEED), default=0, metavar="N",
                    help="sweep seed: fixes every run's plant and noise (default 0)")
     p.add_argument("--controllers", default=DEFAULT_CONTROLLERS,
                    help=f"comma-separated names, each {CONTROLLER_HELP} (default {DEFAULT_CONTROLLERS})")
@@ -50,6 +49,10 @@ def register(sub) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    # numpy, the loop and the study load here, not with the parser: `sweep --help` stays light.
+    from ddtrack.hil.sim import metrics, scenarios
+    from ddtrack.hil.studies import report, sweep
+
     check_dir("--out", args.out)
     cfg = config_mod.load(args.params)
     if args.test not in ("1", "2"):

@@ -6,7 +6,6 @@ import sys
 from ddtrack.codegen import config as config_mod
 from ddtrack.codegen.config import TRAJECTORIES
 from ddtrack.hil.cli.common import check_choice
-from ddtrack.hil.sim import scenarios
 
 
 def register(sub) -> None:
@@ -20,6 +19,9 @@ def register(sub) -> None:
 
 
 def cmd_export(args) -> int:
+    # numpy: here, not with the parser (`trajectory export --help` stays light)
+    from ddtrack.hil.sim import scenarios
+
     check_choice("NAME", args.name, TRAJECTORIES)
     sys.stdout.write(scenarios.export_csv(config_mod.load(args.params), args.name))
     return 0

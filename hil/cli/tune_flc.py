@@ -5,8 +5,6 @@ import sys
 
 from ddtrack.codegen import config as config_mod
 from ddtrack.hil.cli.common import jobs_option
-from ddtrack.hil.studies.reproduce import progress_printer
-from ddtrack.hil.studies.tune import ROBUST_TOL, fixed_deviation, tune
 
 
 def register(sub) -> None:
@@ -19,6 +17,10 @@ def register(sub) -> None:
 
 
 def cmd_tune(args) -> int:
+    # The runs' modules (numpy, the loop) load here, not with the parser: `tune-flc --help` stays light.
+    from ddtrack.hil.studies.reproduce import progress_printer
+    from ddtrack.hil.studies.tune import ROBUST_TOL, fixed_deviation, tune
+
     cfg = config_mod.load(args.params)
     ranked = tune(cfg, args.mode, args.jobs, None if args.quiet else progress_printer())
     print(f"FLC ({args.mode}) universes ranked by the sum of EM over the six rows (calibrated set):")

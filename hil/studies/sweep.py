@@ -29,6 +29,7 @@ from ddtrack.firmware import ARITHMETICS
 from ddtrack.hil.can.design import NodeDesign, node_design
 from ddtrack.hil.sim import cplant, loop, metrics, scenarios
 from ddtrack.hil.sim.loop import split_controller
+from ddtrack.hil.studies.limits import MAX_RUNS, MAX_SEED
 from ddtrack.hil.studies.paper import PAPER
 from ddtrack.hil.studies.pool import pool_map
 
@@ -70,10 +71,6 @@ class SweepSpec:
             raise ParamError("--arith", self.arith, f"must be one of {', '.join(ARITHMETICS)}")
         if len(set(self.controllers)) != len(self.controllers):
             raise ParamError("--controllers", ",".join(self.controllers), "names a controller twice")
-
-
-MAX_RUNS = 100_000  # per controller: the result arrays stay small, a run of them takes hours, not forever
-MAX_SEED = 2**63 - 1
 
 
 def draw(spec: SweepSpec, i: int) -> tuple[np.ndarray, int]:
