@@ -136,10 +136,13 @@ def steps6(draw, e_scale: int, breakpoints: list[int]):
             cur[0], cur[1], ref[0], ref[1]]
 
 
-def _state(draw, unit):
+def _state(draw, unit, u_max):
     if unit == "lqr" or not draw(st.booleans()):
         return None
-    return [draw(i32), draw(i32), int(draw(st.booleans())), draw(i32), draw(i32), int(draw(st.booleans()))]
+    # The LUT path sums V(k-1) + out in int32, proven safe for the states a step can leave: |V(k-1)| <= U_MAX
+    # (init zeroes it, every step clamps it). A V(k-1) beyond that is no state the firmware can reach.
+    second = st.integers(-u_max, u_max) if unit == "flc_lut" else i32
+    return [draw(i32), draw(second), int(draw(st.booleans())), draw(i32), draw(second), int(draw(st.booleans()))]
 
 
 @settings(max_examples=250, **SETTINGS)
@@ -148,7 +151,7 @@ def test_controller_sequences(cal_design, py, cb, data, unit):
     fq = cal_design.firmware.fixed.flc
     bps = cvectors.around(cvectors.flc_breakpoints(fq, unit == "flc_lut", "e"), 1)
     steps = data.draw(st.lists(steps6(4 * fq.e_off, bps), min_size=1, max_size=40))
-    assert_conform([{"unit": unit, "state": _state(data.draw, unit), "steps": steps}], py, cb)
+    assert_conform([{"unit": unit, "state": _state(data.draw, unit, fq.u_max), "steps": steps}], py, cb)
 
 
 @settings(max_examples=200, **SETTINGS)
