@@ -11,6 +11,14 @@ sin/cos alone about 2 us), the LQR's step_q 2.9 us, the PID's 5.4 us; the float 
 6.5 us; the nlsys peer about 100-150 us. What is left is the integer arithmetic itself: the int64
 products are multi-digit Python ints, each operation an allocation (cProfile and line_profiler: no
 call, conversion or attribute chain stands out any more).
+
+Instructions a period (valgrind callgrind over one run_case, circle / Test 2, 3000 periods; load-independent,
+December 2026, issue 16): lqr fixed 62.7k before, 59.0k after the plant's per-period call left ctypes
+(ctypes' argument conversion and libffi: 3.3k a call, the extension entry 0.24k; the C plant itself
+14.7k, a quarter of the period, most of it libm's sin and cos); pid fixed 70.6k -> 65.0k. What is
+left is the interpreter on integer arithmetic: allocating and freeing the multi-digit results
+(obmalloc about 6k a period) and comparisons against the int32 bounds, which are two-digit ints and
+so never take the interpreter's small-int fast path.
 """
 from __future__ import annotations
 
@@ -111,7 +119,10 @@ def sim_speed(repeat: int) -> Section:
             "the C plant is driven as the C firmware's `ddt_tracker_step` is: integers across the boundary "
             "(`Tracker.step_q`), the desired poses quantized once a run, the measurement quantized and the volts "
             "dequantized inside the plant's C call a period (`ddp_period_q`; the conversions of firmware_py/fixed.py, "
-            "bit for bit, tests/test_plant.py); the firmware's own arithmetic runs in Python." +
+            "bit for bit, tests/test_plant.py); the firmware's own arithmetic runs in Python. The plant's per-period "
+            "call goes through the plant library's own CPython extension entry (built into the same .so where "
+            "Python's headers are at hand; ctypes otherwise, the same C, tests/test_plant.py): ctypes' argument "
+            "conversion and libffi set-up cost more than the firmware's LQR step." +
             ("" if c_plant else f" (C plant unavailable here: {cplant.why()}; the Python plant ran)"))
     sec.add("  Why a C plant and not numba: the project already builds host C with its toolchain and binds it with "
             "ctypes (codegen/cbuild), so it adds no dependency and no JIT warm-up to every process (numba's import "
@@ -179,6 +190,7 @@ def sim_speed(repeat: int) -> Section:
 
 
 SWEEP_NS = (10, 100, 1000)
+SWEEP_REPEAT_MAX_N = 100  # the sweeps up to this size are repeated (--repeat) and the fastest kept
 SWEEP_TARGET = 1.8  # issue 16: 2 workers >= 1.8x on N >= 100 (two idle cores)
 
 
@@ -219,6 +231,7 @@ def sweep_scaling(args) -> Section:
     ns = SWEEP_NS[:2] if args.quick else SWEEP_NS
     c = cfg.robot_set("calibrated")
     d = design(c)
+    reps = 1 if getattr(args, "quick", False) else max(1, getattr(args, "repeat", 1))
     sc = scenarios.build(c, "circle", 2)
     t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(10):
@@ -232,7 +245,10 @@ def sweep_scaling(args) -> Section:
             "the two sweeps of a row and averaged: 2.0 on two idle cores, less when other processes hold a core; on a "
             "machine whose load changes within the sweep's seconds it is a rough guide (vs floor can exceed 1). "
             "**vs floor**: the sweep's speed-up divided by it, how much of the parallelism the machine offered at "
-            "that moment the sweep used.")
+            "that moment the sweep used. " +
+            (f"Each sweep of N <= {SWEEP_REPEAT_MAX_N} ran {reps} times, 1 and 2 workers in turn, and the row is "
+             "its fastest run (wall time; timeit's convention: the least disturbed run), the floor the mean over "
+             "all of them; N = 1000 ran once each." if reps > 1 else "Each sweep ran once."))
     sec.add("")
     sec.add("| runs N | workers | wall s | runs/s (wall) | CPU s | CPU ms / run | speed-up (wall) vs 1 worker | "
             "machine floor | vs floor |")
@@ -241,10 +257,13 @@ def sweep_scaling(args) -> Section:
     for n in ns:
         spec = sweep.SweepSpec(runs=n, seed=0, controllers=("lqr",), trajectory="circle", test=2)
         floors = [parallel_floor()]
-        res = []
-        for jobs in (1, 2):
-            res.append(sweep.run_sweep(cfg, spec, jobs))
-            floors.append(parallel_floor())  # between the sweeps and after them: the floor brackets both
+        res: list = [None, None]
+        for _ in range(reps if n <= SWEEP_REPEAT_MAX_N else 1):
+            for j, jobs in enumerate((1, 2)):  # 1 and 2 workers in turn, each repeat: both see the same load
+                r = sweep.run_sweep(cfg, spec, jobs)
+                if res[j] is None or r.wall_time < res[j].wall_time:
+                    res[j] = r
+                floors.append(parallel_floor())  # between the sweeps and after them: the floor brackets both
         up, fl = res[0].wall_time / res[1].wall_time, sum(floors) / len(floors)
         if n >= 100:
             worst = up if worst is None else min(worst, up)
