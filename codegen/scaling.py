@@ -1015,7 +1015,11 @@ def design_lqg(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
     e = p.est
     f_m, g_m, m_m = (np.array(e.f).reshape(3, 3), np.array(e.g).reshape(3, 1), np.array(e.m).reshape(3, 2))
     t_range = rg.current / p.i_per_tau  # km x admissible current
-    f_t = frac_for(t_range)
+    # The torque format holds one step of the estimator from anywhere in the admissible box, not only
+    # the box: an estimate at -W that reads +W moves tau^ past km I_max in one step (42 N m here).
+    box = [rg.speed, rg.current, t_range, p.u_max, rg.speed, rg.current]
+    t_image = float(sum(abs(float(c)) * b for c, b in zip(np.hstack([f_m, g_m, m_m])[2], box)))
+    f_t = frac_for(max(t_range, t_image))
     fr_in = [f_w, f_i, f_t, f_v, f_w, f_i]
     fr_out = [f_w, f_i, f_t]
     est, est_acc, est_shift, heads = [], [], [], []
