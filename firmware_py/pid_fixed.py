@@ -8,6 +8,9 @@ state F (filt format; F tracks kd e):
     dx    = sat32(x - F)                                   filt
     acc   = kp e + (I << integ_lshift) + N dx              int64, frac acc_frac
     u_raw = rnd(acc >> acc_shift)                          int64, volt
+          = rnd((kp e + N dx) >> acc_shift) + (I << (integ_lshift - acc_shift))
+                                                           when integ_lshift >= acc_shift (exact: I << integ_lshift
+                                                           is a multiple of 2^acc_shift), the form computed
     u     = clamp(u_raw, u_min, u_max)
     di    = sat32(rnd(ki Ts * e))                          integ
     I     = sat32(I + di)   unless u was clamped and di pushes further (clamping anti-windup)
@@ -17,7 +20,9 @@ The float form's D = N (kd e - F) and F += Ts D are the same numbers:
 F += (N Ts) (kd e - F). The design step proves the int64 accumulator cannot
 overflow for any int32 inputs and sizes I and F so that admissible inputs never
 saturate them. In C, `I << integ_lshift` is written `(int64_t)I * ((int64_t)1 << integ_lshift)`:
-left-shifting a negative value is undefined behaviour there.
+left-shifting a negative value is undefined behaviour there. The C computes u_raw in the same form on a
+64-bit host; on a 32-bit core it starts the multiply-accumulates from I << integ_lshift plus the rounding
+constant (c_export/src/ddt_pid.c u_raw_of: the same value).
 """
 from __future__ import annotations
 
@@ -55,7 +60,10 @@ class PidWheelQ:
         x = x if LO <= x <= HI else (HI if x > 0 else LO)  # sat32, inline: a call costs more than the test
         dx = x - filt
         dx = dx if LO <= dx <= HI else (HI if dx > 0 else LO)
-        u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
+        if i_lsh >= acc_sh:
+            u_raw = ((kp * e + n * dx + acc_r) >> acc_sh) + (integ << (i_lsh - acc_sh))
+        else:
+            u_raw = (kp * e + (integ << i_lsh) + n * dx + acc_r) >> acc_sh
         u = u_max if u_raw > u_max else (u_min if u_raw < u_min else u_raw)
         sat = u != u_raw
         self.saturated = sat

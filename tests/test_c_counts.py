@@ -38,9 +38,9 @@ def host_counts():
 
 @needs_host
 @pytest.mark.parametrize("unit", [
-    pytest.param("lqr", marks=_missed("x86-64 LQR: 53 instructions per step (target 50)")),
-    pytest.param("pid", marks=_missed("x86-64 PID: 107 instructions per step (target 90)")),
-    pytest.param("refgen", marks=_missed("x86-64 refgen: 117 instructions per step (target 100)"))])
+    pytest.param("lqr", marks=_missed("x86-64 LQR: 52 instructions per step (target 50)")),
+    "pid",
+    pytest.param("refgen", marks=_missed("x86-64 refgen: 104 instructions per step (target 100)"))])
 def test_x86_step_count_meets_the_target(host_counts, unit):
     assert 0 < host_counts[unit] <= bench_c.TARGETS_X86[unit], host_counts[unit]
 
@@ -71,7 +71,7 @@ def m4_worst(cal_design, c_build_root):
 @needs_arm
 @pytest.mark.parametrize("unit", [
     "LQR",
-    pytest.param("PID", marks=_missed("Cortex-M4F PID: 96 instructions worst case (target 90)")),
+    "PID",
     "refgen"])
 def test_m4_worst_step_count_meets_the_target(m4_worst, unit):
     assert 0 < m4_worst[unit] <= bench_c.TARGETS_M4[unit], m4_worst[unit]

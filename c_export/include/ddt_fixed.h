@@ -42,14 +42,21 @@
 /* Compile-time check: >> on negative int32/int64 is arithmetic (a negative size is an error). */
 typedef char ddt_check_arithmetic_right_shift[(((int64_t)-5 >> 1) == -3 && ((int32_t)-5 >> 1) == -3) ? 1 : -1];
 
-/* int64 -> int32, saturating. One unsigned compare decides "out of range" (x + 2^31 outside
- * [0, 2^32 - 1], modulo 2^64: exactly x < INT32_MIN or x > INT32_MAX), the sign which limit. */
+/* int64 -> int32, saturating: x is in range when its conversion to int32 gives it back (one sign extension
+ * and a compare on x86-64, where a range test costs a constant and an add more). The conversion of an
+ * out-of-range value is implementation-defined in C99 (modulo 2^32 on gcc, clang and arm-none-eabi-gcc);
+ * only the in-range value is used, but a compiler that trapped or saturated there would break the test:
+ * the check below refuses to compile unless it is modulo 2^32. */
+typedef char ddt_check_modular_int32_conversion[((int32_t)INT64_C(0x100000005) == 5
+                                                 && (int32_t)INT64_C(0x180000000) == INT32_MIN) ? 1 : -1];
+
 DDT_INLINE int32_t ddt_sat32(int64_t x)
 {
-    if (((uint64_t)x + UINT64_C(0x80000000)) > UINT64_C(0xFFFFFFFF)) {
+    int32_t r = (int32_t)x;
+    if ((int64_t)r != x) {
         return (x < 0) ? INT32_MIN : INT32_MAX;
     }
-    return (int32_t)x;
+    return r;
 }
 
 /* x clamped to [lo, hi] (lo <= hi); *clamped set to 1 when it was outside. One unsigned compare

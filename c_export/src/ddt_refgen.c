@@ -114,14 +114,15 @@ void ddt_refgen_init(ddt_refgen_t *s)
 
 const ddt_wheel_ref_q_t *ddt_refgen_step(ddt_refgen_t *s, const ddt_pose_q_t *zd_now, const ddt_pose_q_t *zd_next)
 {
+    uint32_t th = zd_now->theta;
+    int32_t dth = ddt_wrap_bam(zd_next->theta - th);
+    int32_t rot = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_ROT * dth, DDT_RG_A_ROT_SHIFT));
     int32_t dx = ddt_sat32(ddt_rshift_round(zd_next->x - zd_now->x, DDT_RG_D_SHIFT));
     int32_t dy = ddt_sat32(ddt_rshift_round(zd_next->y - zd_now->y, DDT_RG_D_SHIFT));
-    int32_t c, sn, disp, lin, dth, rot;
-    sincos_q(zd_now->theta, &sn, &c);
+    int32_t c, sn, disp, lin;
+    sincos_q(th, &sn, &c);
     disp = ddt_sat32(ddt_rshift_round((int64_t)c * dx + (int64_t)sn * dy, DDT_RG_TRIG_FRAC));
     lin = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_LIN * disp, DDT_RG_A_LIN_SHIFT));
-    dth = ddt_wrap_bam(zd_next->theta - zd_now->theta);
-    rot = ddt_sat32(ddt_rshift_round((int64_t)DDT_RG_A_ROT * dth, DDT_RG_A_ROT_SHIFT));
     s->out.w_r = ddt_add_sat(lin, rot);
     s->out.w_l = ddt_sub_sat(lin, rot);
     return &s->out;
