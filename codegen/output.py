@@ -303,11 +303,21 @@ class OutputDir:
         try:
             parent.mkdir(parents=True, exist_ok=True)
             remove_stale(parent)
-            self.tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-{self.target.name}-", dir=parent))
-            (self.tmp / "set").mkdir(mode=0o777)  # the umask's mode, not mkdtemp's 0700
-        except OSError as exc:
-            raise ParamError(self.option, str(self.target), f"cannot be written ({exc.strerror or exc})") from None
-        return self.tmp / "set"
+            # A signal between mkdtemp and the end of __enter__ would leave the folder behind (the `with`
+            # calls __exit__ only once __enter__ has returned): it waits until self.tmp is known.
+            with signals_deferred():
+                self.tmp = Path(tempfile.mkdtemp(prefix=f"{STAGE_PREFIX}{os.getpid()}-{self.target.name}-",
+                                                 dir=parent))
+                stage = self.tmp / "set"
+            stage.mkdir(mode=0o777)  # the umask's mode, not mkdtemp's 0700
+            return stage
+        except BaseException as exc:
+            if self.tmp is not None:
+                with signals_deferred():
+                    shutil.rmtree(self.tmp, ignore_errors=True)
+            if isinstance(exc, OSError):
+                raise ParamError(self.option, str(self.target), f"cannot be written ({exc.strerror or exc})") from None
+            raise
 
     def __exit__(self, exc_type, exc, tb) -> None:
         assert self.tmp is not None

@@ -282,6 +282,23 @@ def test_output_dir_is_whole_or_absent(tmp_path):
     assert "no MANIFEST" in verify(target)[0]
 
 
+def test_output_dir_interrupted_inside_enter_leaves_nothing(tmp_path, monkeypatch):
+    """A Ctrl-C after the staging folder exists but before `with` has its __exit__ (inside __enter__)."""
+    from pathlib import Path
+
+    real_mkdir = Path.mkdir
+
+    def mkdir_then_interrupt(self, *a, **k):
+        real_mkdir(self, *a, **k)
+        if self.name == "set" and self.parent.name.startswith(STAGE_PREFIX):
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(Path, "mkdir", mkdir_then_interrupt)
+    with pytest.raises(KeyboardInterrupt), OutputDir(tmp_path / "res"):
+        pass
+    assert not list(tmp_path.glob(f"{STAGE_PREFIX}*")) and not (tmp_path / "res").exists()
+
+
 def test_output_dir_keeps_foreign_files(tmp_path):
     target = tmp_path / "mine"
     target.mkdir()
