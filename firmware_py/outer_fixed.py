@@ -43,7 +43,7 @@ from math import isfinite
 from .fixed import POS_LIMIT, bam_to_angle, dequantize, div_nearest, quantize, quantize_pose, rshift_round, \
     sat32, wrap_bam
 from .params import ESTIMATOR_EXTERNAL, OuterQParams
-from .refgen_fixed import cos_bam, sin_bam
+from .refgen_fixed import sincos_fn, trig_constants
 from .signals import Measurement, MeasurementQ, Pose, PoseQ, WheelRef, WheelRefQ
 
 MASK32 = 0xFFFFFFFF
@@ -70,10 +70,12 @@ def mul_q30_pos(c: int, d: int) -> int:
 class PoseEstimatorQ:
     """Fixed-point odometry (+ external fix). `estimator` overrides the designed option."""
 
-    __slots__ = ("q", "external", "pose", "pose_q", "primed", "has_fix", "_w_r_prev", "_w_l_prev", "_m", "_fix")
+    __slots__ = ("q", "external", "pose", "pose_q", "primed", "has_fix", "_w_r_prev", "_w_l_prev", "_m", "_fix",
+                 "_sincos")
 
     def __init__(self, q: OuterQParams, estimator: int | None = None) -> None:
         self.q = q
+        self._sincos = sincos_fn(trig_constants(q))  # the shared sine table's (sin, cos), its constants bound once
         self.external = (q.estimator if estimator is None else estimator) == ESTIMATOR_EXTERNAL
         self.pose = Pose()
         self.pose_q = PoseQ()
@@ -124,8 +126,9 @@ class PoseEstimatorQ:
             sinc = (1 << 30) - rshift_round(q.c6 * t, q.c6_shift)
             ch = rshift_round(ds * sinc, 30)
             c = (p.theta + rshift_round(dth, 1)) & MASK32
-            p.x = clamp_pos(p.x + rshift_round(ch * cos_bam(c, q), q.inc_shift))
-            p.y = clamp_pos(p.y + rshift_round(ch * sin_bam(c, q), q.inc_shift))
+            sin_c, cos_c = self._sincos(c)
+            p.x = clamp_pos(p.x + rshift_round(ch * cos_c, q.inc_shift))
+            p.y = clamp_pos(p.y + rshift_round(ch * sin_c, q.inc_shift))
             p.theta = (p.theta + dth) & MASK32
         self._w_r_prev = m.w_r
         self._w_l_prev = m.w_l
@@ -156,10 +159,11 @@ class PoseEstimatorQ:
 class PoseLawQ:
     """Fixed-point Kanayama-type law with clamps and the slew limit."""
 
-    __slots__ = ("q", "out", "out_q", "e_x", "e_y", "e_th", "limited", "fault", "_ff", "_zd", "_est")
+    __slots__ = ("q", "out", "out_q", "e_x", "e_y", "e_th", "limited", "fault", "_ff", "_zd", "_est", "_sincos")
 
     def __init__(self, q: OuterQParams) -> None:
         self.q = q
+        self._sincos = sincos_fn(trig_constants(q))
         self.out = WheelRef()
         self.out_q = WheelRefQ()
         self._ff = WheelRefQ()
@@ -186,16 +190,14 @@ class PoseLawQ:
         su = ff.w_r + ff.w_l
         u_d = rshift_round(su, 1)
         q_d = sat32(rshift_round(ff.w_r - ff.w_l, 1))
-        c = cos_bam(est.theta, q)
-        s = sin_bam(est.theta, q)
+        s, c = self._sincos(est.theta)
         dx = sat32(rshift_round(zd.x - est.x, q.e_shift))
         dy = sat32(rshift_round(zd.y - est.y, q.e_shift))
         e_x = sat32(rshift_round(c * dx + s * dy, q.trig_frac))
         e_y = sat32(rshift_round(c * dy - s * dx, q.trig_frac))
         e_th = wrap_bam(zd.theta - est.theta)
         self.e_x, self.e_y, self.e_th = e_x, e_y, e_th
-        cos_e = cos_bam(e_th & MASK32, q)
-        sin_e = sin_bam(e_th & MASK32, q)
+        sin_e, cos_e = self._sincos(e_th & MASK32)
         limited = False
         du = rshift_round(q.kx * e_x, q.kx_shift)
         if du > q.du_max:
