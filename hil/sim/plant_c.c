@@ -242,37 +242,41 @@ static int int32_arg(PyObject *o, int32_t *v) {
     return 0;
 }
 
-static PyObject *py_period_q(PyObject *self, PyObject *const *args, Py_ssize_t n) {
-    (void)self;
-    int32_t v[4];
+/* The record of a per-period call: the first of its 5 arguments, or NULL with the Python error set. */
+static ddp_record *record_arg(PyObject *const *args, Py_ssize_t n, const char *usage) {
     if (n != 5) {
-        PyErr_SetString(PyExc_TypeError, "period_q(record_address, v_r, v_l, wd_r, wd_l)");
+        PyErr_SetString(PyExc_TypeError, usage);
         return NULL;
     }
     ddp_record *r = (ddp_record *)PyLong_AsVoidPtr(args[0]);
-    if (r == NULL && PyErr_Occurred()) return NULL;
+    if (r == NULL && !PyErr_Occurred()) PyErr_SetString(PyExc_ValueError, "record address 0");
+    return r;
+}
+
+static PyObject *py_period_q(PyObject *self, PyObject *const *args, Py_ssize_t n) {
+    (void)self;
+    int32_t v[4];
+    ddp_record *r = record_arg(args, n, "period_q(record_address, v_r, v_l, wd_r, wd_l)");
+    if (r == NULL) return NULL;
     for (int i = 0; i < 4; i++)
         if (int32_arg(args[i + 1], &v[i]) < 0) return NULL;
     ddp_period_q(r, v[0], v[1], v[2], v[3]);
     Py_RETURN_NONE;
 }
 
-/* ddp_period with the command as arguments (v_r, v_l, wd_r, wd_l as floats) rather than in r->cmd */
+/* ddp_period with the command as arguments (v_r, v_l, wd_r, wd_l as floats), stored in r->cmd as the
+ * ctypes path stores it */
 static PyObject *py_period(PyObject *self, PyObject *const *args, Py_ssize_t n) {
     (void)self;
     double v[4];
-    if (n != 5) {
-        PyErr_SetString(PyExc_TypeError, "period(record_address, v_r, v_l, wd_r, wd_l)");
-        return NULL;
-    }
-    ddp_record *r = (ddp_record *)PyLong_AsVoidPtr(args[0]);
-    if (r == NULL && PyErr_Occurred()) return NULL;
+    ddp_record *r = record_arg(args, n, "period(record_address, v_r, v_l, wd_r, wd_l)");
+    if (r == NULL) return NULL;
     for (int i = 0; i < 4; i++) {
         v[i] = PyFloat_AsDouble(args[i + 1]);
         if (v[i] == -1.0 && PyErr_Occurred()) return NULL;
     }
-    ddp_advance(r, r->k, v[0], v[1], v[2], v[3]);
-    r->k++;
+    for (int i = 0; i < 4; i++) r->cmd[i] = v[i];
+    ddp_period(r);
     Py_RETURN_NONE;
 }
 
