@@ -1015,15 +1015,15 @@ def design_lqg(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
     e = p.est
     f_m, g_m, m_m = (np.array(e.f).reshape(3, 3), np.array(e.g).reshape(3, 1), np.array(e.m).reshape(3, 2))
     t_range = rg.current / p.i_per_tau  # km x admissible current
-    # The torque format holds one step of the estimator from anywhere in the admissible box, not only
-    # the box: an estimate at -W that reads +W moves tau^ past km I_max in one step (42 N m here).
-    box = [rg.speed, rg.current, t_range, p.u_max, rg.speed, rg.current]
-    t_image = float(sum(abs(float(c)) * b for c, b in zip(np.hstack([f_m, g_m, m_m])[2], box)))
-    f_t = frac_for(max(t_range, t_image))
+    # The estimator rows' input ranges (the admissible box; the bound below uses them too): |w^| <= speed,
+    # |I^| <= current, |tau^| <= torque range, |u| <= u_max, |y| admissible. The torque format holds one step
+    # from anywhere in the box, not only the box: an estimate at -W that reads +W moves tau^ to 42 N m.
+    rng = [rg.speed, rg.current, t_range, p.u_max, rg.speed, rg.current]
+    coefs = np.hstack([f_m, g_m, m_m])
+    f_t = frac_for(max(t_range, float(np.abs(coefs[2]) @ np.array(rng))))
     fr_in = [f_w, f_i, f_t, f_v, f_w, f_i]
     fr_out = [f_w, f_i, f_t]
     est, est_acc, est_shift, heads = [], [], [], []
-    coefs = np.hstack([f_m, g_m, m_m])
     for j in range(3):
         cq, fa, sh, worst = _row_acc(f"{which} estimator row {j}", list(coefs[j]), fr_in, fr_out[j])
         est += cq
@@ -1079,8 +1079,6 @@ def design_lqg(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
                         acc_shift=shift, u_max=q(p.u_max, f_v, "control.u_max"), integral=p.integral,
                         integ_frac=f_s, ts=ts_q, ts_shift=ts_shift, s_max=s_max_q)
     # ---- bound. Error state per wheel [w^, I^, tau^] (+ s with the integral), both wheels.
-    # Ranges: |w^| <= speed, |I^| <= current, |tau^| <= torque range, |u| <= u_max, |y| admissible.
-    rng = [rg.speed, rg.current, t_range, p.u_max, rg.speed, rg.current]
     d_in = [0.0, 0.0, 0.0, 0.0, _half(f_w), _half(f_i)]  # the measurement's quantization
     d_est = np.zeros(3)
     for j in range(3):
