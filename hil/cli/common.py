@@ -55,7 +55,6 @@ def check_choice(name: str, value: str, choices) -> None:
 
 
 # Bounds of the counts every command takes (the help of each option states its bound).
-MAX_RUNS = 100_000
 MAX_STEPS = 1_000_000
 MAX_JOBS = 256
 
