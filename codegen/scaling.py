@@ -209,10 +209,11 @@ class Trig:
 def design_trig(bits: int) -> Trig:
     """Error of sin_bam, with e = 2**-31 (half an LSB of Q1.30) and h_max = pi / (4 2**bits):
     table entries +-e each; h = rnd(r H) with |h - true h| <= e + half * |H_q - H|, half = 2**(29 - bits);
-    h2 = rnd(h, 1) (+e), h3 = rnd(h third) (+e + h_max |third_q - 1/3|); the three Horner
-    roundings e each, the innermost scaled by h_max^2 / 2, the middle by h_max. Each input error
-    moves the result by at most its size times the partial derivative's bound (1 for s0, c0 and h,
-    h_max for h2, h_max^2 for h3, all <= 1 + h_max); plus the series' truncation h_max^4 / 24.
+    h/2 is h's halving inside the middle product's shift (its error d_h / 2, no rounding of its own);
+    h3 = rnd(h third) (+e + h_max |third_q - 1/3|); the three Horner roundings e each, the innermost
+    scaled by h_max^2 / 2, the middle by h_max. Each input error moves the result by at most its size
+    times the partial derivative's bound (1 for s0, c0 and h, h_max for h/2, h_max^2 for h3, all
+    <= 1 + h_max); plus the series' truncation h_max^4 / 24.
     Every intermediate of the step fits int32 (checked below; the C relies on it)."""
     if not 2 <= bits <= 16:
         raise DesignError(f"fixed-point scaling: trig_bits = {bits} must lie in 2..16")
@@ -224,14 +225,14 @@ def design_trig(bits: int) -> Trig:
     hm = math.pi / (4.0 * (1 << bits)) * (1.0 + 2.0 ** -20)
     half = 2.0 ** (sh - 1)
     d_h = e + half * _err(omega, h, f_h)
-    d_h2 = d_h / 2.0 + e
+    d_h2 = d_h / 2.0
     d_h3 = d_h / 3.0 + e + hm * _err(1.0 / 3.0, third, f_3)
     k = 1.0 + hm
     trunc = hm ** 4 / 24.0
     err = (2.0 * e * k + d_h * k + d_h2 * hm * k + d_h3 * hm * hm * k
            + e * hm * hm / 2.0 + e * hm + e + trunc)
     max_abs = (1 << TRIG_FRAC) + math.ceil(err * 2.0 ** TRIG_FRAC)
-    # No int32 overflow in the Taylor step, so the C holds h, h2, h3 and t in int32 (ddt_refgen.c: each
+    # No int32 overflow in the Taylor step, so the C holds h, h3 and t in int32 (ddt_refgen.c: each
     # product one 32 x 32 -> 64 multiply): table entries <= 2^30, |h| <= h_max 2^30 + 1, each Horner
     # stage |t| <= 2^30 + |h_k| |t_prev| 2^-30 + 1 (one rounding), the last one bounded by max_abs.
     one = float(1 << TRIG_FRAC)
@@ -240,7 +241,8 @@ def design_trig(bits: int) -> Trig:
     t2 = one + (h_q / 2.0 + 1.0) * t1 / one + 1.0
     t_last = one + h_q * t2 / one + 1.0
     # On 32-bit cores each product rnd(a b >> f) is computed as rnd((a 2^(32 - f)) b >> 32), a one of
-    # r (f = h_shift, |r| <= 2^(29 - bits)), h, h/2, h/3 (f = TRIG_FRAC): the scaled a must fit int32 too.
+    # r (f = h_shift, |r| <= 2^(29 - bits)), h (f = TRIG_FRAC, TRIG_FRAC + 1), h/3 (f = TRIG_FRAC): the
+    # scaled a must fit int32 too (the largest scale is 2^(32 - TRIG_FRAC)).
     scaled = max(2.0 ** (29 - bits) * 2.0 ** (32 - h_shift), h_q * 2.0 ** (32 - TRIG_FRAC))
     if h_shift > 32 or max(h_q, t1, t2, t_last, max_abs, scaled) >= 2.0 ** 31:
         raise DesignError(f"fixed-point scaling: trig_bits = {bits}: the Taylor step would overflow int32")
@@ -293,18 +295,32 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int, trig_bits:
 
 # ---- LQR ---------------------------------------------------------------------------------------
 
+def current_demand_max(ipw_q: int, ipw_shift: int) -> int:
+    """max |I_d| = |sat32(rnd(i_per_w w >> shift))| over int32 w (monotone in w: the two ends)."""
+    ends = ((ipw_q * w + ((1 << (ipw_shift - 1)) if ipw_shift > 0 else 0)) >> ipw_shift for w in (-(1 << 31), INT32_MAX))
+    return min(1 << 31, max(abs(x) for x in ends))
+
+
+def feedback_worst(c_ff: int, row: list[int], i_d_max: int, shift: int) -> int:
+    """The largest |accumulator| of one LQR/LQI row (c_ff w_d + K [e_w,r, e_w,l, e_i,r, e_i,l, s...]) and its
+    rounding constant, any int32 inputs and states: |w_d|, |e_w|, |s| <= 2^31; the current errors are exact,
+    |e_i| = |I_d - I| <= 2^31 + max|I_d|. The sum of |terms| bounds every partial sum, whatever order the C
+    adds them in (it adds K I_d and -K I separately)."""
+    cols = [1 << 31, 1 << 31, (1 << 31) + i_d_max, (1 << 31) + i_d_max] + [1 << 31] * (len(row) - 4)
+    return (abs(c_ff) << 31) + sum(abs(k) * c for k, c in zip(row, cols)) + ((1 << (shift - 1)) if shift > 0 else 0)
+
 def design_lqr(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: int, ad, bd):
     p = fw.lqr
     k = np.array(p.k, dtype=float).reshape(2, 4)
     ipw_q, ipw_shift, f_ipw = product("B/km", p.i_per_w, f_w, f_i)
+    i_d_max = current_demand_max(ipw_q, ipw_shift)
     f_acc = min(coef_frac(p.u_per_w, *k[:, :2].ravel()) + f_w, coef_frac(*k[:, 2:].ravel()) + f_i)
     while True:
         f_cw, f_ci = f_acc - f_w, f_acc - f_i
         c_ff = q(p.u_per_w, f_cw)
         kq = [q(k[r, c], f_cw if c < 2 else f_ci) for r in range(2) for c in range(4)]
         shift = f_acc - f_v
-        worst = max((abs(c_ff) + sum(abs(x) for x in kq[4 * r: 4 * r + 4])) * (1 << 31) for r in range(2))
-        worst += (1 << (shift - 1)) if shift > 0 else 0
+        worst = max(feedback_worst(c_ff, kq[4 * r: 4 * r + 4], i_d_max, shift) for r in range(2))
         if worst <= INT64_MAX:
             break
         f_acc -= 1
@@ -366,6 +382,7 @@ def design_lqi(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
         raise DesignError(f"fixed-point scaling: LQI integral limit s_max = {p.s_max!r} must be finite and > 0")
     f_s = frac_for(p.s_max)
     ipw_q, ipw_shift, f_ipw = product("B/km", p.i_per_w, f_w, f_i)
+    i_d_max = current_demand_max(ipw_q, ipw_shift)
     ts_q, ts_shift, f_ts = product("control.Ts (LQI integral)", p.ts, f_w, f_s)
     col_frac = (f_w, f_w, f_i, f_i, f_s, f_s)
     f_acc = min(coef_frac(p.u_per_w, *k[:, :2].ravel()) + f_w, coef_frac(*k[:, 2:4].ravel()) + f_i,
@@ -374,8 +391,7 @@ def design_lqi(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: in
         c_ff = q(p.u_per_w, f_acc - f_w)
         kq = [q(k[r, c], f_acc - col_frac[c]) for r in range(2) for c in range(6)]
         shift = f_acc - f_v
-        worst = max((abs(c_ff) + sum(abs(x) for x in kq[6 * r: 6 * r + 6])) * (1 << 31) for r in range(2))
-        worst += (1 << (shift - 1)) if shift > 0 else 0
+        worst = max(feedback_worst(c_ff, kq[6 * r: 6 * r + 6], i_d_max, shift) for r in range(2))
         if worst <= INT64_MAX:
             break
         f_acc -= 1

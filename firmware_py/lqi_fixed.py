@@ -2,7 +2,7 @@
 
     e_w = sat32(w_d - w)                      speed format
     I_d = sat32(rnd(i_per_w * w_d))           current format
-    e_i = sat32(I_d - I)                      current format
+    e_i = I_d - I                             current format, exact (int64: no saturation to lose)
     acc = c_ff w_d + K0 e_w,r + K1 e_w,l + K2 e_i,r + K3 e_i,l + K4 s_r + K5 s_l   int64, frac acc_frac
     u   = clamp(rnd(acc >> acc_shift), -u_max, u_max)                           volt format
     ds  = rnd(ts * e_w >> ts_shift)                                             int64, integ format
@@ -14,7 +14,7 @@ admissible Ts e can exceed the integ format: narrowing it first would change the
 and the sum saturates to +-s_max, so the state is always inside its format; the float
 version's "store only if finite" has no integer counterpart. The design step proves that
 neither the accumulator nor the integral update can overflow int64 for any int32 inputs
-and any int32 state.
+and any int32 state (|e_i| <= 2^31 + max|I_d|).
 """
 from __future__ import annotations
 
@@ -54,8 +54,8 @@ class LqiControllerQ(StateFeedbackQ):
         k = q.k
         e0 = sat32(r.w_r - m.w_r)
         e1 = sat32(r.w_l - m.w_l)
-        e2 = sat32(sat32(rshift_round(q.i_per_w * r.w_r, q.i_per_w_shift)) - m.i_r)
-        e3 = sat32(sat32(rshift_round(q.i_per_w * r.w_l, q.i_per_w_shift)) - m.i_l)
+        e2 = sat32(rshift_round(q.i_per_w * r.w_r, q.i_per_w_shift)) - m.i_r
+        e3 = sat32(rshift_round(q.i_per_w * r.w_l, q.i_per_w_shift)) - m.i_l
         s_r = self.s_r
         s_l = self.s_l
         acc_r = q.c_ff * r.w_r + k[0] * e0 + k[1] * e1 + k[2] * e2 + k[3] * e3 + k[4] * s_r + k[5] * s_l

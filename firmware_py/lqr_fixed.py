@@ -2,12 +2,12 @@
 
     e_w = sat32(w_d - w)                      speed format
     I_d = sat32(rnd(i_per_w * w_d))           current format
-    e_i = sat32(I_d - I)                      current format
+    e_i = I_d - I                             current format, exact (int64: no saturation to lose)
     acc = c_ff w_d + K0 e_w,r + K1 e_w,l + K2 e_i,r + K3 e_i,l     int64, frac acc_frac
     u   = clamp(rnd(acc >> acc_shift), -u_max, u_max)             volt format
 
 `rnd` is the Nearest rounding shift of `fixed.py`. The design step proves that
-the accumulator cannot overflow int64 for any int32 inputs.
+the accumulator cannot overflow int64 for any int32 inputs (|e_i| <= 2^31 + max|I_d|).
 """
 from __future__ import annotations
 
@@ -48,10 +48,8 @@ class LqrControllerQ(StateFeedbackQ):
         e1 = e1 if lo <= e1 <= hi else (hi if e1 > 0 else lo)
         e2 = (ipw * w_r + ipw_r) >> ipw_sh
         e2 = (e2 if lo <= e2 <= hi else (hi if e2 > 0 else lo)) - m.i_r
-        e2 = e2 if lo <= e2 <= hi else (hi if e2 > 0 else lo)
         e3 = (ipw * w_l + ipw_r) >> ipw_sh
         e3 = (e3 if lo <= e3 <= hi else (hi if e3 > 0 else lo)) - m.i_l
-        e3 = e3 if lo <= e3 <= hi else (hi if e3 > 0 else lo)
         u_r = (c_ff * w_r + k0 * e0 + k1 * e1 + k2 * e2 + k3 * e3 + acc_r) >> acc_sh
         u_l = (c_ff * w_l + k4 * e0 + k5 * e1 + k6 * e2 + k7 * e3 + acc_r) >> acc_sh
         status = STATUS_OK

@@ -45,9 +45,11 @@ def sincos_fn(tc: tuple):
     op), `tc` from `trig_constants` bound once as its locals (a step then unpacks no constants): the nearest
     node of a quarter-wave table of 2**trig_bits intervals, its sin s0 and cos c0, h = the offset from it in
     rad, then Taylor to third order,
-        sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0))."""
+        sin = s0 + h (c0 - h/2 (s0 + h/3 c0)),  cos = c0 - h (s0 + h/2 (c0 - h/3 s0)),
+    the halving of h/2 in the product's shift (rnd(h x >> (trig_frac + 1)), one rounding)."""
     t, bits, sh, half, off_mask, j_mask, th, th_sh, th_r, third, third_sh, third_r, f, f_r = tc
     top = 1 << bits
+    f2, f2_r = f + 1, rnd_const(f + 1)
 
     def sincos(b: int) -> tuple[int, int]:
         u = (b + half) & 0xFFFFFFFF
@@ -66,13 +68,12 @@ def sincos_fn(tc: tuple):
         else:
             s0, c0 = -bb, a
         h = (r * th + th_r) >> th_sh
-        h2 = (h + 1) >> 1
         h3 = (h * third + third_r) >> third_sh
         x = s0 + ((h3 * c0 + f_r) >> f)
-        x = c0 - ((h2 * x + f_r) >> f)
+        x = c0 - ((h * x + f2_r) >> f2)
         sn = s0 + ((h * x + f_r) >> f)
         x = c0 - ((h3 * s0 + f_r) >> f)
-        x = s0 + ((h2 * x + f_r) >> f)
+        x = s0 + ((h * x + f2_r) >> f2)
         return sn, c0 - ((h * x + f_r) >> f)
 
     return sincos

@@ -5,9 +5,6 @@
 - Cortex-M4F: the `make pil` ELF (the -Os cm4f objects) on unicorn, the worst call over the same
   driver inputs and over a closed loop (calibrated eight, Test 2, 300 periods, the LQR and the PID
   with the outer loop; the refgen's worst over both runs).
-
-A target not met is a strict xfail carrying the measured figure: the test fails as soon as the
-count changes either way past the target, so the figure in docs/c_export.md stays honest.
 """
 from __future__ import annotations
 
@@ -27,20 +24,13 @@ needs_arm = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or pil.
                                reason="needs arm-none-eabi-gcc and the unicorn package")
 
 
-def _missed(reason: str):
-    return pytest.mark.xfail(strict=True, reason=reason)
-
-
 @pytest.fixture(scope="module")
 def host_counts():
     return bench_c.step_counts(units=("lqr", "pid", "refgen"), n=300)
 
 
 @needs_host
-@pytest.mark.parametrize("unit", [
-    pytest.param("lqr", marks=_missed("x86-64 LQR: 52 instructions per step (target 50)")),
-    "pid",
-    pytest.param("refgen", marks=_missed("x86-64 refgen: 104 instructions per step (target 100)"))])
+@pytest.mark.parametrize("unit", ["lqr", "pid", "refgen"])
 def test_x86_step_count_meets_the_target(host_counts, unit):
     assert 0 < host_counts[unit] <= bench_c.TARGETS_X86[unit], host_counts[unit]
 

@@ -38,17 +38,64 @@ def test_ranges_come_from_the_robot(d):
     assert rg.volt == d.config.control.u_max
 
 
+def _rnd(x: int, s: int) -> int:
+    return (x + (1 << (s - 1))) >> s if s > 0 else x
+
+
+def _sat32(x: int) -> int:
+    return max(-(1 << 31), min(INT32_MAX, x))
+
+
+def _i_d_max(ipw: int, sh: int) -> int:
+    """max |I_d| over int32 speeds, I_d = sat32(rnd(ipw w >> sh)) monotone in w: the ends."""
+    return max(abs(_sat32(_rnd(ipw * w, sh))) for w in (-(1 << 31), INT32_MAX))
+
+
 def test_lqr_headroom_recomputed_from_the_header_integers(d):
+    """|acc| <= (|c_ff| + |K0| + |K1|) 2^31 + (|K2| + |K3|)(2^31 + max|I_d|): the speed errors saturate to
+    int32, the current errors I_d - I are exact (ddt_lqr.h)."""
     lq = d.firmware.fixed.lqr
-    for row in range(2):
-        worst = (abs(lq.c_ff) + sum(abs(x) for x in lq.k[4 * row: 4 * row + 4])) * 2 ** 31 + 2 ** (lq.acc_shift - 1)
-        assert worst <= INT64_MAX
+    i_max = _i_d_max(lq.i_per_w, lq.i_per_w_shift)
+
+    def worst(c_ff, k):
+        return max(abs(c_ff) * 2 ** 31 + (abs(k[4 * r]) + abs(k[4 * r + 1])) * 2 ** 31
+                   + (abs(k[4 * r + 2]) + abs(k[4 * r + 3])) * (2 ** 31 + i_max) for r in range(2))
+
+    assert worst(lq.c_ff, lq.k) + 2 ** (lq.acc_shift - 1) <= INT64_MAX
+    assert next(h for h in d.scaling.headroom if h.name == "lqr accumulator").worst == \
+        worst(lq.c_ff, lq.k) + 2 ** (lq.acc_shift - 1)
     # ...and one more accumulator fraction bit would break it or overflow a coefficient.
     k = np.array(d.firmware.lqr.k).reshape(2, 4)
-    doubled = [2 * lq.c_ff] + [2 * x for x in lq.k]
-    worst2 = max((abs(doubled[0]) + sum(abs(x) for x in doubled[1 + 4 * r: 5 + 4 * r])) * 2 ** 31 for r in range(2))
-    assert worst2 > INT64_MAX or max(abs(x) for x in doubled) > INT32_MAX
+    doubled = [2 * x for x in lq.k]
+    assert worst(2 * lq.c_ff, doubled) > INT64_MAX or max(abs(x) for x in [2 * lq.c_ff, *doubled]) > INT32_MAX
     assert np.allclose(d.scaling.k, k)
+
+
+def test_lqr_accumulator_at_the_int32_corners_is_within_the_headroom(d):
+    """The accumulator of each row, evaluated exactly from the law of ddt_lqr.h at every corner of the int32
+    input box (64 of them), stays within the stated headroom, and the fixed controller's outputs there are
+    the law's."""
+    import itertools
+
+    from ddtrack.firmware.lqr_fixed import LqrControllerQ
+    from ddtrack.firmware.signals import MeasurementQ, WheelRefQ
+
+    lq = d.firmware.fixed.lqr
+    bound = next(h for h in d.scaling.headroom if h.name == "lqr accumulator").worst
+    ctl = LqrControllerQ(lq)
+    m, r = MeasurementQ(), WheelRefQ()
+    ends = (-(1 << 31), INT32_MAX)
+    for w_r, w_l, m_r, m_l, i_r, i_l in itertools.product(ends, repeat=6):
+        e = [_sat32(w_r - m_r), _sat32(w_l - m_l), _sat32(_rnd(lq.i_per_w * w_r, lq.i_per_w_shift)) - i_r,
+             _sat32(_rnd(lq.i_per_w * w_l, lq.i_per_w_shift)) - i_l]
+        u = []
+        for row, w in ((0, w_r), (1, w_l)):
+            acc = lq.c_ff * w + sum(lq.k[4 * row + c] * e[c] for c in range(4))
+            assert abs(acc) + 2 ** (lq.acc_shift - 1) <= bound <= INT64_MAX
+            u.append(max(-lq.u_max, min(lq.u_max, _rnd(acc, lq.acc_shift))))
+        m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = m_r, m_l, i_r, i_l, w_r, w_l
+        out = ctl.step_q(m, r)
+        assert (out.v_r, out.v_l) == tuple(u)
 
 
 def test_pid_headroom_recomputed(d):

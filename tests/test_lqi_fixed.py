@@ -84,12 +84,18 @@ def test_integral_format_holds_s_max_and_resolves_a_speed_lsb(d):
 
 def test_lqi_headroom_recomputed_from_the_header_integers(d):
     lq = d.firmware.fixed.lqi
-    for row in range(2):
-        worst = (abs(lq.c_ff) + sum(abs(x) for x in lq.k[6 * row: 6 * row + 6])) * 2 ** 31 + 2 ** (lq.acc_shift - 1)
-        assert worst <= INT64_MAX
-    doubled = [2 * lq.c_ff] + [2 * x for x in lq.k]
-    worst2 = max((abs(doubled[0]) + sum(abs(x) for x in doubled[1 + 6 * r: 7 + 6 * r])) * 2 ** 31 for r in range(2))
-    assert worst2 > INT64_MAX or max(abs(x) for x in doubled) > INT32_MAX  # no finer accumulator would do
+    # The current errors I_d - I are exact (ddt_lqi.h): |e_i| <= 2^31 + max|I_d|, I_d = sat32(rnd(ipw w))
+    # monotone in w, so its largest magnitude is at an end of the int32 range.
+    rnd = lambda x, s: (x + (1 << (s - 1))) >> s  # noqa: E731
+    i_max = max(min(abs(rnd(lq.i_per_w * w, lq.i_per_w_shift)), 2 ** 31) for w in (-2 ** 31, INT32_MAX))
+    cols = [2 ** 31, 2 ** 31, 2 ** 31 + i_max, 2 ** 31 + i_max, 2 ** 31, 2 ** 31]
+
+    def worst(c_ff, k):
+        return max(abs(c_ff) * 2 ** 31 + sum(abs(k[6 * r + c]) * cols[c] for c in range(6)) for r in range(2))
+
+    assert worst(lq.c_ff, lq.k) + 2 ** (lq.acc_shift - 1) <= INT64_MAX
+    doubled = [2 * x for x in lq.k]
+    assert worst(2 * lq.c_ff, doubled) > INT64_MAX or max(abs(x) for x in [2 * lq.c_ff, *doubled]) > INT32_MAX
     ts_e = abs(lq.ts) * 2 ** 31 + 2 ** (lq.ts_shift - 1)  # rnd(ts e) for any int32 e
     assert ts_e <= INT64_MAX and INT32_MAX + (ts_e >> lq.ts_shift) <= INT64_MAX  # s + ds, any int32 s
     names = {h.name for h in d.scaling.headroom}

@@ -79,12 +79,6 @@ DDT_INLINE int64_t ddt_rshift_round(int64_t x, int s)
     return (x + ((int64_t)1 << (s - 1))) >> s;
 }
 
-/* sat32(round(a * b * 2^-s)): int32 x int32 -> int64 product -> rounded -> int32. */
-DDT_INLINE int32_t ddt_mul_shift(int32_t a, int32_t b, int s)
-{
-    return ddt_sat32(ddt_rshift_round((int64_t)a * b, s));
-}
-
 /* sat32(a + b), sat32(a - b). An int32 sum or difference overflows only towards the sign of a. */
 DDT_INLINE int32_t ddt_add_sat(int32_t a, int32_t b)
 {
@@ -129,6 +123,17 @@ DDT_INLINE int32_t ddt_mulhi_round(int32_t a, int32_t b)
 #else
     return (int32_t)ddt_rshift_round((int64_t)a * b, 32);
 #endif
+}
+
+/* sat32(round(a * b * 2^-s)): int32 x int32 -> int64 product -> rounded -> int32. At s = 32 the rounded
+ * product always fits int32 (|a b| <= 2^62), so the saturation is inactive: ddt_mulhi_round, one SMMULR
+ * on a core with the DSP extension. */
+DDT_INLINE int32_t ddt_mul_shift(int32_t a, int32_t b, int s)
+{
+    if (s == 32) {
+        return ddt_mulhi_round(a, b);
+    }
+    return ddt_sat32(ddt_rshift_round((int64_t)a * b, s));
 }
 
 /* x * 2^s without shifting a negative value; the product must fit int64. */

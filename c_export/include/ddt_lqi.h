@@ -1,7 +1,7 @@
 /* ddt_lqi.h: LQR with an integral state per wheel (LQI), clamping anti-windup, fixed point;
  * firmware_py/lqi_fixed.py op for op.
  *
- *   e_w = sat32(w_d - w)                   e_i = sat32(sat32(rnd(I_PER_W w_d)) - I)
+ *   e_w = sat32(w_d - w)                   e_i = sat32(rnd(I_PER_W w_d)) - I    (exact, not narrowed)
  *   acc = C_FF w_d + K0 e_w,r + K1 e_w,l + K2 e_i,r + K3 e_i,l + K4 s_r + K5 s_l   int64, frac DDT_LQI_ACC_FRAC
  *   u   = clamp(rnd(acc >> ACC_SHIFT), -U_MAX, U_MAX)                           volt format
  *   ds  = rnd(TS e_w >> TS_SHIFT)                                               int64, DDT_LQI_INTEG_FRAC
@@ -9,7 +9,7 @@
  *         sat * K_s * ds > 0 (a sign test: the integral would push further into the limit)
  *
  * The accumulator and the integral update cannot overflow int64 for any int32 inputs and any
- * int32 state (proved by the design step); the state never leaves +-S_MAX after a reset.
+ * int32 state, with |e_i| <= 2^31 + max|I_d| (proved by the design step); the state never leaves +-S_MAX after a reset.
  */
 #ifndef DDT_LQI_H
 #define DDT_LQI_H

@@ -1,11 +1,12 @@
 /* ddt_lqr.h: discrete LQR wheel-speed controller with steady-state feedforward, fixed point;
  * firmware_py/lqr_fixed.py op for op.
  *
- *   e_w = sat32(w_d - w)                   e_i = sat32(sat32(rnd(I_PER_W w_d)) - I)
+ *   e_w = sat32(w_d - w)                   e_i = sat32(rnd(I_PER_W w_d)) - I    (exact, not narrowed)
  *   acc = C_FF w_d + K0 e_w,r + K1 e_w,l + K2 e_i,r + K3 e_i,l     int64, frac DDT_LQR_ACC_FRAC
  *   u   = clamp(rnd(acc >> ACC_SHIFT), -U_MAX, U_MAX)             volt format
  *
- * The accumulator cannot overflow int64 for any int32 inputs (proved by the design step).
+ * The accumulator cannot overflow int64 for any int32 inputs, with |e_i| <= 2^31 + max|I_d|
+ * (proved by the design step).
  * Memoryless: the state is the last output only.
  */
 #ifndef DDT_LQR_H
