@@ -22,7 +22,7 @@
  * time unless DDT_PORTABLE is defined: on a core with the DSP extension (Cortex-M4/M7) the ACLE
  * intrinsics __qadd / __qsub (one QADD / QSUB instruction each); on gcc / clang elsewhere the
  * overflow builtins (an add and a branch on the overflow flag). All give the same bits
- * (tests/test_c_fixed_paths.py builds both and compares them). */
+ * (tests/test_c_mcu.py builds both, on the host and on the emulated Cortex-M4, and compares them). */
 #if !defined(DDT_PORTABLE) && defined(__ARM_FEATURE_DSP) && __ARM_FEATURE_DSP
 #include <arm_acle.h>
 #define DDT_SAT_ACLE 1
