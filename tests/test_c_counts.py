@@ -1,7 +1,8 @@
 """Issue 12's instruction-count targets (LQR, PID, refgen), counted by `ddtrack bench`'s own tooling
 (hil/studies/bench_c.py): instructions per call of the step function alone, both wheels.
 
-- x86-64, gcc -O2: valgrind callgrind --toggle-collect=<step function> over bench_steps.c's inputs;
+- x86-64, gcc -O2: valgrind callgrind --toggle-collect=<step function> over bench_steps.c's inputs (its
+  1,000 driver calls, as `ddtrack bench`);
 - Cortex-M4F: the `make pil` ELF (the -Os cm4f objects) on unicorn, the worst call over the same
   driver inputs and over a closed loop (calibrated eight, Test 2, 300 periods, the LQR and the PID
   with the outer loop; the refgen's worst over both runs).
@@ -26,7 +27,7 @@ needs_arm = pytest.mark.skipif(shutil.which("arm-none-eabi-gcc") is None or pil.
 
 @pytest.fixture(scope="module")
 def host_counts():
-    return bench_c.step_counts(units=("lqr", "pid", "refgen"), n=300)
+    return bench_c.step_counts(units=("lqr", "pid", "refgen"))  # the driver calls `ddtrack bench` counts
 
 
 @needs_host
