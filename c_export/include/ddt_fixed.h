@@ -30,6 +30,13 @@
 #define DDT_SAT_BUILTIN 1
 #endif
 
+/* On ARMv6-M (Cortex-M0/M0+/M1) every 64-bit product is a libgcc call (__aeabi_lmul); elsewhere a
+ * 32 x 32 -> 64 multiply-accumulate is one instruction (SMLAL on ARMv7-M, imul on x86-64). The LQR and
+ * LQI pick the form of their current-error term by it (the same integer either way). */
+#if defined(__ARM_ARCH) && (__ARM_ARCH < 7)
+#define DDT_MUL64_IS_CALL 1
+#endif
+
 /* The helpers are inlined wherever they are used, at -Os too: their shifts are constants at every call,
  * so inlined each is a few instructions, and an outlined copy (gcc -Os makes one when a function
  * uses a helper often) costs a call and a generic variable shift per use. */

@@ -47,7 +47,14 @@ const ddt_volt_q_t *ddt_lqi_step(ddt_lqi_t *s, const ddt_meas_q_t *m, const ddt_
     int32_t id_l = ddt_mul_shift(DDT_LQI_I_PER_W, r->w_l, DDT_LQI_I_PER_W_SHIFT);
     int32_t s_r = s->s_r;
     int32_t s_l = s->s_l;
-    /* K e_i = K I_d - K I (the current error exact, as in ddt_lqr.c): int32 x int32 products only */
+    /* K e_i with the current error exact, in the form ddt_lqr.c picks for this core */
+#if defined(DDT_MUL64_IS_CALL)
+    int64_t ei_r = (int64_t)id_r - m->i_r, ei_l = (int64_t)id_l - m->i_l;
+    int64_t acc_r = (int64_t)DDT_LQI_C_FF * r->w_r + (int64_t)DDT_LQI_K00 * e0 + (int64_t)DDT_LQI_K01 * e1
+                    + DDT_LQI_K02 * ei_r + DDT_LQI_K03 * ei_l + (int64_t)DDT_LQI_K04 * s_r + (int64_t)DDT_LQI_K05 * s_l;
+    int64_t acc_l = (int64_t)DDT_LQI_C_FF * r->w_l + (int64_t)DDT_LQI_K10 * e0 + (int64_t)DDT_LQI_K11 * e1
+                    + DDT_LQI_K12 * ei_r + DDT_LQI_K13 * ei_l + (int64_t)DDT_LQI_K14 * s_r + (int64_t)DDT_LQI_K15 * s_l;
+#else
     int64_t acc_r = (int64_t)DDT_LQI_C_FF * r->w_r + (int64_t)DDT_LQI_K00 * e0 + (int64_t)DDT_LQI_K01 * e1
                     + (int64_t)DDT_LQI_K02 * id_r - (int64_t)DDT_LQI_K02 * m->i_r
                     + (int64_t)DDT_LQI_K03 * id_l - (int64_t)DDT_LQI_K03 * m->i_l
@@ -56,6 +63,7 @@ const ddt_volt_q_t *ddt_lqi_step(ddt_lqi_t *s, const ddt_meas_q_t *m, const ddt_
                     + (int64_t)DDT_LQI_K12 * id_r - (int64_t)DDT_LQI_K12 * m->i_r
                     + (int64_t)DDT_LQI_K13 * id_l - (int64_t)DDT_LQI_K13 * m->i_l
                     + (int64_t)DDT_LQI_K14 * s_r + (int64_t)DDT_LQI_K15 * s_l;
+#endif
     int64_t u_r = ddt_rshift_round(acc_r, DDT_LQI_ACC_SHIFT);
     int64_t u_l = ddt_rshift_round(acc_l, DDT_LQI_ACC_SHIFT);
     int64_t ds_r, ds_l;

@@ -24,14 +24,23 @@ const ddt_volt_q_t *ddt_lqr_step(ddt_lqr_t *s, const ddt_meas_q_t *m, const ddt_
     int32_t id_r = ddt_mul_shift(DDT_LQR_I_PER_W, w_r, DDT_LQR_I_PER_W_SHIFT);
     int32_t id_l = ddt_mul_shift(DDT_LQR_I_PER_W, w_l, DDT_LQR_I_PER_W_SHIFT);
     int32_t i_r = m->i_r, i_l = m->i_l;
-    /* K e_i = K I_d - K I: the current error is exact (not narrowed to int32), so its two terms are two
-     * int32 x int32 multiply-accumulates (SMLAL); the design step proves the sum fits int64 */
+    /* The current error is exact (not narrowed to int32); the design step proves the sums fit int64. Its
+     * term K e_i as K I_d - K I, two int32 x int32 multiply-accumulates (one SMLAL each on the M4), or,
+     * where a 64-bit product is a call, as K (I_d - I), one. */
+#if defined(DDT_MUL64_IS_CALL)
+    int64_t ei_r = (int64_t)id_r - i_r, ei_l = (int64_t)id_l - i_l;
+    int64_t acc_r = (int64_t)DDT_LQR_C_FF * w_r + (int64_t)DDT_LQR_K00 * e0 + (int64_t)DDT_LQR_K01 * e1
+                    + DDT_LQR_K02 * ei_r + DDT_LQR_K03 * ei_l;
+    int64_t acc_l = (int64_t)DDT_LQR_C_FF * w_l + (int64_t)DDT_LQR_K10 * e0 + (int64_t)DDT_LQR_K11 * e1
+                    + DDT_LQR_K12 * ei_r + DDT_LQR_K13 * ei_l;
+#else
     int64_t acc_r = (int64_t)DDT_LQR_C_FF * w_r + (int64_t)DDT_LQR_K00 * e0 + (int64_t)DDT_LQR_K01 * e1
                     + (int64_t)DDT_LQR_K02 * id_r - (int64_t)DDT_LQR_K02 * i_r
                     + (int64_t)DDT_LQR_K03 * id_l - (int64_t)DDT_LQR_K03 * i_l;
     int64_t acc_l = (int64_t)DDT_LQR_C_FF * w_l + (int64_t)DDT_LQR_K10 * e0 + (int64_t)DDT_LQR_K11 * e1
                     + (int64_t)DDT_LQR_K12 * id_r - (int64_t)DDT_LQR_K12 * i_r
                     + (int64_t)DDT_LQR_K13 * id_l - (int64_t)DDT_LQR_K13 * i_l;
+#endif
     int64_t u_r = ddt_rshift_round(acc_r, DDT_LQR_ACC_SHIFT);
     int64_t u_l = ddt_rshift_round(acc_l, DDT_LQR_ACC_SHIFT);
     /* Both inside [-U_MAX, U_MAX] (the common case, one unsigned compare each): stored as they are, status OK */
