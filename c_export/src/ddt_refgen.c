@@ -5,8 +5,6 @@
 #include "ddtrack_fixed_params.h"
 #include "ddtrack_sin_table.h"
 
-#include <stddef.h>
-
 #define QUARTER (UINT32_C(1) << 30) /* binary angle of pi/2 */
 #define TABLE_N (UINT32_C(1) << DDT_RG_TRIG_BITS)
 #define SUB_SHIFT (30 - DDT_RG_TRIG_BITS) /* binary-angle bits below one table interval */
@@ -46,9 +44,9 @@ DDT_INLINE void sincos_q(uint32_t b, trig_t *s, trig_t *c)
     uint32_t u = b + HALF_SUB; /* modulo 2^32 */
     uint32_t k = u >> SUB_SHIFT;
     trig_t r = (trig_t)((u & ((UINT32_C(1) << SUB_SHIFT) - 1u)) << TRIG_R_SCALE) - (trig_t)(HALF_SUB << TRIG_R_SCALE);
-    size_t j = (size_t)(k & (TABLE_N - 1u));
+    uintptr_t j = (uintptr_t)(k & (TABLE_N - 1u));
     trig_t a = ddt_sin_table[j];
-    trig_t bb = ddt_sin_table[(size_t)TABLE_N - j];
+    trig_t bb = ddt_sin_table[(uintptr_t)TABLE_N - j];
     trig_t s0, c0, h, h3, t;
     /* The quadrant q = k >> TRIG_BITS by its two bits (q = 0: a, bb; 1: bb, -a; 2: -a, -bb; 3: -bb, a):
      * two tests on every path, where a four-way switch costs up to five compares and branches. */
