@@ -23,7 +23,7 @@ import numpy as np
 from ddtrack.codegen.defaults import LUT_SUB, LUT_WORD
 from ddtrack.codegen.errors import DesignError
 from ddtrack.codegen.lq import augment
-from ddtrack.firmware.fixed import BAM_PER_RAD, INT32_MAX, INT64_MAX, POS_LIMIT
+from ddtrack.firmware.fixed import BAM_PER_RAD, INT32_MAX, INT32_MIN, INT64_MAX, POS_LIMIT, mul_shift, rnd_const
 from ddtrack.firmware.flc import FlcWheel, output_grid
 from ddtrack.firmware.params import (
     FirmwareParams,
@@ -296,9 +296,8 @@ def design_refgen(fw: FirmwareParams, rg: SignalRanges, f_speed: int, trig_bits:
 # ---- LQR ---------------------------------------------------------------------------------------
 
 def current_demand_max(ipw_q: int, ipw_shift: int) -> int:
-    """max |I_d| = |sat32(rnd(i_per_w w >> shift))| over int32 w (monotone in w: the two ends)."""
-    ends = ((ipw_q * w + ((1 << (ipw_shift - 1)) if ipw_shift > 0 else 0)) >> ipw_shift for w in (-(1 << 31), INT32_MAX))
-    return min(1 << 31, max(abs(x) for x in ends))
+    """max |I_d| = |mul_shift(i_per_w, w, shift)| over int32 w (monotone in w: the two ends)."""
+    return max(abs(mul_shift(ipw_q, w, ipw_shift)) for w in (INT32_MIN, INT32_MAX))
 
 
 def feedback_worst(c_ff: int, row: list[int], i_d_max: int, shift: int) -> int:
@@ -307,7 +306,8 @@ def feedback_worst(c_ff: int, row: list[int], i_d_max: int, shift: int) -> int:
     |e_i| = |I_d - I| <= 2^31 + max|I_d|. The sum of |terms| bounds every partial sum, whatever order the C
     adds them in (it adds K I_d and -K I separately)."""
     cols = [1 << 31, 1 << 31, (1 << 31) + i_d_max, (1 << 31) + i_d_max] + [1 << 31] * (len(row) - 4)
-    return (abs(c_ff) << 31) + sum(abs(k) * c for k, c in zip(row, cols)) + ((1 << (shift - 1)) if shift > 0 else 0)
+    return (abs(c_ff) << 31) + sum(abs(k) * c for k, c in zip(row, cols)) + rnd_const(shift)
+
 
 def design_lqr(fw: FirmwareParams, rg: SignalRanges, f_w: int, f_i: int, f_v: int, ad, bd):
     p = fw.lqr
