@@ -6,6 +6,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from ddtrack.codegen import scaling
 from ddtrack.codegen.errors import DesignError
 from ddtrack.firmware.fixed import INT32_MAX, INT64_MAX, POS_LIMIT, dequantize
@@ -71,6 +73,23 @@ def test_lqr_headroom_recomputed_from_the_header_integers(d):
     assert np.allclose(d.scaling.k, k)
 
 
+def _lqr_law(lq, w_r, w_l, m_r, m_l, i_r, i_l):
+    """The fixed LQR written out from ddt_lqr.h: (the two accumulators, the two clamped outputs)."""
+    e = [_sat32(w_r - m_r), _sat32(w_l - m_l), _sat32(_rnd(lq.i_per_w * w_r, lq.i_per_w_shift)) - i_r,
+         _sat32(_rnd(lq.i_per_w * w_l, lq.i_per_w_shift)) - i_l]
+    acc = [lq.c_ff * w + sum(lq.k[4 * row + c] * e[c] for c in range(4)) for row, w in ((0, w_r), (1, w_l))]
+    return acc, [max(-lq.u_max, min(lq.u_max, _rnd(a, lq.acc_shift))) for a in acc]
+
+
+def _lqr_step(ctl, w_r, w_l, m_r, m_l, i_r, i_l):
+    from ddtrack.firmware.signals import MeasurementQ, WheelRefQ
+
+    m, r = MeasurementQ(), WheelRefQ()
+    m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = m_r, m_l, i_r, i_l, w_r, w_l
+    out = ctl.step_q(m, r)
+    return [out.v_r, out.v_l], out.status
+
+
 def test_lqr_accumulator_at_the_int32_corners_is_within_the_headroom(d):
     """The accumulator of each row, evaluated exactly from the law of ddt_lqr.h at every corner of the int32
     input box (64 of them), stays within the stated headroom, and the fixed controller's outputs there are
@@ -78,24 +97,34 @@ def test_lqr_accumulator_at_the_int32_corners_is_within_the_headroom(d):
     import itertools
 
     from ddtrack.firmware.lqr_fixed import LqrControllerQ
-    from ddtrack.firmware.signals import MeasurementQ, WheelRefQ
 
     lq = d.firmware.fixed.lqr
     bound = next(h for h in d.scaling.headroom if h.name == "lqr accumulator").worst
     ctl = LqrControllerQ(lq)
-    m, r = MeasurementQ(), WheelRefQ()
-    ends = (-(1 << 31), INT32_MAX)
-    for w_r, w_l, m_r, m_l, i_r, i_l in itertools.product(ends, repeat=6):
-        e = [_sat32(w_r - m_r), _sat32(w_l - m_l), _sat32(_rnd(lq.i_per_w * w_r, lq.i_per_w_shift)) - i_r,
-             _sat32(_rnd(lq.i_per_w * w_l, lq.i_per_w_shift)) - i_l]
-        u = []
-        for row, w in ((0, w_r), (1, w_l)):
-            acc = lq.c_ff * w + sum(lq.k[4 * row + c] * e[c] for c in range(4))
-            assert abs(acc) + 2 ** (lq.acc_shift - 1) <= bound <= INT64_MAX
-            u.append(max(-lq.u_max, min(lq.u_max, _rnd(acc, lq.acc_shift))))
-        m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = m_r, m_l, i_r, i_l, w_r, w_l
-        out = ctl.step_q(m, r)
-        assert (out.v_r, out.v_l) == tuple(u)
+    for x in itertools.product((-(1 << 31), INT32_MAX), repeat=6):
+        acc, u = _lqr_law(lq, *x)
+        assert all(abs(a) + 2 ** (lq.acc_shift - 1) <= bound <= INT64_MAX for a in acc)
+        assert _lqr_step(ctl, *x)[0] == u
+
+
+_int32 = st.integers(-(1 << 31), INT32_MAX)
+_near = st.integers(-(1 << 23), 1 << 23)  # +-2 rad/s, +-2 A: about 60 % of the draws leave the outputs unclamped
+
+
+@settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(x=st.tuples(*[st.one_of(_int32, _near)] * 6))
+def test_lqr_law_over_the_int32_range(d, x):
+    """Anywhere in the int32 input box, not only its corners: the fixed LQR's outputs and status are the law's,
+    and the accumulator is within the headroom."""
+    from ddtrack.firmware.lqr_fixed import LqrControllerQ
+    from ddtrack.firmware.signals import STATUS_OK, STATUS_SATURATED
+
+    lq = d.firmware.fixed.lqr
+    bound = next(h for h in d.scaling.headroom if h.name == "lqr accumulator").worst
+    acc, u = _lqr_law(lq, *x)
+    assert all(abs(a) + 2 ** (lq.acc_shift - 1) <= bound for a in acc)
+    clamped = any(abs(_rnd(a, lq.acc_shift)) > lq.u_max for a in acc)
+    assert _lqr_step(LqrControllerQ(lq), *x) == (u, STATUS_SATURATED if clamped else STATUS_OK)
 
 
 def test_pid_headroom_recomputed(d):
