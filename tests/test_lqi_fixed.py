@@ -35,7 +35,7 @@ from fixed_helpers import (
     set_inputs,
     unit,
 )
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 
@@ -101,6 +101,38 @@ def test_lqi_headroom_recomputed_from_the_header_integers(d):
     names = {h.name for h in d.scaling.headroom}
     assert {"lqi accumulator", "lqi Ts e (+ rounding)", "lqi integral update s + ds"} <= names
     assert all(h.holds for h in d.scaling.headroom)
+
+
+_int32 = st.integers(INT32_MIN, INT32_MAX)
+_near = st.integers(-(1 << 23), 1 << 23)  # +-2 rad/s, +-2 A: many outputs unclamped
+
+
+@settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(x=st.tuples(*[st.one_of(_int32, _near)] * 6), s=st.tuples(st.floats(-1, 1), st.floats(-1, 1)))
+def test_lqi_outputs_are_the_law_over_the_int32_range(d, x, s):
+    """One step from integral states anywhere in +-s_max, inputs anywhere in int32: the outputs and status are
+    the law of ddt_lqi.h written out here (current errors I_d - I exact), the accumulator within the headroom."""
+    from ddtrack.firmware.lqi_fixed import LqiControllerQ
+    from ddtrack.firmware.signals import STATUS_OK, STATUS_SATURATED, MeasurementQ, WheelRefQ
+
+    lq = d.firmware.fixed.lqi
+    rnd = lambda v, sh: (v + (1 << (sh - 1))) >> sh  # noqa: E731
+    sat = lambda v: max(INT32_MIN, min(INT32_MAX, v))  # noqa: E731
+    w_r, w_l, m_r, m_l, i_r, i_l = x
+    s_r, s_l = (int(f * lq.s_max) for f in s)
+    e = [sat(w_r - m_r), sat(w_l - m_l), sat(rnd(lq.i_per_w * w_r, lq.i_per_w_shift)) - i_r,
+         sat(rnd(lq.i_per_w * w_l, lq.i_per_w_shift)) - i_l, s_r, s_l]
+    acc = [lq.c_ff * w + sum(lq.k[6 * row + c] * e[c] for c in range(6)) for row, w in ((0, w_r), (1, w_l))]
+    bound = next(h for h in d.scaling.headroom if h.name == "lqi accumulator").worst
+    assert all(abs(a) + 2 ** (lq.acc_shift - 1) <= bound for a in acc)
+    u = [max(-lq.u_max, min(lq.u_max, rnd(a, lq.acc_shift))) for a in acc]
+    ctl = LqiControllerQ(lq)
+    ctl.s_r, ctl.s_l = s_r, s_l
+    m, r = MeasurementQ(), WheelRefQ()
+    m.w_r, m.w_l, m.i_r, m.i_l, r.w_r, r.w_l = m_r, m_l, i_r, i_l, w_r, w_l
+    out = ctl.step_q(m, r)
+    clamped = any(abs(rnd(a, lq.acc_shift)) > lq.u_max for a in acc)
+    assert ([out.v_r, out.v_l], out.status) == (u, STATUS_SATURATED if clamped else STATUS_OK)
 
 
 def test_quantized_lqi_gain_and_its_augmented_loop(d):
